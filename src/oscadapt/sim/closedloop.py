@@ -1,0 +1,132 @@
+"""The closed loop: plant + controller + command, evaluated in a given discrete state.
+
+The closed loop's continuous state is ``y = [plant states..., controller states...]``; its
+discrete state is, per slot of the plant, the element's mode and memory (for a sliding slot,
+the memory holds the Filippov equivalent unit value). Engines own the time loop; this class
+only says what the vector field, the element inputs and the outputs are at ``(t, y)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ParameterError
+from ..nonlinear import SLIDE
+
+#: Relative step of the central differences used for sliding (equivalent values).
+_FD_STEP = 1e-7
+
+
+@dataclass(frozen=True)
+class ClosedLoop:
+    """A plant, a controller and a command, with adaptation on or held.
+
+    The tracking error is x = [r - r_des, r' - r_des'] (section 3, eq. (26)).
+    """
+
+    plant: object
+    controller: object
+    command: object
+    adapting: bool = True
+
+    def __post_init__(self):
+        if self.controller.n != 2:
+            raise ParameterError("controller", f"order {self.controller.n}",
+                                 "a controller for the 2 error states [x1, x2] of this plant")
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        return tuple(self.plant.state_names) + tuple(self.controller.state_names)
+
+    @property
+    def slots(self):
+        return self.plant.slots
+
+    @property
+    def n_plant(self) -> int:
+        return len(self.plant.state_names)
+
+    # -- evaluation --------------------------------------------------------------------------
+    def _split(self, t, y):
+        npl = self.n_plant
+        yp = y[:npl]
+        c = y[npl:]
+        rd = self.command.derivatives(t)
+        x = (yp[0] - rd[0], yp[1] - rd[1])
+        return yp, c, rd, x
+
+    def evaluate(self, t, y, modes, mems):
+        """(dy, u, v, w) at (t, y): derivative, control, element inputs and outputs."""
+        yp, c, rd, x = self._split(t, y)
+        u = self.controller.control(x, c)
+        v = self.plant.slot_values(yp, u)
+        w = [s.element.output(modes[i], v[i], mems[i]) for i, s in enumerate(self.plant.slots)]
+        dyp = self.plant.derivative(yp, u, w)
+        if self.adapting and len(c):
+            dc = self.controller.derivative(x, c)
+        else:
+            dc = [0.0] * len(c)
+        return dyp + dc, u, v, w
+
+    def derivative(self, t, y, modes, mems) -> np.ndarray:
+        """dy/dt at (t, y) in the discrete state (modes, mems)."""
+        return np.asarray(self.evaluate(t, y, modes, mems)[0])
+
+    def slot_inputs(self, t, y, modes, mems):
+        """(v, vdot) of every slot: inputs and their rates along the flow."""
+        dy, u, v, w = self.evaluate(t, y, modes, mems)
+        yp, c, rd, x = self._split(t, y)
+        npl = self.n_plant
+        xdot = (dy[0] - rd[1], dy[1] - rd[2])
+        udot = self.controller.control_rate(x, xdot, c, dy[npl:])
+        return v, self.plant.slot_rates(yp, dy[:npl], u, udot)
+
+    def switching_value(self, i, t, y, modes, mems) -> float:
+        """The quantity whose sign slot ``i`` switches on (its input, or its input's rate)."""
+        el = self.plant.slots[i].element
+        if el.uses_rate:
+            v, vdot = self.slot_inputs(t, y, modes, mems)
+            return el.switching_value(v[i], vdot[i])
+        yp, c, rd, x = self._split(t, y)
+        return self.plant.slot_values(yp, self.controller.control(x, c))[i]
+
+    def switching_rate(self, i, t, y, modes, mems) -> float:
+        """d/dt of slot ``i``'s switching value along the flow, by central differences."""
+        f = self.derivative(t, y, modes, mems)
+        scale = max(1.0, abs(t), float(np.max(np.abs(y))))
+        fmax = float(np.max(np.abs(f)))
+        eps = _FD_STEP * scale / max(fmax, 1.0)
+        y = np.asarray(y, dtype=float)
+        up = self.switching_value(i, t + eps, y + eps * f, modes, mems)
+        down = self.switching_value(i, t - eps, y - eps * f, modes, mems)
+        return (up - down) / (2.0 * eps)
+
+    def equivalent_unit(self, i, t, y, modes, mems) -> float:
+        """Filippov's equivalent value alpha of sliding slot ``i``: the convex combination of
+        the fields of modes -1 and +1 that is tangent to the switching surface."""
+        lo = list(modes)
+        hi = list(modes)
+        lo[i], hi[i] = -1, 1
+        a = self.switching_rate(i, t, y, lo, mems)
+        b = self.switching_rate(i, t, y, hi, mems)
+        if a == b:
+            return 0.0
+        return -1.0 + 2.0 * a / (a - b)
+
+    def with_sliding(self, t, y, modes, mems) -> list[float]:
+        """``mems`` with every sliding slot's entry set to its current equivalent value."""
+        out = list(mems)
+        for i, mode in enumerate(modes):
+            if mode == SLIDE and self.plant.slots[i].element.slides:
+                out[i] = self.equivalent_unit(i, t, y, modes, out)
+        return out
+
+    def outputs(self, t, y, modes, mems) -> dict[str, float]:
+        """The named signals of one output sample."""
+        dy, u, v, w = self.evaluate(t, y, modes, mems)
+        yp, c, rd, x = self._split(t, y)
+        row = {"r_des": rd[0], "rdot_des": rd[1], "x1": x[0], "x2": x[1], "u": u}
+        row.update(self.plant.outputs(yp, u, w))
+        return row

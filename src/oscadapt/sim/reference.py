@@ -1,0 +1,231 @@
+"""The reference engine: scipy's integrators driven through a hybrid (mode-switching) loop.
+
+Within a segment and a discrete state the vector field is smooth, and ``scipy.integrate.solve_ivp``
+integrates it with its own error control and dense output. Every guard of every slot is a
+terminal event, so a switching instant is located inside the step by scipy's root finder on the
+dense output, the mode changes there and integration restarts from that point. A sign switch
+reached from both sides enters a sliding motion with Filippov's equivalent value and leaves it
+when that value reaches -1 or +1. Stiff loops use an implicit method (Radau/BDF). This engine
+favours being right and independent over speed; it is the yardstick of the fast engine.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from ..errors import DivergenceWarning, SimulationError
+from ..nonlinear import SLIDE
+from .closedloop import ClosedLoop
+from .schedule import Schedule
+from .trajectory import Trajectory
+
+
+class _Diverged(Exception):
+    def __init__(self, t, message):
+        self.t = t
+        self.message = message
+
+
+def _initial_discrete(loop: ClosedLoop, t, y):
+    """Modes and memories at the start, from the elements' inputs and rates."""
+    slots = loop.slots
+    modes = [s.element.modes[0] if s.element.slides is False else 1 for s in slots]
+    mems = [0.0] * len(slots)
+    v, vdot = loop.slot_inputs(t, y, modes, mems)
+    for i, s in enumerate(slots):
+        modes[i], mems[i] = s.element.initial_state(v[i], 0.0)
+    v, vdot = loop.slot_inputs(t, y, modes, mems)
+    for i, s in enumerate(slots):
+        modes[i], mems[i] = s.element.initial_state(v[i], vdot[i])
+    return modes, mems
+
+
+def _reconcile(loop: ClosedLoop, t, y, modes, mems):
+    """Discrete state after a scheduled change of the closed loop's parameters."""
+    v, vdot = loop.slot_inputs(t, y, modes, mems)
+    out_m, out_mem = list(modes), list(mems)
+    for i, s in enumerate(loop.slots):
+        out_m[i], out_mem[i] = s.element.reconcile(modes[i], mems[i], v[i], vdot[i])
+    return out_m, out_mem
+
+
+class _Events:
+    """The terminal event functions of one discrete state, and what each one does."""
+
+    def __init__(self, loop: ClosedLoop, modes, mems, bound):
+        self.actions = []
+        funcs = []
+        for i, slot in enumerate(loop.slots):
+            el = slot.element
+            if el.slides and modes[i] == SLIDE:
+                for target, offset, direction in ((1, -1.0, 1), (-1, 1.0, -1)):
+                    funcs.append(self._alpha_event(loop, i, modes, mems, offset, direction))
+                    self.actions.append((i, target, None))
+                continue
+            for guard in el.guards(modes[i]):
+                funcs.append(self._guard_event(loop, i, guard, modes, mems))
+                self.actions.append((i, guard.target, guard))
+        def diverge(t, y):
+            return bound - float(np.max(np.abs(y)))
+        diverge.terminal = True
+        diverge.direction = -1
+        funcs.append(diverge)
+        self.actions.append(None)
+        self.funcs = funcs
+
+    @staticmethod
+    def _guard_event(loop, i, guard, modes, mems):
+        if guard.on_rate:
+            def g(t, y):
+                v, vdot = loop.slot_inputs(t, y, modes, mems)
+                return guard.surface(v[i], vdot[i], mems[i])
+        else:
+            def g(t, y):
+                yp, c, rd, x = loop._split(t, y)
+                v = loop.plant.slot_values(yp, loop.controller.control(x, c))
+                return guard.surface(v[i], 0.0, mems[i])
+        g.terminal = True
+        g.direction = guard.direction
+        return g
+
+    @staticmethod
+    def _alpha_event(loop, i, modes, mems, offset, direction):
+        def g(t, y):
+            return loop.equivalent_unit(i, t, y, modes, mems) + offset
+        g.terminal = True
+        g.direction = direction
+        return g
+
+
+def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
+    """Integrate ``schedule`` with scipy's ``solve_ivp`` and exact event handling."""
+    opts = schedule.options
+    names = schedule.state_names
+    t_samples = schedule.sample_times()
+    y = schedule.y0()
+    t = schedule.segments[0].t_start
+    loop = schedule.segments[0].loop
+    modes, mems = _initial_discrete(loop, t, y)
+
+    sample_t, sample_y, sample_rows = [], [], []
+    diag = {"nfev": 0, "njev": 0, "nlu": 0, "steps": 0, "events": 0, "restarts": 0, "sliding_entries": 0}
+    event_log: list[tuple[float, str, int, int]] = []
+    status, message, t_stop = "ok", "", schedule.t_end
+    first_step = None
+    last_event_t, same_time_events = -math.inf, 0
+
+    def record(sol_fun, ta, tb, include_end, loop, modes, mems):
+        lo = np.searchsorted(t_samples, ta - 1e-12, side="left")
+        hi = np.searchsorted(t_samples, tb + (1e-12 if include_end else -1e-12), side="right" if include_end else "left")
+        if hi <= lo:
+            return
+        ts = t_samples[lo:hi]
+        ys = np.atleast_2d(sol_fun(ts)).T if sol_fun is not None else np.tile(y, (len(ts), 1))
+        for tk, yk in zip(ts, ys):
+            m = loop.with_sliding(tk, yk, modes, mems)
+            sample_rows.append(loop.outputs(tk, yk, modes, m))
+        sample_t.extend(ts)
+        sample_y.extend(ys)
+
+    try:
+        for k, seg in enumerate(schedule.segments):
+            if seg.loop is not loop:
+                loop = seg.loop
+                modes, mems = _reconcile(loop, t, y, modes, mems)
+            last_segment = k == len(schedule.segments) - 1
+            while t < seg.t_end:
+                events = _Events(loop, modes, mems, opts.divergence_bound)
+                cur_modes, cur_mems = list(modes), list(mems)
+                sliding = any(m == SLIDE and s.element.slides for m, s in zip(cur_modes, loop.slots))
+                if sliding:
+                    def fun(tt, yy, loop=loop, mo=cur_modes, me=cur_mems):
+                        return loop.derivative(tt, yy, mo, loop.with_sliding(tt, yy, mo, me))
+                else:
+                    def fun(tt, yy, loop=loop, mo=cur_modes, me=cur_mems):
+                        return loop.derivative(tt, yy, mo, me)
+                kwargs = {}
+                if first_step is not None:
+                    kwargs["first_step"] = min(first_step, seg.t_end - t)
+                with np.errstate(over="ignore", invalid="ignore"):
+                    sol = solve_ivp(fun, (t, seg.t_end), y, method=opts.method, rtol=opts.rtol,
+                                    atol=opts.atol, events=events.funcs, dense_output=True, **kwargs)
+                diag["nfev"] += sol.nfev
+                diag["njev"] += sol.njev
+                diag["nlu"] += sol.nlu
+                diag["steps"] += len(sol.t) - 1
+                diag["restarts"] += 1
+                if len(sol.t) > 2:
+                    first_step = sol.t[-1] - sol.t[-2]
+                t_new = float(sol.t[-1])
+                end_of_run = last_segment and sol.status == 0
+                record(sol.sol, t, t_new, end_of_run, loop, cur_modes, cur_mems)
+                y_new = sol.y[:, -1]
+                if sol.status == -1 or not np.all(np.isfinite(y_new)):
+                    bad = _worst_state(names, y_new)
+                    raise _Diverged(t_new, f"integration failed at t = {t_new:.6g} ({sol.message.strip()}); "
+                                           f"largest state {bad}")
+                t, y = t_new, y_new
+                if sol.status == 1:
+                    fired = [j for j, te in enumerate(sol.t_events) if len(te)]
+                    j = fired[0]
+                    action = events.actions[j]
+                    if action is None:
+                        raise _Diverged(t, f"diverged at t = {t:.6g}: {_worst_state(names, y)} exceeds "
+                                           f"the divergence bound {opts.divergence_bound:g}")
+                    i, target, guard = action
+                    modes, mems = _switch(loop, t, y, cur_modes, cur_mems, i, target, guard, diag)
+                    event_log.append((t, loop.slots[i].name, cur_modes[i], modes[i]))
+                    diag["events"] += 1
+                    if t - last_event_t < 1e-12 * max(1.0, abs(t)):
+                        same_time_events += 1
+                        if same_time_events > 50:
+                            raise SimulationError(f"Zeno switching at t = {t:.9g}: slot "
+                                                  f"{loop.slots[i].name!r} switches without time advancing")
+                    else:
+                        same_time_events = 0
+                    last_event_t = t
+                    if diag["events"] > opts.max_events:
+                        raise SimulationError(f"more than {opts.max_events} switching events by t = {t:.6g}; "
+                                              "raise solver.max_events if this is expected")
+    except _Diverged as exc:
+        status, message, t_stop = "diverged", exc.message, exc.t
+        warnings.warn(f"{name + ': ' if name else ''}{message}", DivergenceWarning, stacklevel=2)
+
+    t_arr = np.asarray(sample_t, dtype=float)
+    data = {}
+    y_arr = np.asarray(sample_y, dtype=float).reshape(len(sample_t), len(names))
+    for j, n in enumerate(names):
+        data[n] = y_arr[:, j]
+    for key in (sample_rows[0] if sample_rows else {}):
+        data[key] = np.array([row[key] for row in sample_rows])
+    return Trajectory(t=t_arr, data=data, status=status, message=message, t_stop=t_stop,
+                      diagnostics=diag, events=event_log, name=name)
+
+
+def _switch(loop, t, y, modes, mems, i, target, guard, diag):
+    """The discrete state after slot ``i``'s guard fires at (t, y)."""
+    el = loop.slots[i].element
+    new_modes, new_mems = list(modes), list(mems)
+    if guard is not None and guard.latch is not None:
+        v, vdot = loop.slot_inputs(t, y, modes, mems)
+        new_mems[i] = guard.latch(v[i], vdot[i], mems[i])
+    new_modes[i] = target
+    if el.slides and modes[i] != SLIDE:
+        # reached the surface from side modes[i]: slide if the other side's field pushes back
+        rate_new = loop.switching_rate(i, t, y, new_modes, new_mems)
+        if rate_new * modes[i] > 0:
+            new_modes[i] = SLIDE
+            new_mems[i] = min(1.0, max(-1.0, loop.equivalent_unit(i, t, y, new_modes, new_mems)))
+            diag["sliding_entries"] += 1
+    return new_modes, new_mems
+
+
+def _worst_state(names, y) -> str:
+    y = np.asarray(y, dtype=float)
+    bad = np.where(~np.isfinite(y))[0]
+    j = int(bad[0]) if bad.size else int(np.argmax(np.abs(y)))
+    return f"{names[j]} = {y[j]:.4g}"

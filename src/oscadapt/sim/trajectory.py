@@ -1,0 +1,84 @@
+"""The result of a simulation: sampled signals, status and diagnostics."""
+
+from __future__ import annotations
+
+import csv
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+#: The order of the columns in CSV files (those a run has).
+COLUMN_ORDER = ("t", "r", "rdot", "r_des", "rdot_des", "x1", "x2", "K1", "K2", "phi", "u", "f_u",
+                "eta", "kappa", "zeta", "F_f")
+
+
+@dataclass
+class Trajectory:
+    """Signals sampled on a grid, with how the run ended.
+
+    Index it by signal name (``traj["r"]``); ``traj.t`` is the time grid. ``status`` is
+    ``"ok"`` or ``"diverged"``; a diverged run keeps the samples up to its divergence and says
+    why in ``message``. ``diagnostics`` counts right-hand-side evaluations, steps and events;
+    ``events`` lists the switching instants (time, slot, mode before, mode after).
+    """
+
+    t: np.ndarray
+    data: dict[str, np.ndarray]
+    status: str = "ok"
+    message: str = ""
+    t_stop: float = float("nan")
+    diagnostics: dict[str, float] = field(default_factory=dict)
+    events: list[tuple[float, str, int, int]] = field(default_factory=list)
+    name: str = ""
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        if key == "t":
+            return self.t
+        try:
+            return self.data[key]
+        except KeyError:
+            raise KeyError(f"no signal {key!r}; this trajectory has: "
+                           + ", ".join(self.columns)) from None
+
+    def __contains__(self, key: str) -> bool:
+        return key == "t" or key in self.data
+
+    @property
+    def columns(self) -> list[str]:
+        """The signal names in CSV order."""
+        known = [c for c in COLUMN_ORDER if c == "t" or c in self.data]
+        return known + [c for c in self.data if c not in known]
+
+    @property
+    def diverged(self) -> bool:
+        return self.status == "diverged"
+
+    def window(self, a: float, b: float) -> np.ndarray:
+        """Boolean mask of the samples with a <= t <= b."""
+        return (self.t >= a - 1e-12) & (self.t <= b + 1e-12)
+
+    def at(self, key: str, t: float) -> float:
+        """The signal at the sample nearest to t."""
+        return float(self[key][int(np.argmin(np.abs(self.t - t)))])
+
+    def to_csv(self, path: str | os.PathLike) -> Path:
+        """Write the samples as CSV (header row, one row per sample), whole or not at all."""
+        path = Path(path)
+        cols = self.columns
+        table = np.column_stack([self[c] for c in cols]) if len(self.t) else np.empty((0, len(cols)))
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "w", newline="") as fh:
+                writer = csv.writer(fh)
+                writer.writerow(cols)
+                for row in table:
+                    writer.writerow([repr(float(v)) for v in row])
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+        return path
