@@ -92,16 +92,27 @@ class ClosedLoop:
         yp, c, rd, x = self._split(t, y)
         return self.plant.slot_values(yp, self.controller.control(x, c))[i]
 
-    def switching_rate(self, i, t, y, modes, mems) -> float:
-        """d/dt of slot ``i``'s switching value along the flow, by central differences."""
+    def guard_value(self, i, guard, t, y, modes, mems) -> float:
+        """The value of slot ``i``'s ``guard`` at (t, y)."""
+        if guard.on_rate:
+            v, vdot = self.slot_inputs(t, y, modes, mems)
+            return guard.surface(v[i], vdot[i], mems[i])
+        yp, c, rd, x = self._split(t, y)
+        v = self.plant.slot_values(yp, self.controller.control(x, c))
+        return guard.surface(v[i], 0.0, mems[i])
+
+    def rate_along_flow(self, fn, t, y, modes, mems) -> float:
+        """d/dt of ``fn(t, y)`` along the flow of the discrete state, by central differences."""
         f = self.derivative(t, y, modes, mems)
         scale = max(1.0, abs(t), float(np.max(np.abs(y))))
-        fmax = float(np.max(np.abs(f)))
-        eps = _FD_STEP * scale / max(fmax, 1.0)
+        eps = _FD_STEP * scale / max(float(np.max(np.abs(f))), 1.0)
         y = np.asarray(y, dtype=float)
-        up = self.switching_value(i, t + eps, y + eps * f, modes, mems)
-        down = self.switching_value(i, t - eps, y - eps * f, modes, mems)
-        return (up - down) / (2.0 * eps)
+        return (fn(t + eps, y + eps * f) - fn(t - eps, y - eps * f)) / (2.0 * eps)
+
+    def switching_rate(self, i, t, y, modes, mems) -> float:
+        """d/dt of slot ``i``'s switching value along the flow."""
+        return self.rate_along_flow(lambda tt, yy: self.switching_value(i, tt, yy, modes, mems),
+                                    t, y, modes, mems)
 
     def equivalent_unit(self, i, t, y, modes, mems) -> float:
         """Filippov's equivalent value alpha of sliding slot ``i``: the convex combination of

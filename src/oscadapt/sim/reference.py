@@ -53,12 +53,20 @@ def _reconcile(loop: ClosedLoop, t, y, modes, mems):
     return out_m, out_mem
 
 
+#: Half-width of the band around a surface within which a non-sliding guard does not fire,
+#: relative to the state's size: a trajectory creeping along a kink at rounding level would
+#: otherwise switch back and forth without time advancing. The maps are continuous or have
+#: hysteresis there, so firing this late costs an error of the same (rounding) order.
+_GUARD_BAND = 1e-12
+
+
 class _Events:
     """The terminal event functions of one discrete state, and what each one does."""
 
-    def __init__(self, loop: ClosedLoop, modes, mems, bound):
+    def __init__(self, loop: ClosedLoop, modes, mems, bound, scale):
         self.actions = []
         funcs = []
+        band = _GUARD_BAND * scale
         for i, slot in enumerate(loop.slots):
             el = slot.element
             if el.slides and modes[i] == SLIDE:
@@ -67,7 +75,8 @@ class _Events:
                     self.actions.append((i, target, None))
                 continue
             for guard in el.guards(modes[i]):
-                funcs.append(self._guard_event(loop, i, guard, modes, mems))
+                offset = 0.0 if el.slides else guard.direction * band
+                funcs.append(self._guard_event(loop, i, guard, modes, mems, offset))
                 self.actions.append((i, guard.target, guard))
         def diverge(t, y):
             return bound - float(np.max(np.abs(y)))
@@ -78,16 +87,9 @@ class _Events:
         self.funcs = funcs
 
     @staticmethod
-    def _guard_event(loop, i, guard, modes, mems):
-        if guard.on_rate:
-            def g(t, y):
-                v, vdot = loop.slot_inputs(t, y, modes, mems)
-                return guard.surface(v[i], vdot[i], mems[i])
-        else:
-            def g(t, y):
-                yp, c, rd, x = loop._split(t, y)
-                v = loop.plant.slot_values(yp, loop.controller.control(x, c))
-                return guard.surface(v[i], 0.0, mems[i])
+    def _guard_event(loop, i, guard, modes, mems, offset):
+        def g(t, y):
+            return loop.guard_value(i, guard, t, y, modes, mems) - offset
         g.terminal = True
         g.direction = guard.direction
         return g
@@ -112,10 +114,11 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
     modes, mems = _initial_discrete(loop, t, y)
 
     sample_t, sample_y, sample_rows = [], [], []
-    diag = {"nfev": 0, "njev": 0, "nlu": 0, "steps": 0, "events": 0, "restarts": 0, "sliding_entries": 0}
+    diag = {"nfev": 0, "njev": 0, "nlu": 0, "steps": 0, "events": 0, "restarts": 0, "sliding_entries": 0, "grazings": 0}
     event_log: list[tuple[float, str, int, int]] = []
     status, message, t_stop = "ok", "", schedule.t_end
     first_step = None
+    retry_small = False
     last_event_t, same_time_events = -math.inf, 0
 
     def record(sol_fun, ta, tb, include_end, loop, modes, mems):
@@ -138,7 +141,7 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                 modes, mems = _reconcile(loop, t, y, modes, mems)
             last_segment = k == len(schedule.segments) - 1
             while t < seg.t_end:
-                events = _Events(loop, modes, mems, opts.divergence_bound)
+                events = _Events(loop, modes, mems, opts.divergence_bound, max(1.0, float(np.max(np.abs(y)))))
                 cur_modes, cur_mems = list(modes), list(mems)
                 sliding = any(m == SLIDE and s.element.slides for m, s in zip(cur_modes, loop.slots))
                 if sliding:
@@ -150,9 +153,12 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                 kwargs = {}
                 if first_step is not None:
                     kwargs["first_step"] = min(first_step, seg.t_end - t)
+                if retry_small:
+                    kwargs["first_step"] = min(1e-9 * max(1.0, abs(t)), seg.t_end - t)
                 with np.errstate(over="ignore", invalid="ignore"):
                     sol = solve_ivp(fun, (t, seg.t_end), y, method=opts.method, rtol=opts.rtol,
-                                    atol=opts.atol, events=events.funcs, dense_output=True, **kwargs)
+                                    atol=opts.atol, max_step=opts.max_step, events=events.funcs,
+                                    dense_output=True, **kwargs)
                 diag["nfev"] += sol.nfev
                 diag["njev"] += sol.njev
                 diag["nlu"] += sol.nlu
@@ -161,6 +167,7 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                 if len(sol.t) > 2:
                     first_step = sol.t[-1] - sol.t[-2]
                 t_new = float(sol.t[-1])
+                t_piece = t
                 end_of_run = last_segment and sol.status == 0
                 record(sol.sol, t, t_new, end_of_run, loop, cur_modes, cur_mems)
                 y_new = sol.y[:, -1]
@@ -169,6 +176,12 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                     raise _Diverged(t_new, f"integration failed at t = {t_new:.6g} ({sol.message.strip()}); "
                                            f"largest state {bad}")
                 t, y = t_new, y_new
+                if sol.status == 1 and t_new <= t_piece + 1e-13 * max(1.0, abs(t)) and not retry_small:
+                    # a root at the restart point itself: a guard sits on its surface there and a
+                    # large first step crossed it again later; retry with a tiny first step
+                    retry_small = True
+                    continue
+                retry_small = False
                 if sol.status == 1:
                     fired = [j for j, te in enumerate(sol.t_events) if len(te)]
                     j = fired[0]
@@ -207,21 +220,41 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
 
 
 def _switch(loop, t, y, modes, mems, i, target, guard, diag):
-    """The discrete state after slot ``i``'s guard fires at (t, y)."""
+    """The discrete state after slot ``i``'s guard fires at (t, y).
+
+    If a guard of the entered mode would fire at once (the entered mode's field points back
+    across the same surface), the surface was reached from both sides: a sign switch slides on
+    it; for any other element (continuous across the surface) the trajectory only grazed it,
+    and the old mode stays.
+    """
     el = loop.slots[i].element
     new_modes, new_mems = list(modes), list(mems)
     if guard is not None and guard.latch is not None:
         v, vdot = loop.slot_inputs(t, y, modes, mems)
         new_mems[i] = guard.latch(v[i], vdot[i], mems[i])
     new_modes[i] = target
-    if el.slides and modes[i] != SLIDE:
-        # reached the surface from side modes[i]: slide if the other side's field pushes back
-        rate_new = loop.switching_rate(i, t, y, new_modes, new_mems)
-        if rate_new * modes[i] > 0:
-            new_modes[i] = SLIDE
-            new_mems[i] = min(1.0, max(-1.0, loop.equivalent_unit(i, t, y, new_modes, new_mems)))
-            diag["sliding_entries"] += 1
-    return new_modes, new_mems
+    if modes[i] == SLIDE or not _fires_at_once(loop, i, t, y, new_modes, new_mems):
+        return new_modes, new_mems
+    if el.slides:
+        new_modes[i] = SLIDE
+        new_mems[i] = min(1.0, max(-1.0, loop.equivalent_unit(i, t, y, new_modes, new_mems)))
+        diag["sliding_entries"] += 1
+        return new_modes, new_mems
+    diag["grazings"] = diag.get("grazings", 0) + 1
+    return list(modes), list(mems)
+
+
+def _fires_at_once(loop, i, t, y, modes, mems) -> bool:
+    """True when a guard of slot ``i``'s mode is on its surface at (t, y) and moving across it."""
+    for guard in loop.slots[i].element.guards(modes[i]):
+        def g(tt, yy, guard=guard):
+            return loop.guard_value(i, guard, tt, yy, modes, mems)
+        value = g(t, y)
+        if abs(value) > 1e-9 * max(1.0, float(np.max(np.abs(y)))):
+            continue
+        if loop.rate_along_flow(g, t, y, modes, mems) * guard.direction > 0:
+            return True
+    return False
 
 
 def _worst_state(names, y) -> str:

@@ -30,6 +30,9 @@ class SolverOptions:
         A run stops as diverged when any state exceeds this in magnitude, or turns non-finite.
     max_events
         A run stops with an error after this many switching events (Zeno protection).
+    max_step
+        The longest step. A guard is checked at step ends, so an excursion across a switching
+        surface shorter than a step can be missed; no excursion longer than ``max_step`` is.
     """
 
     method: str = "DOP853"
@@ -37,6 +40,7 @@ class SolverOptions:
     atol: float = 1e-10
     divergence_bound: float = 1e6
     max_events: int = 200_000
+    max_step: float = 0.05
 
     METHODS = ("DOP853", "RK45", "RK23", "Radau", "BDF", "LSODA")
 
@@ -50,6 +54,7 @@ class SolverOptions:
         object.__setattr__(self, "atol", check_real("atol", self.atol, positive=True))
         object.__setattr__(self, "divergence_bound",
                            check_real("divergence_bound", self.divergence_bound, positive=True))
+        object.__setattr__(self, "max_step", check_real("max_step", self.max_step, positive=True))
         if isinstance(self.max_events, bool) or not isinstance(self.max_events, int) or self.max_events < 1:
             raise ParameterError("max_events", self.max_events, "an integer >= 1")
 

@@ -1,0 +1,157 @@
+"""The ``oscadapt`` command line: list, show, run and reproduce the paper's experiments.
+
+Bad usage and bad input print one line on stderr and exit with status 2, without a traceback;
+a run that diverges keeps its CSV, says so on stderr and exits with status 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import tomllib
+import warnings
+from typing import Any, Sequence
+
+from . import ENGINES, __version__, load_scenario, paper_ids, simulate
+from .errors import DivergenceWarning, OscadaptError, ScenarioError
+
+EXIT_OK, EXIT_DIVERGED, EXIT_USAGE = 0, 1, 2
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, status 2
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def parse_value(text: str) -> Any:
+    """A ``--set`` value: a TOML literal (number, boolean, quoted string, array, inline table),
+    else the text itself as a string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def parse_sets(items: Sequence[str]) -> dict[str, Any]:
+    """``["controller.lambda3=10", ...]`` as ``{"controller.lambda3": 10, ...}``."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ScenarioError(f"--set {item!r}: expected KEY=VALUE, e.g. --set controller.lambda3=10")
+        out[key.strip()] = parse_value(value.strip())
+    return out
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="oscadapt", description="Direct adaptive control of non-linear oscillators "
+                "(Hong & Bernstein 2001): simulate the paper's experiments and your own.")
+    p.add_argument("--version", action="version", version=f"oscadapt {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+
+    sub.add_parser("list", help="list the paper's scenarios: id, then title",
+                   description="List the paper's scenarios, one per line: id, a tab, its title.")
+
+    show = sub.add_parser("show", help="print a scenario as TOML",
+                          description="Print a scenario file (by id or path) as TOML; copy it to make your own.")
+    show.add_argument("scenario", metavar="ID|FILE")
+
+    run = sub.add_parser("run", help="simulate one scenario, write its CSV and PNG",
+                         description="Simulate one scenario and write OUT/ID.csv and OUT/ID.png.")
+    run.add_argument("scenario", metavar="ID|FILE")
+    run.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a dotted key, e.g. --set controller.lambda3=10 (repeatable)")
+    run.add_argument("--variant", default="main", help="run a named variant of the scenario")
+    run.add_argument("--engine", default="reference", help=f"one of {', '.join(ENGINES)}")
+    run.add_argument("--out", default="oscadapt-out", metavar="DIR", help="output folder (default: oscadapt-out)")
+
+    rep = sub.add_parser("reproduce", help="run every experiment: figures, CSVs, claims table",
+                         description="Simulate every experiment of the paper, write one PNG per figure, "
+                                     "the CSV of every run and claims.md / claims.json. Exits 0 exactly "
+                                     "when every claim has its expected verdict.")
+    rep.add_argument("--out", default="oscadapt-out", metavar="DIR", help="output folder (default: oscadapt-out)")
+    rep.add_argument("--engine", default="reference", help=f"one of {', '.join(ENGINES)}")
+    return p
+
+
+def _cmd_list(args) -> int:
+    for sid in paper_ids():
+        print(f"{sid}\t{load_scenario(sid).title}")
+    return EXIT_OK
+
+
+def _cmd_show(args) -> int:
+    scenario = load_scenario(args.scenario)
+    sys.stdout.write(scenario.source)
+    return EXIT_OK
+
+
+def _cmd_run(args) -> int:
+    from .output import prepare_output_dir
+
+    scenario = load_scenario(args.scenario).variant(args.variant)
+    if args.sets:
+        scenario = scenario.with_overrides(parse_sets(args.sets))
+    if args.engine not in ENGINES:
+        raise ScenarioError(f"--engine {args.engine!r} is not allowed: expected one of {', '.join(ENGINES)}")
+    out = prepare_output_dir(args.out)
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DivergenceWarning)
+        traj = simulate(scenario, engine=args.engine)
+    seconds = time.perf_counter() - t0
+    from .plot import plot_run
+
+    stem = scenario.name.replace(":", "--")
+    csv_path = traj.to_csv(out / f"{stem}.csv")
+    png_path = plot_run(traj, out / f"{stem}.png", title=scenario.title)
+    d = traj.diagnostics
+    print(f"{scenario.name}: {traj.status} in {seconds:.2f} s ({d.get('steps', 0)} steps, "
+          f"{d.get('nfev', 0)} evaluations, {d.get('events', 0)} switches); "
+          f"final r = {traj['r'][-1]:.6g}, x1 = {traj['x1'][-1]:.3g}")
+    print(f"wrote {csv_path} and {png_path}")
+    if traj.diverged:
+        print(f"oscadapt: {traj.message}; the trajectory up to there is in {csv_path}", file=sys.stderr)
+        return EXIT_DIVERGED
+    return EXIT_OK
+
+
+def _cmd_reproduce(args) -> int:
+    from .reproduce import reproduce
+
+    if args.engine not in ENGINES:
+        raise ScenarioError(f"--engine {args.engine!r} is not allowed: expected one of {', '.join(ENGINES)}")
+    t0 = time.perf_counter()
+    rep = reproduce(args.out, engine=args.engine, progress=lambda line: print(line, file=sys.stderr, flush=True))
+    bad = [r for r in rep.results if not r.as_expected]
+    print(f"{len(rep.results) - len(bad)} of {len(rep.results)} claims have the expected verdict "
+          f"({time.perf_counter() - t0:.1f} s); figures, CSVs and claims.md in {args.out}")
+    for r in bad:
+        print(f"NOT as expected: {r.scenario} {r.claim.id}: measured {r.measured:.4g}, "
+              f"check {r.claim.measure} {r.claim.op} {r.claim.threshold:g}", file=sys.stderr)
+    return EXIT_OK if not bad else EXIT_DIVERGED
+
+
+COMMANDS = {"list": _cmd_list, "show": _cmd_show, "run": _cmd_run, "reproduce": _cmd_reproduce}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``oscadapt`` console script; returns the exit status."""
+    args = _build_parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except OscadaptError as exc:
+        print(f"oscadapt: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as exc:
+        print(f"oscadapt: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "), file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("oscadapt: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,242 @@
+"""Figures in the paper's panel layouts: one PNG per scenario.
+
+    runs = {n: oa.simulate(sc.variant(n)) for n in ["main", *sc.variant_names]}
+    plot_figure(sc, runs, "out/fig.png")
+
+The layout is ``scenario.data["plot"]["layout"]`` (``"gains"`` when a scenario has none):
+
+- ``gains`` (Figs. 1, 3): (a) K1, K2 (b) phi (c) u (d) r_des, r.
+- ``phase`` (Figs. 5, 7, 8, 9): (a) phase plot r, r' (held part dashed, adapting part solid,
+  and the command's path when it moves) beside (b) K1, K2 (c) phi (d) u (e) r, r_des.
+- ``stick-slip`` (Fig. 12): (a) K1, K2 (b) phi (c) u (d) command, r and the bar position zeta.
+- ``comparison`` (Figs. 13-15): the linear controller (a) u with the non-linearity and (b) r with
+  and without it, the adaptive controller (c) u (d) r; any further variant (input-relay's M = 1)
+  adds (e) r (f) u of that run, marked where it diverged.
+- ``quadratic`` (Fig. 16): (a) u (b) r with a linear input, (c) u (d) r with the odd quadratic.
+
+Figures are drawn on a :class:`matplotlib.figure.Figure` (no pyplot state) and written whole or
+not at all.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
+
+LAYOUTS = ("gains", "phase", "stick-slip", "comparison", "quadratic")
+TIME = "t [s]"
+FIGSIZE, DPI = (10.0, 7.0), 110
+STYLE = {"font.size": 9, "axes.titlesize": 9, "legend.fontsize": 8, "axes.labelsize": 9,
+         "xtick.labelsize": 8, "ytick.labelsize": 8, "lines.linewidth": 1.3}
+SOLID, DASHED = {"ls": "-"}, {"ls": "--"}
+THIN = {"ls": "-", "lw": 0.9, "color": "0.45", "zorder": 1.5}  # under the other curves
+LABELS = {"K1": "$K_1$", "K2": "$K_2$", "phi": r"$\phi$", "u": "$u$", "f_u": "$f(u)$", "r": "$r$",
+          "rdot": r"$\dot r$", "r_des": r"$r_{des}$", "zeta": r"$\zeta$"}
+
+
+def _line(traj, key, label=None, style=SOLID, color=None):
+    """One curve of a panel: signal ``key`` of ``traj``."""
+    return traj, key, label or LABELS.get(key, key), {**({"color": color} if color else {}), **style}
+
+
+def _panel(ax, letter, title, lines, ylabel, *, adapt_from=None, twin=None, note=None):
+    """A time panel: the curves, axis labels, a legend where there are several curves, the
+    instant adaptation starts (dotted) and where a run diverged. ``twin`` = (lines, ylabel)
+    puts more curves on a right-hand axis; ``note`` is written in the top left corner."""
+    handles, runs = [], {}
+    for axis, group, label in ((ax, lines, ylabel), *([(ax.twinx(), *twin)] if twin else [])):
+        for traj, key, name, style in group:
+            if key in traj:
+                handles += axis.plot(traj.t, traj[key], label=name, **style)
+                runs[id(traj)] = traj
+        axis.set_ylabel(label)
+        if axis is not ax and group:  # the right-hand axis in its curves' colour
+            axis.tick_params(axis="y", colors=group[0][3].get("color", "k"))
+            axis.yaxis.label.set_color(group[0][3].get("color", "k"))
+    if twin:  # the left axis (legend, insets) above the right one
+        ax.set_zorder(1)
+        ax.patch.set_visible(False)
+    ax.set_xlabel(TIME)
+    ax.set_title(f"({letter}) {title}", loc="left")
+    _adapt_line(ax, adapt_from, runs.values())
+    for traj in runs.values():
+        if traj.diverged:
+            handles.append(ax.axvline(traj.t_stop, color="C3", ls="--", lw=1,
+                                      label=f"diverged, t = {traj.t_stop:.3g}"))
+    if not handles:
+        ax.text(0.5, 0.5, "not in this run", transform=ax.transAxes, ha="center", color="0.4")
+    if note:
+        ax.text(0.02, 0.96, note, transform=ax.transAxes, va="top", fontsize=8,
+                bbox={"boxstyle": "round", "fc": "w", "ec": "C3", "alpha": 0.9})
+    if len(handles) > 1:
+        ax.legend(handles=handles, loc="center left" if note else "best", framealpha=0.8)
+
+
+def _adapt_line(ax, adapt_from, runs):
+    t_end = max((traj.t[-1] for traj in runs if len(traj.t)), default=0.0)
+    if adapt_from is not None and 0 < adapt_from < t_end:
+        ax.axvline(adapt_from, color="0.3", ls=":", lw=1)
+
+
+def _zoom(ax, t1, bounds=(0.45, 0.1, 0.5, 0.38)):
+    """An inset repeating the panel's curves over [0, t1], where a fast start is crowded."""
+    ins = ax.inset_axes(bounds)
+    for line in ax.get_lines():
+        x = np.asarray(line.get_xdata(), float)
+        if len(x) > 2:  # the curves, not the vertical markers
+            keep = x <= t1
+            ins.plot(x[keep], np.asarray(line.get_ydata(), float)[keep], color=line.get_color(),
+                     ls=line.get_linestyle(), lw=line.get_linewidth())
+    ins.set_xlim(0.0, t1)
+    ins.tick_params(labelsize=7)
+    ins.set_title(f"$0 \\leq t \\leq {t1:g}$ s", fontsize=7, pad=2)
+
+
+def _gains(ax, letter, traj, adapt_from=None):
+    _panel(ax, letter, "gains", [_line(traj, "K1"), _line(traj, "K2", style=DASHED)],
+           "$K_1$, $K_2$", adapt_from=adapt_from)
+
+
+def _phase(ax, letter, traj, adapt_from):
+    """r' against r: the held part (t < adapt_from) dashed, the adapting part solid, the
+    command's own path thin when it moves, the start marked."""
+    r, rdot, t = traj["r"], traj["rdot"], traj.t
+    a = adapt_from if adapt_from is not None else 0.0  # no adaptation: one solid path
+    cut = int(np.searchsorted(t, a))  # first adapting sample; both parts share it
+    if cut > 0:
+        ax.plot(r[:cut + 1], rdot[:cut + 1], color="C0", ls="--", lw=1.0,
+                label=f"adaptation held ($t < {a:g}$)")
+    if cut < len(t):
+        ax.plot(r[cut:], rdot[cut:], color="C3", ls="-",
+                label=(f"adapting ($t \\geq {a:g}$)" if cut > 0 else
+                       "adapting" if adapt_from is not None else "trajectory"))
+    if "r_des" in traj and len(t) and np.ptp(traj["r_des"]) > 0:
+        rdot_des = traj["rdot_des"] if "rdot_des" in traj else np.gradient(traj["r_des"], t)
+        ax.plot(traj["r_des"], rdot_des, label=r"$r_{des}$, $\dot r_{des}$", **THIN)
+    if len(t):
+        ax.plot(r[:1], rdot[:1], "ko", ms=4, label="start")
+    ax.set_xlabel("$r$")
+    ax.set_ylabel(r"$\dot r$")
+    ax.set_title(f"({letter}) phase plot", loc="left")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.legend(loc="upper left", framealpha=0.8)
+
+
+def _grid(fig, rows, cols):
+    return [fig.add_subplot(rows, cols, k + 1) for k in range(rows * cols)]
+
+
+def _draw_gains(fig, sc, runs, stick_slip=False):
+    m, a = runs["main"], sc.adapt_from
+    axes = _grid(fig, 2, 2)
+    _gains(axes[0], "a", m, a)
+    _panel(axes[1], "b", r"$\phi$", [_line(m, "phi")], r"$\phi$", adapt_from=a)
+    _panel(axes[2], "c", "control", [_line(m, "u")], "$u$", adapt_from=a)
+    if stick_slip:
+        _panel(axes[3], "d", r"command, $r$ and bar position $\zeta$",
+               [_line(m, "r_des", "command", THIN), _line(m, "r", color="C0")], "$r$",
+               twin=([_line(m, "zeta", style=DASHED, color="C1")], r"$\zeta$ (dashed)"))
+        _zoom(axes[3], 1.0)
+    else:
+        _panel(axes[3], "d", "position", [_line(m, "r_des", color="0.3"),
+                                          _line(m, "r", style=DASHED, color="C0")],
+               r"$r_{des}$, $r$", adapt_from=a)
+
+
+def _draw_phase(fig, sc, runs):
+    m, a = runs["main"], sc.adapt_from
+    gs = fig.add_gridspec(2, 3, width_ratios=[1.7, 1, 1])
+    _phase(fig.add_subplot(gs[:, 0]), "a", m, a)
+    small = [fig.add_subplot(gs[i, j]) for i in (0, 1) for j in (1, 2)]
+    _gains(small[0], "b", m, a)
+    _panel(small[1], "c", r"$\phi$", [_line(m, "phi")], r"$\phi$", adapt_from=a)
+    _panel(small[2], "d", "control", [_line(m, "u")], "$u$", adapt_from=a)
+    _panel(small[3], "e", "position", [_line(m, "r", color="C0"), _line(m, "r_des", style=THIN)],
+           "$r$", adapt_from=a)
+
+
+def _draw_comparison(fig, sc, runs):
+    bare = next((n for n in sc.variant_names if n.startswith("linear-no-")), None)
+    if bare is None or "linear" not in sc.variant_names:
+        raise ValueError(f"{sc.id}: layout 'comparison' needs the variants 'linear' and "
+                         f"'linear-no-...'; it has: {', '.join(sc.variant_names) or 'none'}")
+    what = bare[len("linear-no-"):]
+    extra = [n for n in sc.variant_names if n not in ("linear", bare)]
+    _require(runs, ["main", "linear", bare, *extra])
+    m, lin, lin0 = runs["main"], runs["linear"], runs[bare]
+    fig.set_size_inches(FIGSIZE[0], FIGSIZE[1] + 1.5 * len(extra))
+    axes = _grid(fig, 2 + len(extra), 2)
+    _panel(axes[0], "a", f"linear controller, with {what}", [_line(lin, "u")], "$u$")
+    _panel(axes[1], "b", "linear controller",
+           [_line(lin0, "r", f"without {what}", DASHED, "C1"), _line(lin, "r", f"with {what}", SOLID, "C0"),
+            _line(lin, "r_des", style=THIN)], "$r$")
+    _panel(axes[2], "c", "adaptive controller", [_line(m, "u")], "$u$")
+    _panel(axes[3], "d", "adaptive controller", [_line(m, "r"), _line(m, "r_des", style=THIN)], "$r$")
+    letters = iter("efghijklmnop")
+    for k, name in enumerate(extra):
+        run = runs[name]
+        title = f"adaptive controller, variant {name}"
+        _panel(axes[4 + 2 * k], next(letters), title, [_line(run, "r"), _line(run, "r_des", style=THIN)],
+               "$r$", note=run.message.replace(": ", ":\n", 1) if run.diverged else None)
+        _panel(axes[5 + 2 * k], next(letters), title, [_line(run, "u")], "$u$")
+        if len(run.t) and np.ptp(run["u"]) > 1e3:  # a blow-up: a scale that shows the decades
+            axes[5 + 2 * k].set_yscale("symlog", linthresh=10.0)
+            axes[5 + 2 * k].yaxis.get_major_locator().set_params(numticks=7)
+
+
+def _draw_quadratic(fig, sc, runs):
+    _require(runs, ["main", "linear-input"])
+    axes = _grid(fig, 2, 2)
+    for row, (name, what) in enumerate((("linear-input", "linear input $f(u) = u$"),
+                                        ("main", r"odd quadratic input $f(u) = \mathrm{sign}(u)\,u^2$"))):
+        run = runs[name]
+        _panel(axes[2 * row], "ac"[row], what, [_line(run, "u")], "$u$")
+        axes[2 * row].axhline(0.0, color="0.6", lw=0.7)
+        _panel(axes[2 * row + 1], "bd"[row], what, [_line(run, "r"), _line(run, "r_des", style=THIN)], "$r$")
+
+
+def _require(runs, names):
+    missing = [n for n in names if n not in runs]
+    if missing:
+        raise ValueError(f"runs is missing {', '.join(map(repr, missing))}: this layout plots "
+                         + ", ".join(names))
+
+
+DRAW = {"gains": _draw_gains, "phase": _draw_phase, "comparison": _draw_comparison,
+        "quadratic": _draw_quadratic,
+        "stick-slip": lambda fig, sc, runs: _draw_gains(fig, sc, runs, stick_slip=True)}
+
+
+def plot_figure(scenario, runs: dict, path) -> Path:
+    """Draw ``scenario``'s figure in the paper's panel layout from ``runs`` (``"main"`` and each
+    variant name -> :class:`~oscadapt.sim.trajectory.Trajectory`) and write it as a PNG at
+    ``path``, whole or not at all. Returns the path."""
+    layout = scenario.data.get("plot", {}).get("layout", "gains")
+    if layout not in DRAW:
+        raise ValueError(f"unknown plot layout {layout!r} in scenario {scenario.id}: expected one of "
+                         + ", ".join(LAYOUTS))
+    _require(runs, ["main"])
+    path = Path(path)
+    figure = scenario.data.get("figure")
+    title = scenario.title
+    if figure is not None and not title.lower().startswith("fig"):
+        title = f"Fig. {figure}: {title}"
+    with matplotlib.rc_context(STYLE):
+        fig = Figure(figsize=FIGSIZE, dpi=DPI, layout="constrained")
+        DRAW[layout](fig, scenario, runs)
+        fig.suptitle(title, fontsize=11)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                fig.savefig(fh, format="png", dpi=DPI)
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+    return path

@@ -1,0 +1,951 @@
+"""The compiled kernel of the fast engine (numba, cached on disk).
+
+One generic kernel serves every scenario: the closed loop arrives as integer codes and float
+parameters per segment (see :mod:`oscadapt.sim.fast.codes`) and the kernel branches on the codes.
+It mirrors the reference engine's hybrid loop:
+
+* Dormand-Prince 5(4) with scipy's step-size control and its quartic dense output;
+* every guard of the current discrete state (and, while sliding, the equivalent value reaching
+  -1 or +1, and the divergence bound) is evaluated at each step end; a sign change in the
+  guard's direction is located inside the step by Brent's method on the dense output, the mode
+  (and latched memory) changes there and integration restarts from that point with the step
+  size of the step that contained it;
+* a sign switch reached from both sides slides with Filippov's equivalent value (central
+  differences of the switching value along the flow, as in
+  :meth:`oscadapt.sim.closedloop.ClosedLoop.equivalent_unit`);
+* segment boundaries are exact (steps are clipped to them); samples come from the dense output.
+
+Every plant has exactly two slots, so modes and memories travel as scalars ``(m0, m1, e0, e1)``.
+:func:`run_batch` runs many closed loops in parallel, each with its own steps; runs share no
+state, so the results are bit-identical whatever the number of threads.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from .codes import (
+    CMD_SINE, CTRL_ADAPTIVE, D_EVENTS, D_NFEV, D_REJECTED, D_RESTARTS, D_SLIDING, D_STEPS,
+    DAMPING_LINEAR, EL_CUBIC, EL_DEADZONE, EL_IDEAL_RELAY, EL_IDENTITY, EL_LINEAR, EL_LINEAR_RELAY,
+    EL_ODD_QUADRATIC, EL_PLAY, EL_RATE_SIGN, EL_RELAY_HYSTERESIS, EL_SATURATION, EL_SIGN, FP_B,
+    FP_CMD, FP_CTRL, FP_DAMP, FP_EL0, FP_EL1, FP_MASS, FP_SS_A0, FP_SS_A2, FP_SS_DS, FP_SS_K,
+    FP_SS_KS, FP_SS_L, FP_SS_M, FP_SS_TAU_K, FP_SS_TAU_R, FP_SS_VS, IP_ADAPTING, IP_CMD, IP_CTRL,
+    IP_DAMPING, IP_EL0, IP_EL1, IP_PLANT, IP_RECONCILE, OPT_ATOL, OPT_BOUND, OPT_MAX_EVENTS,
+    OPT_RTOL, PLANT_OSCILLATOR, PLANT_STICKSLIP, RES_ERR_FINAL, RES_FINAL_X1, RES_FINAL_X2,
+    RES_MAX_U, RES_N_SAMPLES, RES_STATUS, RES_T_STOP, RES_WORST, RES_WORST_VALUE, STATUS_DIVERGED,
+    STATUS_FAILED, STATUS_MAX_EVENTS, STATUS_OK, STATUS_ZENO,
+)
+
+#: The sliding mode of sign switches (oscillator.nonlinear.SLIDE).
+SLIDE = 0
+#: Relative step of the central differences for equivalent values (as in closedloop._FD_STEP).
+FD_STEP = 1e-7
+#: Kinds of event functions.
+EV_GUARD = 0
+EV_ALPHA = 1
+EV_DIVERGE = 2
+MAX_EV = 5
+#: Sample-time tolerance (as the reference engine's).
+T_TOL = 1e-12
+EPS = np.finfo(np.float64).eps
+
+# Dormand-Prince 5(4), as scipy.integrate.RK45 (coefficients, error weights, dense output).
+RK_C = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0])
+RK_A = np.array([
+    [0.0, 0.0, 0.0, 0.0, 0.0],
+    [1 / 5, 0.0, 0.0, 0.0, 0.0],
+    [3 / 40, 9 / 40, 0.0, 0.0, 0.0],
+    [44 / 45, -56 / 15, 32 / 9, 0.0, 0.0],
+    [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729, 0.0],
+    [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656],
+])
+RK_B = np.array([35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84])
+RK_E = np.array([-71 / 57600, 0.0, 71 / 16695, -71 / 1920, 17253 / 339200, -22 / 525, 1 / 40])
+RK_P = np.array([
+    [1.0, -8048581381 / 2820520608, 8663915743 / 2820520608, -12715105075 / 11282082432],
+    [0.0, 0.0, 0.0, 0.0],
+    [0.0, 131558114200 / 32700410799, -68118460800 / 10900136933, 87487479700 / 32700410799],
+    [0.0, -1754552775 / 470086768, 14199869525 / 1410260304, -10690763975 / 1880347072],
+    [0.0, 127303824393 / 49829197408, -318862633887 / 49829197408, 701980252875 / 199316789632],
+    [0.0, -282668133 / 205662961, 2019193451 / 616988883, -1453857185 / 822651844],
+    [0.0, 40617522 / 29380423, -110615467 / 29380423, 69997945 / 29380423],
+])
+SAFETY = 0.9
+MIN_FACTOR = 0.2
+MAX_FACTOR = 10.0
+ERR_EXP = -1.0 / 5.0
+
+
+# --------------------------------------------------------------------------------------------
+# catalogue elements (mirror oscadapt.nonlinear.catalogue)
+# --------------------------------------------------------------------------------------------
+@njit(cache=True)
+def _sgn(x):
+    return 1 if x >= 0 else -1
+
+
+@njit(cache=True)
+def slides(code):
+    """True for sign switches, which can slide."""
+    return code == EL_IDEAL_RELAY or code == EL_RATE_SIGN or code == EL_SIGN
+
+
+@njit(cache=True)
+def _has_memory(code):
+    return code == EL_RELAY_HYSTERESIS or code == EL_LINEAR_RELAY or code == EL_PLAY
+
+
+@njit(cache=True)
+def _el_output(code, mode, v, mem, p0, p1):
+    """The smooth map of ``mode`` at input ``v``."""
+    if code == EL_IDENTITY:
+        return v
+    if code == EL_LINEAR:
+        return p0 * v
+    if code == EL_CUBIC:
+        return p0 * v + p1 * v * v * v
+    if code == EL_DEADZONE:
+        if mode > 0:
+            return v - p1
+        if mode < 0:
+            return v - p0
+        return 0.0
+    if code == EL_SATURATION:
+        return v if mode == 0 else mode * p0
+    if code == EL_ODD_QUADRATIC:
+        return mode * v * v
+    if code == EL_IDEAL_RELAY or code == EL_RATE_SIGN or code == EL_SIGN:
+        unit = mem if mode == SLIDE else float(mode)
+        if code == EL_IDEAL_RELAY:
+            return p0 * unit
+        if code == EL_RATE_SIGN:
+            return v - p0 * unit
+        return unit
+    if code == EL_RELAY_HYSTERESIS:
+        return p0 * mode
+    if code == EL_LINEAR_RELAY:
+        return v + p0 * mode
+    # play
+    if mode > 0:
+        return v - p0
+    if mode < 0:
+        return v + p0
+    return mem
+
+
+@njit(cache=True)
+def _el_first_mode(code):
+    """``element.modes[0]`` (+1 for sign switches): the provisional mode before initialisation."""
+    if slides(code):
+        return 1
+    if code == EL_IDENTITY or code == EL_LINEAR or code == EL_CUBIC:
+        return 0
+    return -1
+
+
+@njit(cache=True)
+def _el_initial(code, v, vd, p0, p1):
+    """(mode, memory) at the start from input ``v`` and rate ``vd``."""
+    if code == EL_DEADZONE:
+        return (1 if v > p1 else (-1 if v < p0 else 0)), 0.0
+    if code == EL_SATURATION:
+        return (1 if v >= p0 else (-1 if v <= -p0 else 0)), 0.0
+    if code == EL_ODD_QUADRATIC:
+        return (1 if v >= 0 else -1), 0.0
+    if code == EL_IDEAL_RELAY or code == EL_SIGN:
+        return _sgn(v), 0.0
+    if code == EL_RATE_SIGN:
+        return _sgn(vd), 0.0
+    if code == EL_RELAY_HYSTERESIS or code == EL_LINEAR_RELAY:
+        if v > p1:
+            return 1, 0.0
+        if v < -p1:
+            return -1, 0.0
+        return _sgn(v), 0.0
+    if code == EL_PLAY:
+        w = min(max(0.0, v - p0), v + p0)
+        if w == v - p0 and vd > 0:
+            return 1, w
+        if w == v + p0 and vd < 0:
+            return -1, w
+        return 0, w
+    return 0, 0.0
+
+
+@njit(cache=True)
+def _el_reconcile(code, mode, mem, v, vd, p0, p1):
+    """(mode, memory) after a scheduled parameter change: memory and sliding are kept."""
+    if _has_memory(code) or (slides(code) and mode == SLIDE):
+        return mode, mem
+    return _el_initial(code, v, vd, p0, p1)
+
+
+@njit(cache=True)
+def _el_nguards(code, mode):
+    if code == EL_DEADZONE or code == EL_SATURATION or code == EL_PLAY:
+        return 2 if mode == 0 else 1
+    if code == EL_ODD_QUADRATIC or code == EL_RELAY_HYSTERESIS or code == EL_LINEAR_RELAY:
+        return 1
+    if slides(code):
+        return 0 if mode == SLIDE else 1
+    return 0
+
+
+@njit(cache=True)
+def _el_guard_on_rate(code, mode):
+    return (code == EL_RATE_SIGN or code == EL_PLAY) and mode != 0
+
+
+@njit(cache=True)
+def _el_guard(code, mode, j, v, vd, mem, p0, p1):
+    """Guard ``j`` of ``mode``: (surface value, direction, target mode)."""
+    if code == EL_DEADZONE or code == EL_SATURATION:
+        lo = p0 if code == EL_DEADZONE else -p0
+        hi = p1 if code == EL_DEADZONE else p0
+        if mode == 0:
+            if j == 0:
+                return v - hi, 1, 1
+            return v - lo, -1, -1
+        if mode > 0:
+            return v - hi, -1, 0
+        return v - lo, 1, 0
+    if code == EL_ODD_QUADRATIC:
+        return v, -mode, -mode
+    if slides(code):
+        return (vd if code == EL_RATE_SIGN else v), -mode, -mode
+    if code == EL_RELAY_HYSTERESIS or code == EL_LINEAR_RELAY:
+        if mode > 0:
+            return v + p1, -1, -1
+        return v - p1, 1, 1
+    # play
+    if mode > 0:
+        return vd, -1, 0
+    if mode < 0:
+        return vd, 1, 0
+    if j == 0:
+        return v - mem - p0, 1, 1
+    return v - mem + p0, -1, -1
+
+
+@njit(cache=True)
+def _el_latch(code, mode, v, mem, p0):
+    """The memory latched when a guard of ``mode`` fires (the play operator's turning output)."""
+    if code == EL_PLAY and mode > 0:
+        return v - p0
+    if code == EL_PLAY and mode < 0:
+        return v + p0
+    return mem
+
+
+# --------------------------------------------------------------------------------------------
+# the closed loop (mirrors ClosedLoop, Oscillator, StickSlip, the controllers and commands)
+# --------------------------------------------------------------------------------------------
+@njit(cache=True)
+def _command(t, ipk, fpk):
+    """(r_des, r_des', r_des'') at t."""
+    if ipk[IP_CMD] == CMD_SINE:
+        a = fpk[FP_CMD]
+        w = fpk[FP_CMD + 1]
+        arg = w * t + fpk[FP_CMD + 2]
+        s = math.sin(arg)
+        return fpk[FP_CMD + 3] + a * s, a * w * math.cos(arg), -a * w * w * s
+    return fpk[FP_CMD], 0.0, 0.0
+
+
+@njit(cache=True)
+def n_plant_states(plant):
+    return 4 if plant == PLANT_STICKSLIP else 2
+
+
+@njit(cache=True)
+def _eta_rate(y, fpk):
+    """eta' of eq. (40)."""
+    return (1.0 - y[3]) * y[1] - y[3] * y[2] / fpk[FP_SS_TAU_R]
+
+
+@njit(cache=True)
+def _control(t, y, ipk, fpk):
+    """(u, x1, x2) at (t, y)."""
+    rd0, rd1, rd2 = _command(t, ipk, fpk)
+    x1 = y[0] - rd0
+    x2 = y[1] - rd1
+    if ipk[IP_CTRL] == CTRL_ADAPTIVE:
+        c = n_plant_states(ipk[IP_PLANT])
+        u = y[c + 2] + y[c] * x1 + y[c + 1] * x2
+    else:
+        u = fpk[FP_CTRL] * x1 + fpk[FP_CTRL + 1] * x2
+    return u, x1, x2
+
+
+@njit(cache=True)
+def _slot_values(y, u, ipk, fpk):
+    """The inputs (v0, v1) of the two slots."""
+    if ipk[IP_PLANT] == PLANT_OSCILLATOR:
+        return y[0], u
+    ed = _eta_rate(y, fpk)
+    return fpk[FP_SS_KS] * y[2] + fpk[FP_SS_DS] * ed, ed
+
+
+@njit(cache=True)
+def _friction(y, w0, w1, fpk):
+    """F_f of eq. (36) from the slot outputs."""
+    kappa = y[3]
+    return (1.0 - kappa) * w0 + kappa * (fpk[FP_SS_A0] * w1 + fpk[FP_SS_A2] * _eta_rate(y, fpk))
+
+
+@njit(cache=True)
+def evaluate(t, y, m0, m1, e0, e1, ipk, fpk, dy):
+    """dy/dt into ``dy``; returns (u, x1, x2, w0, w1)."""
+    u, x1, x2 = _control(t, y, ipk, fpk)
+    v0, v1 = _slot_values(y, u, ipk, fpk)
+    w0 = _el_output(ipk[IP_EL0], m0, v0, e0, fpk[FP_EL0], fpk[FP_EL0 + 1])
+    w1 = _el_output(ipk[IP_EL1], m1, v1, e1, fpk[FP_EL1], fpk[FP_EL1 + 1])
+    plant = ipk[IP_PLANT]
+    if plant == PLANT_OSCILLATOR:
+        r = y[0]
+        rdot = y[1]
+        if ipk[IP_DAMPING] == DAMPING_LINEAR:
+            fd = fpk[FP_DAMP] * rdot
+        else:
+            fd = -fpk[FP_DAMP] * (1.0 - r * r) * rdot
+        dy[0] = rdot
+        dy[1] = (fpk[FP_B] * w1 - fd - w0) / fpk[FP_MASS]
+    else:
+        ed = _eta_rate(y, fpk)
+        q = ed / fpk[FP_SS_VS]
+        dy[0] = y[1]
+        dy[1] = (u - _friction(y, w0, w1, fpk)) / fpk[FP_SS_M]
+        dy[2] = ed
+        dy[3] = (-y[3] + 1.0 - math.exp(-(q * q))) / fpk[FP_SS_TAU_K]
+    if ipk[IP_CTRL] == CTRL_ADAPTIVE:
+        c = n_plant_states(plant)
+        if ipk[IP_ADAPTING]:
+            s = fpk[FP_CTRL] * x1 + fpk[FP_CTRL + 1] * x2
+            dy[c] = -s * (fpk[FP_CTRL + 2] * x1 + fpk[FP_CTRL + 3] * x2)
+            dy[c + 1] = -s * (fpk[FP_CTRL + 4] * x1 + fpk[FP_CTRL + 5] * x2)
+            dy[c + 2] = -fpk[FP_CTRL + 6] * s
+        else:
+            dy[c] = 0.0
+            dy[c + 1] = 0.0
+            dy[c + 2] = 0.0
+    return u, x1, x2, w0, w1
+
+
+@njit(cache=True)
+def _slot_inputs(t, y, m0, m1, e0, e1, ipk, fpk, dy):
+    """(v0, v1, v0', v1'): the slots' inputs and their rates along the flow."""
+    u, x1, x2, w0, w1 = evaluate(t, y, m0, m1, e0, e1, ipk, fpk, dy)
+    v0, v1 = _slot_values(y, u, ipk, fpk)
+    rd0, rd1, rd2 = _command(t, ipk, fpk)
+    xd1 = dy[0] - rd1
+    xd2 = dy[1] - rd2
+    if ipk[IP_CTRL] == CTRL_ADAPTIVE:
+        c = n_plant_states(ipk[IP_PLANT])
+        udot = dy[c + 2] + dy[c] * x1 + y[c] * xd1 + dy[c + 1] * x2 + y[c + 1] * xd2
+    else:
+        udot = fpk[FP_CTRL] * xd1 + fpk[FP_CTRL + 1] * xd2
+    if ipk[IP_PLANT] == PLANT_OSCILLATOR:
+        return v0, v1, y[1], udot
+    tau_r = fpk[FP_SS_TAU_R]
+    edd = (1.0 - y[3]) * dy[1] - dy[3] * y[1] - (dy[3] * y[2] + y[3] * dy[2]) / tau_r
+    return v0, v1, fpk[FP_SS_KS] * dy[2] + fpk[FP_SS_DS] * edd, edd
+
+
+@njit(cache=True)
+def _switching_value(i, t, y, m0, m1, e0, e1, ipk, fpk, dy):
+    """The quantity whose sign slot ``i``'s sign switch switches on."""
+    code = ipk[IP_EL0] if i == 0 else ipk[IP_EL1]
+    if code == EL_RATE_SIGN:
+        v0, v1, vd0, vd1 = _slot_inputs(t, y, m0, m1, e0, e1, ipk, fpk, dy)
+        return vd0 if i == 0 else vd1
+    u, x1, x2 = _control(t, y, ipk, fpk)
+    v0, v1 = _slot_values(y, u, ipk, fpk)
+    return v0 if i == 0 else v1
+
+
+@njit(cache=True)
+def _switching_rate(i, t, y, m0, m1, e0, e1, ipk, fpk, wk):
+    """d/dt of slot ``i``'s switching value along the flow, by central differences."""
+    f = wk[0]
+    yp = wk[1]
+    evaluate(t, y, m0, m1, e0, e1, ipk, fpk, f)
+    n = y.shape[0]
+    scale = max(1.0, abs(t))
+    fmax = 0.0
+    for k in range(n):
+        scale = max(scale, abs(y[k]))
+        fmax = max(fmax, abs(f[k]))
+    eps = FD_STEP * scale / max(fmax, 1.0)
+    for k in range(n):
+        yp[k] = y[k] + eps * f[k]
+    up = _switching_value(i, t + eps, yp, m0, m1, e0, e1, ipk, fpk, wk[2])
+    for k in range(n):
+        yp[k] = y[k] - eps * f[k]
+    down = _switching_value(i, t - eps, yp, m0, m1, e0, e1, ipk, fpk, wk[2])
+    return (up - down) / (2.0 * eps)
+
+
+@njit(cache=True)
+def _equivalent_unit(i, t, y, m0, m1, e0, e1, ipk, fpk, wk):
+    """Filippov's equivalent value of sliding slot ``i``."""
+    if i == 0:
+        a = _switching_rate(0, t, y, -1, m1, e0, e1, ipk, fpk, wk)
+        b = _switching_rate(0, t, y, 1, m1, e0, e1, ipk, fpk, wk)
+    else:
+        a = _switching_rate(1, t, y, m0, -1, e0, e1, ipk, fpk, wk)
+        b = _switching_rate(1, t, y, m0, 1, e0, e1, ipk, fpk, wk)
+    if a == b:
+        return 0.0
+    return -1.0 + 2.0 * a / (a - b)
+
+
+@njit(cache=True)
+def _is_sliding(m0, m1, ipk):
+    return (m0 == SLIDE and slides(ipk[IP_EL0])) or (m1 == SLIDE and slides(ipk[IP_EL1]))
+
+
+@njit(cache=True)
+def _with_sliding(t, y, m0, m1, e0, e1, ipk, fpk, wk):
+    """(e0, e1) with every sliding slot's memory set to its current equivalent value."""
+    if m0 == SLIDE and slides(ipk[IP_EL0]):
+        e0 = _equivalent_unit(0, t, y, m0, m1, e0, e1, ipk, fpk, wk)
+    if m1 == SLIDE and slides(ipk[IP_EL1]):
+        e1 = _equivalent_unit(1, t, y, m0, m1, e0, e1, ipk, fpk, wk)
+    return e0, e1
+
+
+@njit(cache=True)
+def _rhs(t, y, m0, m1, e0, e1, sliding, ipk, fpk, dy, wk):
+    """The vector field integrated in the discrete state (with equivalent values when sliding)."""
+    if sliding:
+        e0, e1 = _with_sliding(t, y, m0, m1, e0, e1, ipk, fpk, wk)
+    evaluate(t, y, m0, m1, e0, e1, ipk, fpk, dy)
+
+
+# --------------------------------------------------------------------------------------------
+# the discrete state: initialisation, reconciliation, events and switches
+# --------------------------------------------------------------------------------------------
+@njit(cache=True)
+def _initial_discrete(t, y, ipk, fpk, wk):
+    c0 = ipk[IP_EL0]
+    c1 = ipk[IP_EL1]
+    m0 = _el_first_mode(c0)
+    m1 = _el_first_mode(c1)
+    v0, v1, vd0, vd1 = _slot_inputs(t, y, m0, m1, 0.0, 0.0, ipk, fpk, wk[3])
+    m0, e0 = _el_initial(c0, v0, 0.0, fpk[FP_EL0], fpk[FP_EL0 + 1])
+    m1, e1 = _el_initial(c1, v1, 0.0, fpk[FP_EL1], fpk[FP_EL1 + 1])
+    v0, v1, vd0, vd1 = _slot_inputs(t, y, m0, m1, e0, e1, ipk, fpk, wk[3])
+    m0, e0 = _el_initial(c0, v0, vd0, fpk[FP_EL0], fpk[FP_EL0 + 1])
+    m1, e1 = _el_initial(c1, v1, vd1, fpk[FP_EL1], fpk[FP_EL1 + 1])
+    return m0, m1, e0, e1
+
+
+@njit(cache=True)
+def _reconcile(t, y, m0, m1, e0, e1, ipk, fpk, wk):
+    v0, v1, vd0, vd1 = _slot_inputs(t, y, m0, m1, e0, e1, ipk, fpk, wk[3])
+    m0n, e0n = _el_reconcile(ipk[IP_EL0], m0, e0, v0, vd0, fpk[FP_EL0], fpk[FP_EL0 + 1])
+    m1n, e1n = _el_reconcile(ipk[IP_EL1], m1, e1, v1, vd1, fpk[FP_EL1], fpk[FP_EL1 + 1])
+    return m0n, m1n, e0n, e1n
+
+
+@njit(cache=True)
+def _build_events(m0, m1, ipk, evs):
+    """Fill ``evs`` (rows: slot, guard index, kind, direction, target); return their number."""
+    ne = 0
+    for i in range(2):
+        code = ipk[IP_EL0] if i == 0 else ipk[IP_EL1]
+        mode = m0 if i == 0 else m1
+        if slides(code) and mode == SLIDE:
+            for target in (1, -1):
+                evs[ne, 0] = i
+                evs[ne, 1] = 0
+                evs[ne, 2] = EV_ALPHA
+                evs[ne, 3] = target
+                evs[ne, 4] = target
+                ne += 1
+            continue
+        for j in range(_el_nguards(code, mode)):
+            g, direction, target = _el_guard(code, mode, j, 0.0, 0.0, 0.0, 0.0, 0.0)
+            evs[ne, 0] = i
+            evs[ne, 1] = j
+            evs[ne, 2] = EV_GUARD
+            evs[ne, 3] = direction
+            evs[ne, 4] = target
+            ne += 1
+    evs[ne, 2] = EV_DIVERGE
+    evs[ne, 3] = -1
+    ne += 1
+    return ne
+
+
+@njit(cache=True)
+def _event_value(e, evs, t, y, m0, m1, e0, e1, ipk, fpk, wk, bound):
+    kind = evs[e, 2]
+    if kind == EV_DIVERGE:
+        big = 0.0
+        for k in range(y.shape[0]):
+            big = max(big, abs(y[k]))
+        return bound - big
+    i = evs[e, 0]
+    if kind == EV_ALPHA:
+        alpha = _equivalent_unit(i, t, y, m0, m1, e0, e1, ipk, fpk, wk)
+        return alpha - 1.0 if evs[e, 4] == 1 else alpha + 1.0
+    code = ipk[IP_EL0] if i == 0 else ipk[IP_EL1]
+    mode = m0 if i == 0 else m1
+    if _el_guard_on_rate(code, mode):
+        v0, v1, vd0, vd1 = _slot_inputs(t, y, m0, m1, e0, e1, ipk, fpk, wk[3])
+    else:
+        u, x1, x2 = _control(t, y, ipk, fpk)
+        v0, v1 = _slot_values(y, u, ipk, fpk)
+        vd0 = 0.0
+        vd1 = 0.0
+    if i == 0:
+        g, d, tg = _el_guard(code, mode, evs[e, 1], v0, vd0, e0, fpk[FP_EL0], fpk[FP_EL0 + 1])
+    else:
+        g, d, tg = _el_guard(code, mode, evs[e, 1], v1, vd1, e1, fpk[FP_EL1], fpk[FP_EL1 + 1])
+    return g
+
+
+@njit(cache=True)
+def _switch(i, target, is_guard, t, y, m0, m1, e0, e1, ipk, fpk, wk):
+    """The discrete state after slot ``i``'s event fires at (t, y); also 1 if sliding began."""
+    code = ipk[IP_EL0] if i == 0 else ipk[IP_EL1]
+    old = m0 if i == 0 else m1
+    if is_guard and code == EL_PLAY and old != 0:
+        v0, v1, vd0, vd1 = _slot_inputs(t, y, m0, m1, e0, e1, ipk, fpk, wk[3])
+        if i == 0:
+            e0 = _el_latch(code, old, v0, e0, fpk[FP_EL0])
+        else:
+            e1 = _el_latch(code, old, v1, e1, fpk[FP_EL1])
+    if i == 0:
+        m0 = target
+    else:
+        m1 = target
+    entered = 0
+    if slides(code) and old != SLIDE:
+        # reached the surface from side ``old``: slide if the other side's field pushes back
+        rate_new = _switching_rate(i, t, y, m0, m1, e0, e1, ipk, fpk, wk)
+        if rate_new * old > 0:
+            if i == 0:
+                m0 = SLIDE
+                e0 = min(1.0, max(-1.0, _equivalent_unit(0, t, y, m0, m1, e0, e1, ipk, fpk, wk)))
+            else:
+                m1 = SLIDE
+                e1 = min(1.0, max(-1.0, _equivalent_unit(1, t, y, m0, m1, e0, e1, ipk, fpk, wk)))
+            entered = 1
+    return m0, m1, e0, e1, entered
+
+
+# --------------------------------------------------------------------------------------------
+# Dormand-Prince 5(4)
+# --------------------------------------------------------------------------------------------
+@njit(cache=True)
+def _rms_scaled(a, y, rtol, atol):
+    acc = 0.0
+    for k in range(a.shape[0]):
+        q = a[k] / (atol + abs(y[k]) * rtol)
+        acc += q * q
+    return math.sqrt(acc / a.shape[0])
+
+
+@njit(cache=True)
+def _initial_step(t, y, f, t_bound, rtol, atol, m0, m1, e0, e1, sliding, ipk, fpk, wk):
+    """scipy's select_initial_step for a method of error order 4."""
+    n = y.shape[0]
+    interval = t_bound - t
+    d0 = _rms_scaled(y, y, rtol, atol)
+    d1 = _rms_scaled(f, y, rtol, atol)
+    h0 = 1e-6 if (d0 < 1e-5 or d1 < 1e-5) else 0.01 * d0 / d1
+    h0 = min(h0, interval)
+    y1 = wk[5]
+    f1 = wk[4]
+    for k in range(n):
+        y1[k] = y[k] + h0 * f[k]
+    _rhs(t + h0, y1, m0, m1, e0, e1, sliding, ipk, fpk, f1, wk)
+    for k in range(n):
+        f1[k] = f1[k] - f[k]
+    d2 = _rms_scaled(f1, y, rtol, atol) / h0
+    if d1 <= 1e-15 and d2 <= 1e-15:
+        h1 = max(1e-6, h0 * 1e-3)
+    else:
+        h1 = (0.01 / max(d1, d2)) ** (1.0 / 5.0)
+    return min(100.0 * h0, h1, interval)
+
+
+@njit(cache=True)
+def _rk_step(t, y, h, K, y_new, ytmp, rtol, atol, m0, m1, e0, e1, sliding, ipk, fpk, wk):
+    """One Dormand-Prince step from (t, y) with K[0] = f(t, y); returns the error norm."""
+    n = y.shape[0]
+    for s in range(1, 6):
+        for k in range(n):
+            acc = 0.0
+            for j in range(s):
+                acc += RK_A[s, j] * K[j, k]
+            ytmp[k] = y[k] + h * acc
+        _rhs(t + RK_C[s] * h, ytmp, m0, m1, e0, e1, sliding, ipk, fpk, K[s], wk)
+    finite = True
+    for k in range(n):
+        acc = 0.0
+        for j in range(6):
+            acc += RK_B[j] * K[j, k]
+        y_new[k] = y[k] + h * acc
+        finite = finite and math.isfinite(y_new[k])
+    if not finite:
+        return np.nan
+    _rhs(t + h, y_new, m0, m1, e0, e1, sliding, ipk, fpk, K[6], wk)
+    acc2 = 0.0
+    for k in range(n):
+        err = 0.0
+        for j in range(7):
+            err += RK_E[j] * K[j, k]
+        q = h * err / (atol + max(abs(y[k]), abs(y_new[k])) * rtol)
+        acc2 += q * q
+    return math.sqrt(acc2 / n)
+
+
+@njit(cache=True)
+def _dense_coefficients(K, Q):
+    n = Q.shape[0]
+    for k in range(n):
+        for c in range(4):
+            acc = 0.0
+            for j in range(7):
+                acc += K[j, k] * RK_P[j, c]
+            Q[k, c] = acc
+
+
+@njit(cache=True)
+def _dense(tt, t0, h, y0, Q, out):
+    """The quartic interpolant of the step [t0, t0 + h] at tt, into ``out``."""
+    x = (tt - t0) / h
+    for k in range(y0.shape[0]):
+        out[k] = y0[k] + h * x * (Q[k, 0] + x * (Q[k, 1] + x * (Q[k, 2] + x * Q[k, 3])))
+
+
+@njit(cache=True)
+def _event_on_dense(e, tt, t0, h, y0, Q, evs, m0, m1, e0, e1, ipk, fpk, wk, bound):
+    yd = wk[4]
+    _dense(tt, t0, h, y0, Q, yd)
+    return _event_value(e, evs, tt, yd, m0, m1, e0, e1, ipk, fpk, wk, bound)
+
+
+@njit(cache=True)
+def _brent(e, xa, xb, t0, h, y0, Q, evs, m0, m1, e0, e1, ipk, fpk, wk, bound):
+    """Root of event ``e`` on the dense output in [xa, xb] (scipy's brentq, xtol = rtol = 4 eps)."""
+    xtol = 4.0 * EPS
+    rtol = 4.0 * EPS
+    xpre = xa
+    xcur = xb
+    fpre = _event_on_dense(e, xpre, t0, h, y0, Q, evs, m0, m1, e0, e1, ipk, fpk, wk, bound)
+    fcur = _event_on_dense(e, xcur, t0, h, y0, Q, evs, m0, m1, e0, e1, ipk, fpk, wk, bound)
+    if fpre == 0.0:
+        return xpre
+    if fcur == 0.0 or fpre * fcur > 0.0:
+        return xcur
+    xblk = 0.0
+    fblk = 0.0
+    spre = 0.0
+    scur = 0.0
+    for _ in range(100):
+        if fpre != 0.0 and fcur != 0.0 and (fpre < 0.0) != (fcur < 0.0):
+            xblk = xpre
+            fblk = fpre
+            spre = xcur - xpre
+            scur = spre
+        if abs(fblk) < abs(fcur):
+            xpre = xcur
+            xcur = xblk
+            xblk = xpre
+            fpre = fcur
+            fcur = fblk
+            fblk = fpre
+        delta = (xtol + rtol * abs(xcur)) / 2.0
+        sbis = (xblk - xcur) / 2.0
+        if fcur == 0.0 or abs(sbis) < delta:
+            return xcur
+        if abs(spre) > delta and abs(fcur) < abs(fpre):
+            if xpre == xblk:
+                stry = -fcur * (xcur - xpre) / (fcur - fpre)
+            else:
+                dpre = (fpre - fcur) / (xpre - xcur)
+                dblk = (fblk - fcur) / (xblk - xcur)
+                stry = -fcur * (fblk * dblk - fpre * dpre) / (dblk * dpre * (fblk - fpre))
+            if 2.0 * abs(stry) < min(abs(spre), 3.0 * abs(sbis) - delta):
+                spre = scur
+                scur = stry
+            else:
+                spre = sbis
+                scur = sbis
+        else:
+            spre = sbis
+            scur = sbis
+        xpre = xcur
+        fpre = fcur
+        if abs(scur) > delta:
+            xcur += scur
+        else:
+            xcur += delta if sbis > 0 else -delta
+        fcur = _event_on_dense(e, xcur, t0, h, y0, Q, evs, m0, m1, e0, e1, ipk, fpk, wk, bound)
+    return xcur
+
+
+# --------------------------------------------------------------------------------------------
+# output samples
+# --------------------------------------------------------------------------------------------
+@njit(cache=True)
+def _record(r, ks, tb, include_end, t0, h, y0, Q, m0, m1, e0, e1, sliding, ipk, fpk, wk,
+            ts, out, res):
+    """Write the samples in [.., tb) (or [.., tb] with ``include_end``) of the step; return the
+    index of the next sample. With ``out`` of zero length only the summary is updated."""
+    ns = ts.shape[0]
+    n = y0.shape[0]
+    store = out.shape[1] > 0
+    t_final = ts[ns - 1]
+    yk = wk[4]
+    while ks < ns:
+        tk = ts[ks]
+        if not (tk < tb - T_TOL or (include_end and tk <= tb + T_TOL)):
+            break
+        _dense(tk, t0, h, y0, Q, yk)
+        s0, s1 = e0, e1
+        if sliding:
+            s0, s1 = _with_sliding(tk, yk, m0, m1, e0, e1, ipk, fpk, wk)
+        u, x1, x2, w0, w1 = evaluate(tk, yk, m0, m1, s0, s1, ipk, fpk, wk[3])
+        if store:
+            rd0, rd1, rd2 = _command(tk, ipk, fpk)
+            for k in range(n):
+                out[r, ks, k] = yk[k]
+            out[r, ks, n] = rd0
+            out[r, ks, n + 1] = rd1
+            out[r, ks, n + 2] = x1
+            out[r, ks, n + 3] = x2
+            out[r, ks, n + 4] = u
+            if ipk[IP_PLANT] == PLANT_OSCILLATOR:
+                out[r, ks, n + 5] = w1
+            else:
+                out[r, ks, n + 5] = yk[0] - fpk[FP_SS_L] + u / fpk[FP_SS_K]
+                out[r, ks, n + 6] = _friction(yk, w0, w1, fpk)
+        res[r, RES_FINAL_X1] = abs(x1)
+        res[r, RES_FINAL_X2] = abs(x2)
+        if tk >= 0.9 * t_final - T_TOL:
+            res[r, RES_ERR_FINAL] = max(res[r, RES_ERR_FINAL], abs(x1), abs(x2))
+        res[r, RES_MAX_U] = max(res[r, RES_MAX_U], abs(u))
+        ks += 1
+    res[r, RES_N_SAMPLES] = ks
+    return ks
+
+
+# --------------------------------------------------------------------------------------------
+# one run, and many in parallel
+# --------------------------------------------------------------------------------------------
+@njit(cache=True)
+def _stop(r, res, status, t, y):
+    """Record a stop with the offending state (the first non-finite one, else the largest)."""
+    worst = 0
+    for k in range(y.shape[0]):
+        if not math.isfinite(y[k]):
+            worst = k
+            break
+        if abs(y[k]) > abs(y[worst]):
+            worst = k
+    res[r, RES_STATUS] = status
+    res[r, RES_T_STOP] = t
+    res[r, RES_WORST] = worst
+    res[r, RES_WORST_VALUE] = y[worst]
+
+
+@njit(cache=True)
+def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
+    """Integrate run ``r`` over all segments (see the module docstring)."""
+    n = y0.shape[1]
+    nseg = ip.shape[0]
+    rtol = opt[r, OPT_RTOL]
+    atol = opt[r, OPT_ATOL]
+    bound = opt[r, OPT_BOUND]
+    max_events = opt[r, OPT_MAX_EVENTS]
+    cap = evlog.shape[1]
+    y = y0[r].copy()
+    f = np.empty(n)
+    y_new = np.empty(n)
+    ytmp = np.empty(n)
+    K = np.empty((7, n))
+    Q = np.empty((n, 4))
+    wk = np.empty((6, n))
+    evs = np.zeros((MAX_EV, 5), dtype=np.int64)
+    g_old = np.empty(MAX_EV)
+    g_new = np.empty(MAX_EV)
+    for k in range(diag.shape[1]):
+        diag[r, k] = 0
+    res[r, RES_STATUS] = STATUS_OK
+    res[r, RES_T_STOP] = tseg[nseg]
+    res[r, RES_WORST] = -1
+    res[r, RES_WORST_VALUE] = np.nan
+    res[r, RES_FINAL_X1] = np.nan
+    res[r, RES_FINAL_X2] = np.nan
+    res[r, RES_ERR_FINAL] = 0.0
+    res[r, RES_MAX_U] = 0.0
+    res[r, RES_N_SAMPLES] = 0
+
+    t = tseg[0]
+    m0, m1, e0, e1 = _initial_discrete(t, y, ip[0], fp[r, 0], wk)
+    h = -1.0
+    ks = 0
+    nev = 0
+    last_event_t = -np.inf
+    same_time = 0
+    status = STATUS_OK
+    sliding = False
+    ne = 0
+    for seg in range(nseg):
+        ipk = ip[seg]
+        fpk = fp[r, seg]
+        if seg > 0 and ipk[IP_RECONCILE]:
+            m0, m1, e0, e1 = _reconcile(t, y, m0, m1, e0, e1, ipk, fpk, wk)
+        tb = tseg[seg + 1]
+        last = seg == nseg - 1
+        restart = True
+        while t < tb:
+            if restart:
+                sliding = _is_sliding(m0, m1, ipk)
+                ne = _build_events(m0, m1, ipk, evs)
+                _rhs(t, y, m0, m1, e0, e1, sliding, ipk, fpk, K[0], wk)
+                diag[r, D_NFEV] += 1
+                for e in range(ne):
+                    g_old[e] = _event_value(e, evs, t, y, m0, m1, e0, e1, ipk, fpk, wk, bound)
+                if h < 0.0:
+                    h = _initial_step(t, y, K[0], tb, rtol, atol, m0, m1, e0, e1, sliding, ipk,
+                                      fpk, wk)
+                    diag[r, D_NFEV] += 1
+                diag[r, D_RESTARTS] += 1
+                restart = False
+            # -- one accepted step (scipy's RK45 step control) --
+            step_rejected = False
+            hh = 0.0
+            t_new = t
+            h_next = h
+            failed = False
+            while True:
+                if h < 10.0 * abs(np.nextafter(t, np.inf) - t):
+                    failed = True
+                    break
+                t_new = min(t + h, tb)
+                hh = t_new - t
+                errn = _rk_step(t, y, hh, K, y_new, ytmp, rtol, atol, m0, m1, e0, e1, sliding,
+                                ipk, fpk, wk)
+                diag[r, D_NFEV] += 6
+                if errn < 1.0:
+                    factor = MAX_FACTOR if errn == 0.0 else min(MAX_FACTOR, SAFETY * errn ** ERR_EXP)
+                    if step_rejected:
+                        factor = min(1.0, factor)
+                    h_next = hh * factor
+                    break
+                shrink = SAFETY * errn ** ERR_EXP if math.isfinite(errn) else MIN_FACTOR
+                h = hh * max(MIN_FACTOR, shrink)
+                step_rejected = True
+                diag[r, D_REJECTED] += 1
+            if failed:
+                status = STATUS_FAILED
+                _stop(r, res, status, t, y)
+                break
+            _dense_coefficients(K, Q)
+            # -- events: the earliest sign change in its direction, located on the dense output --
+            ie = -1
+            te = t_new
+            for e in range(ne):
+                g_new[e] = _event_value(e, evs, t_new, y_new, m0, m1, e0, e1, ipk, fpk, wk, bound)
+                d = evs[e, 3]
+                up = g_old[e] <= 0.0 and g_new[e] >= 0.0
+                down = g_old[e] >= 0.0 and g_new[e] <= 0.0
+                if (d > 0 and up) or (d < 0 and down):
+                    root = _brent(e, t, t_new, t, hh, y, Q, evs, m0, m1, e0, e1, ipk, fpk, wk, bound)
+                    if ie < 0 or root < te:
+                        ie = e
+                        te = root
+            diag[r, D_STEPS] += 1
+            if ie < 0:
+                ks = _record(r, ks, t_new, last and t_new == tb, t, hh, y, Q, m0, m1, e0, e1,
+                             sliding, ipk, fpk, wk, ts, out, res)
+                t = t_new
+                for k in range(n):
+                    y[k] = y_new[k]
+                    K[0, k] = K[6, k]
+                for e in range(ne):
+                    g_old[e] = g_new[e]
+                h = h_next
+                continue
+            ks = _record(r, ks, te, False, t, hh, y, Q, m0, m1, e0, e1, sliding, ipk, fpk, wk,
+                         ts, out, res)
+            _dense(te, t, hh, y, Q, ytmp)
+            t = te
+            finite = True
+            for k in range(n):
+                y[k] = ytmp[k]
+                finite = finite and math.isfinite(y[k])
+            h = hh
+            kind = evs[ie, 2]
+            if kind == EV_DIVERGE or not finite:
+                status = STATUS_DIVERGED if finite else STATUS_FAILED
+                _stop(r, res, status, t, y)
+                break
+            i = evs[ie, 0]
+            old = m0 if i == 0 else m1
+            m0, m1, e0, e1, entered = _switch(i, evs[ie, 4], kind == EV_GUARD, t, y, m0, m1, e0,
+                                              e1, ipk, fpk, wk)
+            diag[r, D_SLIDING] += entered
+            if nev < cap:
+                evlog[r, nev, 0] = t
+                evlog[r, nev, 1] = i
+                evlog[r, nev, 2] = old
+                evlog[r, nev, 3] = m0 if i == 0 else m1
+            nev += 1
+            diag[r, D_EVENTS] = nev
+            if t - last_event_t < 1e-12 * max(1.0, abs(t)):
+                same_time += 1
+                if same_time > 50:
+                    status = STATUS_ZENO
+            else:
+                same_time = 0
+            last_event_t = t
+            if nev > max_events:
+                status = STATUS_MAX_EVENTS
+            if status != STATUS_OK:
+                _stop(r, res, status, t, y)
+                res[r, RES_WORST] = i
+                break
+            restart = True
+        if status != STATUS_OK:
+            break
+
+
+@njit(parallel=True, cache=True)
+def run_batch(ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
+    """Integrate the runs ``r = 0 .. N-1`` in parallel.
+
+    Parameters
+    ----------
+    ip : int64 (nseg, N_IP)
+        Codes per segment, shared by the runs.
+    fp : float64 (N, nseg, N_FP)
+        Parameters per run and segment.
+    tseg : float64 (nseg + 1,)
+        Segment boundaries.
+    ts : float64 (ns,)
+        Output sample times.
+    y0 : float64 (N, ny)
+        Initial states.
+    opt : float64 (N, N_OPT)
+        rtol, atol, divergence bound, max events per run.
+    out : float64 (N, ns, ny + N_EXTRA_COLS) or (N, 0, ...)
+        Samples (states, r_des, rdot_des, x1, x2, u, plant outputs); zero length for summaries.
+    res : float64 (N, N_RES)
+        Per-run status and summary metrics (written).
+    evlog : float64 (N, cap, 4)
+        Switching events (t, slot, mode before, mode after), the first ``cap`` of them.
+    diag : int64 (N, N_DIAG)
+        Counters (written).
+    """
+    for r in prange(fp.shape[0]):
+        _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag)
