@@ -106,7 +106,7 @@ def _cmd_run(args) -> int:
 
     stem = scenario.name.replace(":", "--")
     csv_path = traj.to_csv(out / f"{stem}.csv")
-    png_path = plot_run(traj, out / f"{stem}.png", title=scenario.title)
+    png_path = plot_run(scenario, traj, out / f"{stem}.png")
     d = traj.diagnostics
     print(f"{scenario.name}: {traj.status} in {seconds:.2f} s ({d.get('steps', 0)} steps, "
           f"{d.get('nfev', 0)} evaluations, {d.get('events', 0)} switches); "

@@ -57,13 +57,13 @@ def check_real(name: str, value: Any, *, positive: bool = False, nonnegative: bo
                 raise TypeError
         except TypeError:
             raise ParameterError(name, value, "a real number") from None
-    value = float(value)
+    given, value = value, float(value)
     if not math.isfinite(value):
-        raise ParameterError(name, value, "a finite number")
+        raise ParameterError(name, given, "a finite number")
     if positive and not value > 0:
-        raise ParameterError(name, value, "a number > 0")
+        raise ParameterError(name, given, "a number > 0")
     if nonnegative and not value >= 0:
-        raise ParameterError(name, value, "a number >= 0")
+        raise ParameterError(name, given, "a number >= 0")
     if nonzero and value == 0:
-        raise ParameterError(name, value, "a non-zero number")
+        raise ParameterError(name, given, "a non-zero number")
     return value

@@ -240,3 +240,16 @@ def plot_figure(scenario, runs: dict, path) -> Path:
                 os.unlink(tmp)
             raise
     return path
+
+
+#: Layouts that draw one run only; the others compare variants.
+SINGLE_RUN_LAYOUTS = ("gains", "phase", "stick-slip")
+
+
+def plot_run(scenario, traj, path) -> Path:
+    """Draw one run (``oscadapt run``): the scenario's own layout where it shows a single run,
+    the gains layout otherwise."""
+    layout = scenario.data.get("plot", {}).get("layout", "gains")
+    if layout not in SINGLE_RUN_LAYOUTS:
+        scenario = scenario.with_overrides({"plot.layout": "gains"})
+    return plot_figure(scenario, {"main": traj}, path)

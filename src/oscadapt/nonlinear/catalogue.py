@@ -172,8 +172,8 @@ class _SignSwitch(HybridElement):
         """The sign's value: ``mode`` in -1/+1, the equivalent value ``memory`` when sliding."""
         return memory if mode == SLIDE else float(mode)
 
-    def initial_state(self, v, vdot=0.0):
-        return int(_sign(self.switching_value(v, vdot))), 0.0
+    def mode_of(self, v, vdot=0.0):
+        return int(_sign(self.switching_value(v, vdot)))
 
     def guards(self, mode):
         if mode == SLIDE:

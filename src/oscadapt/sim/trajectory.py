@@ -15,7 +15,7 @@ COLUMN_ORDER = ("t", "r", "rdot", "r_des", "rdot_des", "x1", "x2", "K1", "K2", "
                 "eta", "kappa", "zeta", "F_f")
 
 
-@dataclass
+@dataclass(eq=False)
 class Trajectory:
     """Signals sampled on a grid, with how the run ended.
 
