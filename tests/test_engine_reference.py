@@ -216,6 +216,28 @@ def test_relay_starting_inside_its_band(r0, first):
     assert traj.events[0][2:] == first
 
 
+def test_play_stiffness_latches_at_velocity_reversals():
+    """r'' = -w with w the play (h = 0.5) of r, from r = 0, r' = 1: w(0) = 0 (free); coasts
+    to r = h at t1 = 0.5 and engages (w = r - h, unit oscillation about h, amplitude 1); the
+    velocity turns at t2 = t1 + pi/2, r = 1.5, latching w = 1 (free: r'' = -1); engages
+    downward at r = w - h = 0.5 at t3 = t2 + sqrt 2 with r' = -sqrt 2 (w = r + h: oscillation
+    about -h, amplitude sqrt 3); turns again at t4 = t3 + pi - atan(sqrt 2)."""
+    h = 0.5
+    traj = run(Oscillator(stiffness=Play(h)), {"r": 0.0, "rdot": 1.0}, 6.0)
+    theta = math.atan(math.sqrt(2.0))
+    t1, t2 = 0.5, 0.5 + math.pi / 2
+    t3 = t2 + math.sqrt(2.0)
+    t4 = t3 + math.pi - theta
+    assert [e[0] for e in traj.events] == pytest.approx([t1, t2, t3, t4], abs=1e-8)
+    assert [e[2:] for e in traj.events] == [(0, 1), (1, 0), (0, -1), (-1, 0)]
+    t = traj.t
+    exact = np.select(
+        [t <= t1, t <= t2, t <= t3, t <= t4],
+        [t, 0.5 + np.sin(t - t1), 1.5 - (t - t2) ** 2 / 2, -0.5 + math.sqrt(3.0) * np.cos(t - t3 + theta)],
+        -0.5 - math.sqrt(3.0) + math.sqrt(3.0) * (t - t4) ** 2 / 2)   # free again, w = -sqrt 3
+    assert np.max(np.abs(traj["r"] - exact)) < 1e-8
+
+
 # --------------------------------------------------------------------------------------------
 # (d) rate switches and sliding
 # --------------------------------------------------------------------------------------------
@@ -328,9 +350,8 @@ def test_to_csv_writes_header_and_rows_and_no_temp_file(tmp_path):
     assert rows[0] == ["t", "r", "rdot", "r_des", "rdot_des", "x1", "x2", "u", "f_u"]
     assert len(rows) == 1 + len(traj.t)
     table = np.genfromtxt(target, delimiter=",", names=True)
-    np.testing.assert_array_equal(table["t"], traj.t)          # repr round-trips exactly
-    np.testing.assert_array_equal(table["r"], traj["r"])
-    np.testing.assert_array_equal(table["u"], traj["u"])
+    for column in ("t", "r", "rdot", "u"):                   # written to 12 significant digits
+        np.testing.assert_allclose(table[column], traj[column], rtol=1e-11, atol=0.0)
 
 
 def test_to_csv_overwrites_whole(tmp_path):

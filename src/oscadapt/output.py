@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
 
 from .errors import OscadaptError
@@ -34,15 +35,30 @@ def prepare_output_dir(path: str | os.PathLike) -> Path:
     return out
 
 
-def write_text_atomic(path: Path, text: str) -> Path:
-    """Write ``text`` to ``path`` whole or not at all."""
+@contextmanager
+def atomic_file(path: Path, mode: str = "w"):
+    """Open a temporary file beside ``path`` and rename it onto ``path`` once written whole.
+
+    On any error the temporary file is removed and ``path`` is left as it was. The file gets
+    the permissions a plain ``open`` would give (0666 less the umask).
+    """
+    path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        with os.fdopen(fd, mode, **({} if "b" in mode else {"encoding": "utf-8", "newline": ""})) as fh:
+            yield fh
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def write_text_atomic(path: Path, text: str) -> Path:
+    """Write ``text`` to ``path`` whole or not at all."""
+    with atomic_file(path) as fh:
+        fh.write(text)
     return path

@@ -20,13 +20,13 @@ not at all.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
+
+from .output import atomic_file
 
 LAYOUTS = ("gains", "phase", "stick-slip", "comparison", "quadratic")
 TIME = "t [s]"
@@ -230,15 +230,8 @@ def plot_figure(scenario, runs: dict, path) -> Path:
         fig = Figure(figsize=FIGSIZE, dpi=DPI, layout="constrained")
         DRAW[layout](fig, scenario, runs)
         fig.suptitle(title, fontsize=11)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                fig.savefig(fh, format="png", dpi=DPI)
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        with atomic_file(path, "wb") as fh:
+            fig.savefig(fh, format="png", dpi=DPI)
     return path
 
 

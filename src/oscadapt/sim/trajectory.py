@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import csv
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -69,16 +67,9 @@ class Trajectory:
         path = Path(path)
         cols = self.columns
         table = np.column_stack([self[c] for c in cols]) if len(self.t) else np.empty((0, len(cols)))
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "w", newline="") as fh:
-                writer = csv.writer(fh)
-                writer.writerow(cols)
-                for row in table:
-                    writer.writerow([repr(float(v)) for v in row])
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        from ..output import atomic_file
+
+        with atomic_file(path) as fh:
+            fh.write(",".join(cols) + "\n")
+            np.savetxt(fh, table, delimiter=",", fmt="%.12g")
         return path

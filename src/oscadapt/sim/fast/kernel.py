@@ -52,6 +52,10 @@ MAX_EV = 5
 T_TOL = 1e-12
 EPS = np.finfo(np.float64).eps
 
+#: The helpers allocate nothing, so they are compiled without numba's reference counting: with it,
+#: every call that passes arrays through a branch costs several atomic increments (10x slower).
+_hot = njit(cache=True, _nrt=False)
+
 # Dormand-Prince 5(4), as scipy.integrate.RK45 (coefficients, error weights, dense output).
 RK_C = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0])
 RK_A = np.array([
@@ -82,23 +86,23 @@ ERR_EXP = -1.0 / 5.0
 # --------------------------------------------------------------------------------------------
 # catalogue elements (mirror oscadapt.nonlinear.catalogue)
 # --------------------------------------------------------------------------------------------
-@njit(cache=True)
+@_hot
 def _sgn(x):
     return 1 if x >= 0 else -1
 
 
-@njit(cache=True)
+@_hot
 def slides(code):
     """True for sign switches, which can slide."""
     return code == EL_IDEAL_RELAY or code == EL_RATE_SIGN or code == EL_SIGN
 
 
-@njit(cache=True)
+@_hot
 def _has_memory(code):
     return code == EL_RELAY_HYSTERESIS or code == EL_LINEAR_RELAY or code == EL_PLAY
 
 
-@njit(cache=True)
+@_hot
 def _el_output(code, mode, v, mem, p0, p1):
     """The smooth map of ``mode`` at input ``v``."""
     if code == EL_IDENTITY:
@@ -136,7 +140,7 @@ def _el_output(code, mode, v, mem, p0, p1):
     return mem
 
 
-@njit(cache=True)
+@_hot
 def _el_first_mode(code):
     """``element.modes[0]`` (+1 for sign switches): the provisional mode before initialisation."""
     if slides(code):
@@ -146,7 +150,7 @@ def _el_first_mode(code):
     return -1
 
 
-@njit(cache=True)
+@_hot
 def _el_initial(code, v, vd, p0, p1):
     """(mode, memory) at the start from input ``v`` and rate ``vd``."""
     if code == EL_DEADZONE:
@@ -175,7 +179,7 @@ def _el_initial(code, v, vd, p0, p1):
     return 0, 0.0
 
 
-@njit(cache=True)
+@_hot
 def _el_reconcile(code, mode, mem, v, vd, p0, p1):
     """(mode, memory) after a scheduled parameter change: memory and sliding are kept."""
     if _has_memory(code) or (slides(code) and mode == SLIDE):
@@ -183,7 +187,7 @@ def _el_reconcile(code, mode, mem, v, vd, p0, p1):
     return _el_initial(code, v, vd, p0, p1)
 
 
-@njit(cache=True)
+@_hot
 def _el_nguards(code, mode):
     if code == EL_DEADZONE or code == EL_SATURATION or code == EL_PLAY:
         return 2 if mode == 0 else 1
@@ -194,12 +198,12 @@ def _el_nguards(code, mode):
     return 0
 
 
-@njit(cache=True)
+@_hot
 def _el_guard_on_rate(code, mode):
     return (code == EL_RATE_SIGN or code == EL_PLAY) and mode != 0
 
 
-@njit(cache=True)
+@_hot
 def _el_guard(code, mode, j, v, vd, mem, p0, p1):
     """Guard ``j`` of ``mode``: (surface value, direction, target mode)."""
     if code == EL_DEADZONE or code == EL_SATURATION:
@@ -230,7 +234,7 @@ def _el_guard(code, mode, j, v, vd, mem, p0, p1):
     return v - mem + p0, -1, -1
 
 
-@njit(cache=True)
+@_hot
 def _el_latch(code, mode, v, mem, p0):
     """The memory latched when a guard of ``mode`` fires (the play operator's turning output)."""
     if code == EL_PLAY and mode > 0:
@@ -243,7 +247,7 @@ def _el_latch(code, mode, v, mem, p0):
 # --------------------------------------------------------------------------------------------
 # the closed loop (mirrors ClosedLoop, Oscillator, StickSlip, the controllers and commands)
 # --------------------------------------------------------------------------------------------
-@njit(cache=True)
+@_hot
 def _command(t, ipk, fpk):
     """(r_des, r_des', r_des'') at t."""
     if ipk[IP_CMD] == CMD_SINE:
@@ -255,18 +259,18 @@ def _command(t, ipk, fpk):
     return fpk[FP_CMD], 0.0, 0.0
 
 
-@njit(cache=True)
+@_hot
 def n_plant_states(plant):
     return 4 if plant == PLANT_STICKSLIP else 2
 
 
-@njit(cache=True)
+@_hot
 def _eta_rate(y, fpk):
     """eta' of eq. (40)."""
     return (1.0 - y[3]) * y[1] - y[3] * y[2] / fpk[FP_SS_TAU_R]
 
 
-@njit(cache=True)
+@_hot
 def _control(t, y, ipk, fpk):
     """(u, x1, x2) at (t, y)."""
     rd0, rd1, rd2 = _command(t, ipk, fpk)
@@ -280,7 +284,7 @@ def _control(t, y, ipk, fpk):
     return u, x1, x2
 
 
-@njit(cache=True)
+@_hot
 def _slot_values(y, u, ipk, fpk):
     """The inputs (v0, v1) of the two slots."""
     if ipk[IP_PLANT] == PLANT_OSCILLATOR:
@@ -289,14 +293,14 @@ def _slot_values(y, u, ipk, fpk):
     return fpk[FP_SS_KS] * y[2] + fpk[FP_SS_DS] * ed, ed
 
 
-@njit(cache=True)
+@_hot
 def _friction(y, w0, w1, fpk):
     """F_f of eq. (36) from the slot outputs."""
     kappa = y[3]
     return (1.0 - kappa) * w0 + kappa * (fpk[FP_SS_A0] * w1 + fpk[FP_SS_A2] * _eta_rate(y, fpk))
 
 
-@njit(cache=True)
+@_hot
 def evaluate(t, y, m0, m1, e0, e1, ipk, fpk, dy):
     """dy/dt into ``dy``; returns (u, x1, x2, w0, w1)."""
     u, x1, x2 = _control(t, y, ipk, fpk)
@@ -334,7 +338,7 @@ def evaluate(t, y, m0, m1, e0, e1, ipk, fpk, dy):
     return u, x1, x2, w0, w1
 
 
-@njit(cache=True)
+@_hot
 def _slot_inputs(t, y, m0, m1, e0, e1, ipk, fpk, dy):
     """(v0, v1, v0', v1'): the slots' inputs and their rates along the flow."""
     u, x1, x2, w0, w1 = evaluate(t, y, m0, m1, e0, e1, ipk, fpk, dy)
@@ -354,7 +358,7 @@ def _slot_inputs(t, y, m0, m1, e0, e1, ipk, fpk, dy):
     return v0, v1, fpk[FP_SS_KS] * dy[2] + fpk[FP_SS_DS] * edd, edd
 
 
-@njit(cache=True)
+@_hot
 def _switching_value(i, t, y, m0, m1, e0, e1, ipk, fpk, dy):
     """The quantity whose sign slot ``i``'s sign switch switches on."""
     code = ipk[IP_EL0] if i == 0 else ipk[IP_EL1]
@@ -366,7 +370,7 @@ def _switching_value(i, t, y, m0, m1, e0, e1, ipk, fpk, dy):
     return v0 if i == 0 else v1
 
 
-@njit(cache=True)
+@_hot
 def _switching_rate(i, t, y, m0, m1, e0, e1, ipk, fpk, wk):
     """d/dt of slot ``i``'s switching value along the flow, by central differences."""
     f = wk[0]
@@ -388,7 +392,7 @@ def _switching_rate(i, t, y, m0, m1, e0, e1, ipk, fpk, wk):
     return (up - down) / (2.0 * eps)
 
 
-@njit(cache=True)
+@_hot
 def _equivalent_unit(i, t, y, m0, m1, e0, e1, ipk, fpk, wk):
     """Filippov's equivalent value of sliding slot ``i``."""
     if i == 0:
@@ -402,12 +406,12 @@ def _equivalent_unit(i, t, y, m0, m1, e0, e1, ipk, fpk, wk):
     return -1.0 + 2.0 * a / (a - b)
 
 
-@njit(cache=True)
+@_hot
 def _is_sliding(m0, m1, ipk):
     return (m0 == SLIDE and slides(ipk[IP_EL0])) or (m1 == SLIDE and slides(ipk[IP_EL1]))
 
 
-@njit(cache=True)
+@_hot
 def _with_sliding(t, y, m0, m1, e0, e1, ipk, fpk, wk):
     """(e0, e1) with every sliding slot's memory set to its current equivalent value."""
     if m0 == SLIDE and slides(ipk[IP_EL0]):
@@ -417,7 +421,7 @@ def _with_sliding(t, y, m0, m1, e0, e1, ipk, fpk, wk):
     return e0, e1
 
 
-@njit(cache=True)
+@_hot
 def _rhs(t, y, m0, m1, e0, e1, sliding, ipk, fpk, dy, wk):
     """The vector field integrated in the discrete state (with equivalent values when sliding)."""
     if sliding:
@@ -428,7 +432,7 @@ def _rhs(t, y, m0, m1, e0, e1, sliding, ipk, fpk, dy, wk):
 # --------------------------------------------------------------------------------------------
 # the discrete state: initialisation, reconciliation, events and switches
 # --------------------------------------------------------------------------------------------
-@njit(cache=True)
+@_hot
 def _initial_discrete(t, y, ipk, fpk, wk):
     c0 = ipk[IP_EL0]
     c1 = ipk[IP_EL1]
@@ -443,7 +447,7 @@ def _initial_discrete(t, y, ipk, fpk, wk):
     return m0, m1, e0, e1
 
 
-@njit(cache=True)
+@_hot
 def _reconcile(t, y, m0, m1, e0, e1, ipk, fpk, wk):
     v0, v1, vd0, vd1 = _slot_inputs(t, y, m0, m1, e0, e1, ipk, fpk, wk[3])
     m0n, e0n = _el_reconcile(ipk[IP_EL0], m0, e0, v0, vd0, fpk[FP_EL0], fpk[FP_EL0 + 1])
@@ -451,7 +455,7 @@ def _reconcile(t, y, m0, m1, e0, e1, ipk, fpk, wk):
     return m0n, m1n, e0n, e1n
 
 
-@njit(cache=True)
+@_hot
 def _build_events(m0, m1, ipk, evs):
     """Fill ``evs`` (rows: slot, guard index, kind, direction, target); return their number."""
     ne = 0
@@ -481,7 +485,7 @@ def _build_events(m0, m1, ipk, evs):
     return ne
 
 
-@njit(cache=True)
+@_hot
 def _event_value(e, evs, t, y, m0, m1, e0, e1, ipk, fpk, wk, bound):
     kind = evs[e, 2]
     if kind == EV_DIVERGE:
@@ -509,7 +513,7 @@ def _event_value(e, evs, t, y, m0, m1, e0, e1, ipk, fpk, wk, bound):
     return g
 
 
-@njit(cache=True)
+@_hot
 def _switch(i, target, is_guard, t, y, m0, m1, e0, e1, ipk, fpk, wk):
     """The discrete state after slot ``i``'s event fires at (t, y); also 1 if sliding began."""
     code = ipk[IP_EL0] if i == 0 else ipk[IP_EL1]
@@ -542,7 +546,7 @@ def _switch(i, target, is_guard, t, y, m0, m1, e0, e1, ipk, fpk, wk):
 # --------------------------------------------------------------------------------------------
 # Dormand-Prince 5(4)
 # --------------------------------------------------------------------------------------------
-@njit(cache=True)
+@_hot
 def _rms_scaled(a, y, rtol, atol):
     acc = 0.0
     for k in range(a.shape[0]):
@@ -551,7 +555,7 @@ def _rms_scaled(a, y, rtol, atol):
     return math.sqrt(acc / a.shape[0])
 
 
-@njit(cache=True)
+@_hot
 def _initial_step(t, y, f, t_bound, rtol, atol, m0, m1, e0, e1, sliding, ipk, fpk, wk):
     """scipy's select_initial_step for a method of error order 4."""
     n = y.shape[0]
@@ -575,7 +579,7 @@ def _initial_step(t, y, f, t_bound, rtol, atol, m0, m1, e0, e1, sliding, ipk, fp
     return min(100.0 * h0, h1, interval)
 
 
-@njit(cache=True)
+@_hot
 def _rk_step(t, y, h, K, y_new, ytmp, rtol, atol, m0, m1, e0, e1, sliding, ipk, fpk, wk):
     """One Dormand-Prince step from (t, y) with K[0] = f(t, y); returns the error norm."""
     n = y.shape[0]
@@ -606,7 +610,7 @@ def _rk_step(t, y, h, K, y_new, ytmp, rtol, atol, m0, m1, e0, e1, sliding, ipk, 
     return math.sqrt(acc2 / n)
 
 
-@njit(cache=True)
+@_hot
 def _dense_coefficients(K, Q):
     n = Q.shape[0]
     for k in range(n):
@@ -617,7 +621,7 @@ def _dense_coefficients(K, Q):
             Q[k, c] = acc
 
 
-@njit(cache=True)
+@_hot
 def _dense(tt, t0, h, y0, Q, out):
     """The quartic interpolant of the step [t0, t0 + h] at tt, into ``out``."""
     x = (tt - t0) / h
@@ -625,14 +629,14 @@ def _dense(tt, t0, h, y0, Q, out):
         out[k] = y0[k] + h * x * (Q[k, 0] + x * (Q[k, 1] + x * (Q[k, 2] + x * Q[k, 3])))
 
 
-@njit(cache=True)
+@_hot
 def _event_on_dense(e, tt, t0, h, y0, Q, evs, m0, m1, e0, e1, ipk, fpk, wk, bound):
     yd = wk[4]
     _dense(tt, t0, h, y0, Q, yd)
     return _event_value(e, evs, tt, yd, m0, m1, e0, e1, ipk, fpk, wk, bound)
 
 
-@njit(cache=True)
+@_hot
 def _brent(e, xa, xb, t0, h, y0, Q, evs, m0, m1, e0, e1, ipk, fpk, wk, bound):
     """Root of event ``e`` on the dense output in [xa, xb] (scipy's brentq, xtol = rtol = 4 eps)."""
     xtol = 4.0 * EPS
@@ -695,7 +699,7 @@ def _brent(e, xa, xb, t0, h, y0, Q, evs, m0, m1, e0, e1, ipk, fpk, wk, bound):
 # --------------------------------------------------------------------------------------------
 # output samples
 # --------------------------------------------------------------------------------------------
-@njit(cache=True)
+@_hot
 def _record(r, ks, tb, include_end, t0, h, y0, Q, m0, m1, e0, e1, sliding, ipk, fpk, wk,
             ts, out, res):
     """Write the samples in [.., tb) (or [.., tb] with ``include_end``) of the step; return the
@@ -741,7 +745,7 @@ def _record(r, ks, tb, include_end, t0, h, y0, Q, m0, m1, e0, e1, sliding, ipk, 
 # --------------------------------------------------------------------------------------------
 # one run, and many in parallel
 # --------------------------------------------------------------------------------------------
-@njit(cache=True)
+@_hot
 def _stop(r, res, status, t, y):
     """Record a stop with the offending state (the first non-finite one, else the largest)."""
     worst = 0
