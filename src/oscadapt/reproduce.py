@@ -91,7 +91,8 @@ def claims_markdown(results: list[ClaimResult]) -> str:
     for r in results:
         c = r.claim
         verdict = "as expected" if r.as_expected else "**NOT as expected**"
-        lines.append(f"| {r.scenario} | {c.run} | {c.says} | {_fmt(r.measured)} | {c.measure} {c.op} "
+        says = c.says.replace("|", "\\|")
+        lines.append(f"| {r.scenario} | {c.run} | {says} | {_fmt(r.measured)} | {c.measure} {c.op} "
                      f"{c.threshold:g} | {'yes' if r.holds else 'no'} | {'yes' if c.expect else 'no'} | {verdict} |")
     notes = [r for r in results if not r.claim.expect]
     if notes:
