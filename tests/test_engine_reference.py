@@ -347,11 +347,12 @@ def test_to_csv_writes_header_and_rows_and_no_temp_file(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["out.csv"]
     with open(target, newline="") as fh:
         rows = list(csv.reader(fh))
-    assert rows[0] == ["t", "r", "rdot", "r_des", "rdot_des", "x1", "x2", "u", "f_u"]
+    assert rows[0] == ["t", "r", "rdot", "r_des", "rdot_des", "x1", "x2", "K1", "K2", "phi", "u", "f_u"]
     assert len(rows) == 1 + len(traj.t)
     table = np.genfromtxt(target, delimiter=",", names=True)
     for column in ("t", "r", "rdot", "u"):                   # written to 12 significant digits
         np.testing.assert_allclose(table[column], traj[column], rtol=1e-11, atol=0.0)
+    assert np.all(table["K1"] == -2.0) and np.all(table["K2"] == -4.0) and np.all(table["phi"] == 0.0)
 
 
 def test_to_csv_overwrites_whole(tmp_path):

@@ -97,6 +97,10 @@ class AdaptiveStateFeedback:
         out.append(-self.lam * s)
         return out
 
+    def fixed_gains(self) -> dict[str, float]:
+        """Gains that are not states (none: K and phi are the adaptive states)."""
+        return {}
+
     def control_rate(self, x, xdot, c, cdot) -> float:
         """u' from the states and their derivatives (for guards on the input's rate)."""
         udot = cdot[-1]
@@ -133,6 +137,12 @@ class LinearStateFeedback:
 
     def derivative(self, x, c):
         return []
+
+    def fixed_gains(self) -> dict[str, float]:
+        """K1, K2, ... and phi = 0, so a linear run has the same columns as an adaptive one."""
+        out = {f"K{i + 1}": g for i, g in enumerate(self.gains)}
+        out["phi"] = 0.0
+        return out
 
     def control_rate(self, x, xdot, c, cdot) -> float:
         return self.control(xdot, c)

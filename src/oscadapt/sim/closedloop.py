@@ -139,5 +139,6 @@ class ClosedLoop:
         dy, u, v, w = self.evaluate(t, y, modes, mems)
         yp, c, rd, x = self._split(t, y)
         row = {"r_des": rd[0], "rdot_des": rd[1], "x1": x[0], "x2": x[1], "u": u}
+        row.update(self.controller.fixed_gains())
         row.update(self.plant.outputs(yp, u, w))
         return row
