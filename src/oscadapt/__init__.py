@@ -2,7 +2,7 @@
 
     import oscadapt as oa
     sc = oa.load_scenario("hardening-spring").with_overrides({"controller.lambda3": 10.0})
-    traj = oa.simulate(sc)
+    traj = oa.simulate(sc)                      # engine="reference" (scipy) or "fast" (numba)
     traj.t, traj["r"], traj["K1"]
 """
 
@@ -12,7 +12,7 @@ from .errors import DivergenceWarning, OscadaptError, ParameterError, ScenarioEr
 from .scenarios import Claim, Scenario, load_scenario, paper_ids
 from .sim import ClosedLoop, Schedule, Segment, SolverOptions, Trajectory, simulate_reference
 
-ENGINES = ("reference",)
+ENGINES = ("reference", "fast")
 
 
 def simulate(scenario: Scenario | str, engine: str = "reference") -> Trajectory:
@@ -25,12 +25,29 @@ def simulate(scenario: Scenario | str, engine: str = "reference") -> Trajectory:
         scenario = load_scenario(scenario)
     if engine not in ENGINES:
         raise ParameterError("engine", engine, "one of " + ", ".join(ENGINES))
+    if engine == "fast":
+        from .sim.fast import simulate_fast
+
+        return simulate_fast(scenario.schedule(), name=scenario.name)
     return simulate_reference(scenario.schedule(), name=scenario.name)
+
+
+def simulate_many(scenario: Scenario | str, overrides, summary: bool = False):
+    """Run N variations of a scenario in parallel with the fast engine.
+
+    ``overrides`` maps dotted keys to arrays of equal length N; see
+    :func:`oscadapt.sim.fast.simulate_many`.
+    """
+    from .sim.fast import simulate_many as _many
+
+    if not isinstance(scenario, Scenario):
+        scenario = load_scenario(scenario)
+    return _many(scenario, overrides, summary=summary)
 
 
 __all__ = [
     "Claim", "ClosedLoop", "DivergenceWarning", "ENGINES", "OscadaptError", "ParameterError",
     "Scenario", "ScenarioError", "Schedule", "Segment", "SimulationError", "SolverOptions",
-    "Trajectory", "load_scenario", "paper_ids", "simulate", "simulate_reference",
+    "Trajectory", "load_scenario", "paper_ids", "simulate", "simulate_many", "simulate_reference",
 ]
 __version__ = "0.1.0"

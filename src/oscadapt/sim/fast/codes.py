@@ -6,7 +6,9 @@ the segment's start) and one row of float parameters (``FP_*`` columns). The ker
 the codes, so one compilation serves every scenario; batches only vary the float rows, the
 initial states and the solver options.
 
-The module-level integers are compile-time constants for numba.
+The module-level integers are compile-time constants for numba. numba's on-disk cache checks
+only the source file of the compiled functions (kernel.py), so after changing a value here,
+clear the cache (``__pycache__/kernel.*.nbi``/``.nbc``) or touch kernel.py.
 """
 
 from __future__ import annotations
@@ -65,7 +67,8 @@ OPT_RTOL = 0
 OPT_ATOL = 1
 OPT_BOUND = 2
 OPT_MAX_EVENTS = 3
-N_OPT = 4
+OPT_MAX_STEP = 4
+N_OPT = 5
 
 # -- catalogue element codes -----------------------------------------------------------------
 EL_IDENTITY = 0
@@ -116,14 +119,13 @@ STATUS_ZENO = 3
 STATUS_MAX_EVENTS = 4
 
 # -- diagnostics counters (columns of ``diag``) ----------------------------------------------
-DIAG_KEYS = ("nfev", "njev", "nlu", "steps", "events", "restarts", "sliding_entries", "rejected_steps")
+DIAG_KEYS = ("nfev", "njev", "nlu", "steps", "events", "restarts", "sliding_entries", "grazings",
+             "rejected_steps")
 D_NFEV = 0
 D_STEPS = 3
 D_EVENTS = 4
 D_RESTARTS = 5
 D_SLIDING = 6
-D_REJECTED = 7
-N_DIAG = 8
-
-#: Output columns beyond the states: r_des, rdot_des, x1, x2, u, then up to two plant outputs.
-N_EXTRA_COLS = 7
+D_GRAZINGS = 7
+D_REJECTED = 8
+N_DIAG = 9

@@ -20,6 +20,8 @@ from . import codes as C
 #: Named outputs of each plant kind after the states and r_des, rdot_des, x1, x2, u.
 PLANT_OUTPUTS = {C.PLANT_OSCILLATOR: ("f_u",), C.PLANT_STICKSLIP: ("zeta", "F_f")}
 LOOP_OUTPUTS = ("r_des", "rdot_des", "x1", "x2", "u")
+#: The fixed gains a linear controller reports, so its runs have an adaptive run's columns.
+LINEAR_GAIN_OUTPUTS = ("K1", "K2", "phi")
 _STICKSLIP_FIELDS = (
     (C.FP_SS_M, "m"), (C.FP_SS_K, "k"), (C.FP_SS_L, "L"), (C.FP_SS_A0, "a0"), (C.FP_SS_A1, "a1"),
     (C.FP_SS_A2, "a2"), (C.FP_SS_TAU_K, "tau_k"), (C.FP_SS_TAU_R, "tau_r"), (C.FP_SS_KS, "ks"),
@@ -146,9 +148,11 @@ def encode_schedule(schedule: Schedule) -> Encoded:
                               "segment (the state vector cannot change during a run)")
     tseg = np.array([segs[0].t_start] + [s.t_end for s in segs], dtype=float)
     opts = schedule.options
-    opt = np.array([opts.rtol, opts.atol, opts.divergence_bound, float(opts.max_events)])
+    opt = np.array([opts.rtol, opts.atol, opts.divergence_bound, float(opts.max_events),
+                    opts.max_step])
     names = tuple(schedule.state_names)
-    columns = names + LOOP_OUTPUTS + PLANT_OUTPUTS[int(ip[0, C.IP_PLANT])]
+    gains = LINEAR_GAIN_OUTPUTS if ip[0, C.IP_CTRL] == C.CTRL_LINEAR else ()
+    columns = names + LOOP_OUTPUTS + gains + PLANT_OUTPUTS[int(ip[0, C.IP_PLANT])]
     return Encoded(ip=ip, fp=fp, tseg=tseg, ts=schedule.sample_times(), y0=schedule.y0(), opt=opt,
                    state_names=names, columns=columns,
                    slot_names=tuple(s.name for s in segs[0].loop.slots))

@@ -10,10 +10,15 @@ It mirrors the reference engine's hybrid loop:
   guard's direction is located inside the step by Brent's method on the dense output, the mode
   (and latched memory) changes there and integration restarts from that point with the step
   size of the step that contained it;
-* a sign switch reached from both sides slides with Filippov's equivalent value (central
-  differences of the switching value along the flow, as in
-  :meth:`oscadapt.sim.closedloop.ClosedLoop.equivalent_unit`);
-* segment boundaries are exact (steps are clipped to them); samples come from the dense output.
+* as in the reference engine, a non-sliding guard fires a band of 1e-12 max(1, |y|) beyond its
+  surface (a trajectory creeping along a kink at rounding level would otherwise switch back and
+  forth), a root at the restart point itself is retried with a tiny first step, and a mode
+  entered whose own guard fires at once means the surface was reached from both sides: a sign
+  switch then slides with Filippov's equivalent value (central differences along the flow, as
+  :meth:`oscadapt.sim.closedloop.ClosedLoop.equivalent_unit`), any other element only grazed it
+  and keeps its mode;
+* segment boundaries are exact (steps are clipped to them, and to ``max_step``); samples come
+  from the dense output.
 
 Every plant has exactly two slots, so modes and memories travel as scalars ``(m0, m1, e0, e1)``.
 :func:`run_batch` runs many closed loops in parallel, each with its own steps; runs share no
@@ -28,13 +33,14 @@ import numpy as np
 from numba import njit, prange
 
 from .codes import (
-    CMD_SINE, CTRL_ADAPTIVE, D_EVENTS, D_NFEV, D_REJECTED, D_RESTARTS, D_SLIDING, D_STEPS,
+    CMD_SINE, CTRL_ADAPTIVE, CTRL_LINEAR, D_EVENTS, D_GRAZINGS, D_NFEV, D_REJECTED, D_RESTARTS,
+    D_SLIDING, D_STEPS,
     DAMPING_LINEAR, EL_CUBIC, EL_DEADZONE, EL_IDEAL_RELAY, EL_IDENTITY, EL_LINEAR, EL_LINEAR_RELAY,
     EL_ODD_QUADRATIC, EL_PLAY, EL_RATE_SIGN, EL_RELAY_HYSTERESIS, EL_SATURATION, EL_SIGN, FP_B,
     FP_CMD, FP_CTRL, FP_DAMP, FP_EL0, FP_EL1, FP_MASS, FP_SS_A0, FP_SS_A2, FP_SS_DS, FP_SS_K,
     FP_SS_KS, FP_SS_L, FP_SS_M, FP_SS_TAU_K, FP_SS_TAU_R, FP_SS_VS, IP_ADAPTING, IP_CMD, IP_CTRL,
     IP_DAMPING, IP_EL0, IP_EL1, IP_PLANT, IP_RECONCILE, OPT_ATOL, OPT_BOUND, OPT_MAX_EVENTS,
-    OPT_RTOL, PLANT_OSCILLATOR, PLANT_STICKSLIP, RES_ERR_FINAL, RES_FINAL_X1, RES_FINAL_X2,
+    OPT_MAX_STEP, OPT_RTOL, PLANT_OSCILLATOR, PLANT_STICKSLIP, RES_ERR_FINAL, RES_FINAL_X1, RES_FINAL_X2,
     RES_MAX_U, RES_N_SAMPLES, RES_STATUS, RES_T_STOP, RES_WORST, RES_WORST_VALUE, STATUS_DIVERGED,
     STATUS_FAILED, STATUS_MAX_EVENTS, STATUS_OK, STATUS_ZENO,
 )
@@ -50,6 +56,11 @@ EV_DIVERGE = 2
 MAX_EV = 5
 #: Sample-time tolerance (as the reference engine's).
 T_TOL = 1e-12
+#: Half-width of the band around a surface within which a non-sliding guard does not fire,
+#: relative to max(1, |y|) at the restart (as reference._GUARD_BAND).
+GUARD_BAND = 1e-12
+#: A guard within this (relative) distance of its surface counts as on it (reference._fires_at_once).
+ON_SURFACE = 1e-9
 EPS = np.finfo(np.float64).eps
 
 #: The helpers allocate nothing, so they are compiled without numba's reference counting: with it,
@@ -371,8 +382,35 @@ def _switching_value(i, t, y, m0, m1, e0, e1, ipk, fpk, dy):
 
 
 @_hot
-def _switching_rate(i, t, y, m0, m1, e0, e1, ipk, fpk, wk):
-    """d/dt of slot ``i``'s switching value along the flow, by central differences."""
+def _guard_value(i, j, t, y, m0, m1, e0, e1, ipk, fpk, dy):
+    """The value of guard ``j`` of slot ``i``'s current mode at (t, y)."""
+    code = ipk[IP_EL0] if i == 0 else ipk[IP_EL1]
+    mode = m0 if i == 0 else m1
+    if _el_guard_on_rate(code, mode):
+        v0, v1, vd0, vd1 = _slot_inputs(t, y, m0, m1, e0, e1, ipk, fpk, dy)
+    else:
+        u, x1, x2 = _control(t, y, ipk, fpk)
+        v0, v1 = _slot_values(y, u, ipk, fpk)
+        vd0 = 0.0
+        vd1 = 0.0
+    if i == 0:
+        g, d, tg = _el_guard(code, mode, j, v0, vd0, e0, fpk[FP_EL0], fpk[FP_EL0 + 1])
+    else:
+        g, d, tg = _el_guard(code, mode, j, v1, vd1, e1, fpk[FP_EL1], fpk[FP_EL1 + 1])
+    return g
+
+
+@_hot
+def _flow_value(i, j, t, y, m0, m1, e0, e1, ipk, fpk, dy):
+    """Slot ``i``'s switching value (``j < 0``) or the value of its guard ``j``."""
+    if j < 0:
+        return _switching_value(i, t, y, m0, m1, e0, e1, ipk, fpk, dy)
+    return _guard_value(i, j, t, y, m0, m1, e0, e1, ipk, fpk, dy)
+
+
+@_hot
+def _rate_along_flow(i, j, t, y, m0, m1, e0, e1, ipk, fpk, wk):
+    """d/dt of :func:`_flow_value` along the flow, by central differences."""
     f = wk[0]
     yp = wk[1]
     evaluate(t, y, m0, m1, e0, e1, ipk, fpk, f)
@@ -385,10 +423,10 @@ def _switching_rate(i, t, y, m0, m1, e0, e1, ipk, fpk, wk):
     eps = FD_STEP * scale / max(fmax, 1.0)
     for k in range(n):
         yp[k] = y[k] + eps * f[k]
-    up = _switching_value(i, t + eps, yp, m0, m1, e0, e1, ipk, fpk, wk[2])
+    up = _flow_value(i, j, t + eps, yp, m0, m1, e0, e1, ipk, fpk, wk[2])
     for k in range(n):
         yp[k] = y[k] - eps * f[k]
-    down = _switching_value(i, t - eps, yp, m0, m1, e0, e1, ipk, fpk, wk[2])
+    down = _flow_value(i, j, t - eps, yp, m0, m1, e0, e1, ipk, fpk, wk[2])
     return (up - down) / (2.0 * eps)
 
 
@@ -396,11 +434,11 @@ def _switching_rate(i, t, y, m0, m1, e0, e1, ipk, fpk, wk):
 def _equivalent_unit(i, t, y, m0, m1, e0, e1, ipk, fpk, wk):
     """Filippov's equivalent value of sliding slot ``i``."""
     if i == 0:
-        a = _switching_rate(0, t, y, -1, m1, e0, e1, ipk, fpk, wk)
-        b = _switching_rate(0, t, y, 1, m1, e0, e1, ipk, fpk, wk)
+        a = _rate_along_flow(0, -1, t, y, -1, m1, e0, e1, ipk, fpk, wk)
+        b = _rate_along_flow(0, -1, t, y, 1, m1, e0, e1, ipk, fpk, wk)
     else:
-        a = _switching_rate(1, t, y, m0, -1, e0, e1, ipk, fpk, wk)
-        b = _switching_rate(1, t, y, m0, 1, e0, e1, ipk, fpk, wk)
+        a = _rate_along_flow(1, -1, t, y, m0, -1, e0, e1, ipk, fpk, wk)
+        b = _rate_along_flow(1, -1, t, y, m0, 1, e0, e1, ipk, fpk, wk)
     if a == b:
         return 0.0
     return -1.0 + 2.0 * a / (a - b)
@@ -486,7 +524,8 @@ def _build_events(m0, m1, ipk, evs):
 
 
 @_hot
-def _event_value(e, evs, t, y, m0, m1, e0, e1, ipk, fpk, wk, bound):
+def _event_value(e, evs, t, y, m0, m1, e0, e1, ipk, fpk, wk, bound, band):
+    """Event function ``e``; a non-sliding guard fires ``band`` beyond its surface."""
     kind = evs[e, 2]
     if kind == EV_DIVERGE:
         big = 0.0
@@ -497,27 +536,43 @@ def _event_value(e, evs, t, y, m0, m1, e0, e1, ipk, fpk, wk, bound):
     if kind == EV_ALPHA:
         alpha = _equivalent_unit(i, t, y, m0, m1, e0, e1, ipk, fpk, wk)
         return alpha - 1.0 if evs[e, 4] == 1 else alpha + 1.0
+    g = _guard_value(i, evs[e, 1], t, y, m0, m1, e0, e1, ipk, fpk, wk[3])
+    code = ipk[IP_EL0] if i == 0 else ipk[IP_EL1]
+    if slides(code):
+        return g
+    return g - evs[e, 3] * band
+
+
+@_hot
+def _fires_at_once(i, t, y, m0, m1, e0, e1, ipk, fpk, wk):
+    """True when a guard of slot ``i``'s mode is on its surface at (t, y) and moving across it."""
     code = ipk[IP_EL0] if i == 0 else ipk[IP_EL1]
     mode = m0 if i == 0 else m1
-    if _el_guard_on_rate(code, mode):
-        v0, v1, vd0, vd1 = _slot_inputs(t, y, m0, m1, e0, e1, ipk, fpk, wk[3])
-    else:
-        u, x1, x2 = _control(t, y, ipk, fpk)
-        v0, v1 = _slot_values(y, u, ipk, fpk)
-        vd0 = 0.0
-        vd1 = 0.0
-    if i == 0:
-        g, d, tg = _el_guard(code, mode, evs[e, 1], v0, vd0, e0, fpk[FP_EL0], fpk[FP_EL0 + 1])
-    else:
-        g, d, tg = _el_guard(code, mode, evs[e, 1], v1, vd1, e1, fpk[FP_EL1], fpk[FP_EL1 + 1])
-    return g
+    big = 1.0
+    for k in range(y.shape[0]):
+        big = max(big, abs(y[k]))
+    for j in range(_el_nguards(code, mode)):
+        value = _guard_value(i, j, t, y, m0, m1, e0, e1, ipk, fpk, wk[3])
+        if abs(value) > ON_SURFACE * big:
+            continue
+        g, direction, target = _el_guard(code, mode, j, 0.0, 0.0, 0.0, 0.0, 0.0)
+        if _rate_along_flow(i, j, t, y, m0, m1, e0, e1, ipk, fpk, wk) * direction > 0:
+            return True
+    return False
 
 
 @_hot
 def _switch(i, target, is_guard, t, y, m0, m1, e0, e1, ipk, fpk, wk):
-    """The discrete state after slot ``i``'s event fires at (t, y); also 1 if sliding began."""
+    """The discrete state after slot ``i``'s event fires at (t, y), and whether sliding began
+    or the surface was only grazed (as reference._switch).
+
+    If a guard of the entered mode would fire at once, the surface was reached from both sides:
+    a sign switch slides on it; any other element (continuous there) only grazed it and keeps
+    its old mode.
+    """
     code = ipk[IP_EL0] if i == 0 else ipk[IP_EL1]
     old = m0 if i == 0 else m1
+    m0_old, m1_old, e0_old, e1_old = m0, m1, e0, e1
     if is_guard and code == EL_PLAY and old != 0:
         v0, v1, vd0, vd1 = _slot_inputs(t, y, m0, m1, e0, e1, ipk, fpk, wk[3])
         if i == 0:
@@ -528,19 +583,17 @@ def _switch(i, target, is_guard, t, y, m0, m1, e0, e1, ipk, fpk, wk):
         m0 = target
     else:
         m1 = target
-    entered = 0
-    if slides(code) and old != SLIDE:
-        # reached the surface from side ``old``: slide if the other side's field pushes back
-        rate_new = _switching_rate(i, t, y, m0, m1, e0, e1, ipk, fpk, wk)
-        if rate_new * old > 0:
-            if i == 0:
-                m0 = SLIDE
-                e0 = min(1.0, max(-1.0, _equivalent_unit(0, t, y, m0, m1, e0, e1, ipk, fpk, wk)))
-            else:
-                m1 = SLIDE
-                e1 = min(1.0, max(-1.0, _equivalent_unit(1, t, y, m0, m1, e0, e1, ipk, fpk, wk)))
-            entered = 1
-    return m0, m1, e0, e1, entered
+    if (slides(code) and old == SLIDE) or not _fires_at_once(i, t, y, m0, m1, e0, e1, ipk, fpk, wk):
+        return m0, m1, e0, e1, 0, 0
+    if not slides(code):
+        return m0_old, m1_old, e0_old, e1_old, 0, 1
+    if i == 0:
+        m0 = SLIDE
+        e0 = min(1.0, max(-1.0, _equivalent_unit(0, t, y, m0, m1, e0, e1, ipk, fpk, wk)))
+    else:
+        m1 = SLIDE
+        e1 = min(1.0, max(-1.0, _equivalent_unit(1, t, y, m0, m1, e0, e1, ipk, fpk, wk)))
+    return m0, m1, e0, e1, 1, 0
 
 
 # --------------------------------------------------------------------------------------------
@@ -556,7 +609,7 @@ def _rms_scaled(a, y, rtol, atol):
 
 
 @_hot
-def _initial_step(t, y, f, t_bound, rtol, atol, m0, m1, e0, e1, sliding, ipk, fpk, wk):
+def _initial_step(t, y, f, t_bound, max_step, rtol, atol, m0, m1, e0, e1, sliding, ipk, fpk, wk):
     """scipy's select_initial_step for a method of error order 4."""
     n = y.shape[0]
     interval = t_bound - t
@@ -576,7 +629,7 @@ def _initial_step(t, y, f, t_bound, rtol, atol, m0, m1, e0, e1, sliding, ipk, fp
         h1 = max(1e-6, h0 * 1e-3)
     else:
         h1 = (0.01 / max(d1, d2)) ** (1.0 / 5.0)
-    return min(100.0 * h0, h1, interval)
+    return min(100.0 * h0, h1, interval, max_step)
 
 
 @_hot
@@ -630,21 +683,21 @@ def _dense(tt, t0, h, y0, Q, out):
 
 
 @_hot
-def _event_on_dense(e, tt, t0, h, y0, Q, evs, m0, m1, e0, e1, ipk, fpk, wk, bound):
+def _event_on_dense(e, tt, t0, h, y0, Q, evs, m0, m1, e0, e1, ipk, fpk, wk, bound, band):
     yd = wk[4]
     _dense(tt, t0, h, y0, Q, yd)
-    return _event_value(e, evs, tt, yd, m0, m1, e0, e1, ipk, fpk, wk, bound)
+    return _event_value(e, evs, tt, yd, m0, m1, e0, e1, ipk, fpk, wk, bound, band)
 
 
 @_hot
-def _brent(e, xa, xb, t0, h, y0, Q, evs, m0, m1, e0, e1, ipk, fpk, wk, bound):
+def _brent(e, xa, xb, t0, h, y0, Q, evs, m0, m1, e0, e1, ipk, fpk, wk, bound, band):
     """Root of event ``e`` on the dense output in [xa, xb] (scipy's brentq, xtol = rtol = 4 eps)."""
     xtol = 4.0 * EPS
     rtol = 4.0 * EPS
     xpre = xa
     xcur = xb
-    fpre = _event_on_dense(e, xpre, t0, h, y0, Q, evs, m0, m1, e0, e1, ipk, fpk, wk, bound)
-    fcur = _event_on_dense(e, xcur, t0, h, y0, Q, evs, m0, m1, e0, e1, ipk, fpk, wk, bound)
+    fpre = _event_on_dense(e, xpre, t0, h, y0, Q, evs, m0, m1, e0, e1, ipk, fpk, wk, bound, band)
+    fcur = _event_on_dense(e, xcur, t0, h, y0, Q, evs, m0, m1, e0, e1, ipk, fpk, wk, bound, band)
     if fpre == 0.0:
         return xpre
     if fcur == 0.0 or fpre * fcur > 0.0:
@@ -692,7 +745,7 @@ def _brent(e, xa, xb, t0, h, y0, Q, evs, m0, m1, e0, e1, ipk, fpk, wk, bound):
             xcur += scur
         else:
             xcur += delta if sbis > 0 else -delta
-        fcur = _event_on_dense(e, xcur, t0, h, y0, Q, evs, m0, m1, e0, e1, ipk, fpk, wk, bound)
+        fcur = _event_on_dense(e, xcur, t0, h, y0, Q, evs, m0, m1, e0, e1, ipk, fpk, wk, bound, band)
     return xcur
 
 
@@ -727,11 +780,17 @@ def _record(r, ks, tb, include_end, t0, h, y0, Q, m0, m1, e0, e1, sliding, ipk, 
             out[r, ks, n + 2] = x1
             out[r, ks, n + 3] = x2
             out[r, ks, n + 4] = u
+            col = n + 5
+            if ipk[IP_CTRL] == CTRL_LINEAR:
+                out[r, ks, col] = fpk[FP_CTRL]
+                out[r, ks, col + 1] = fpk[FP_CTRL + 1]
+                out[r, ks, col + 2] = 0.0
+                col += 3
             if ipk[IP_PLANT] == PLANT_OSCILLATOR:
-                out[r, ks, n + 5] = w1
+                out[r, ks, col] = w1
             else:
-                out[r, ks, n + 5] = yk[0] - fpk[FP_SS_L] + u / fpk[FP_SS_K]
-                out[r, ks, n + 6] = _friction(yk, w0, w1, fpk)
+                out[r, ks, col] = yk[0] - fpk[FP_SS_L] + u / fpk[FP_SS_K]
+                out[r, ks, col + 1] = _friction(yk, w0, w1, fpk)
         res[r, RES_FINAL_X1] = abs(x1)
         res[r, RES_FINAL_X2] = abs(x2)
         if tk >= 0.9 * t_final - T_TOL:
@@ -761,26 +820,30 @@ def _stop(r, res, status, t, y):
     res[r, RES_WORST_VALUE] = y[worst]
 
 
-@njit(cache=True)
-def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
-    """Integrate run ``r`` over all segments (see the module docstring)."""
+@_hot
+def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, evs, gbuf):
+    """Integrate run ``r`` over all segments (see the module docstring).
+
+    ``vec`` (9, ny), ``K`` (7, ny), ``Q`` (ny, 4), ``evs`` (MAX_EV, 5) and ``gbuf`` (2, MAX_EV) are
+    the run's work arrays, allocated by the caller so that this loop runs without reference
+    counting.
+    """
     n = y0.shape[1]
     nseg = ip.shape[0]
     rtol = opt[r, OPT_RTOL]
     atol = opt[r, OPT_ATOL]
     bound = opt[r, OPT_BOUND]
     max_events = opt[r, OPT_MAX_EVENTS]
+    max_step = opt[r, OPT_MAX_STEP]
     cap = evlog.shape[1]
-    y = y0[r].copy()
-    f = np.empty(n)
-    y_new = np.empty(n)
-    ytmp = np.empty(n)
-    K = np.empty((7, n))
-    Q = np.empty((n, 4))
-    wk = np.empty((6, n))
-    evs = np.zeros((MAX_EV, 5), dtype=np.int64)
-    g_old = np.empty(MAX_EV)
-    g_new = np.empty(MAX_EV)
+    y = vec[0]
+    y_new = vec[1]
+    ytmp = vec[2]
+    wk = vec[3:9]
+    g_old = gbuf[0]
+    g_new = gbuf[1]
+    for k in range(n):
+        y[k] = y0[r, k]
     for k in range(diag.shape[1]):
         diag[r, k] = 0
     res[r, RES_STATUS] = STATUS_OK
@@ -803,6 +866,9 @@ def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
     status = STATUS_OK
     sliding = False
     ne = 0
+    band = 0.0
+    t_piece = t
+    retry_small = False
     for seg in range(nseg):
         ipk = ip[seg]
         fpk = fp[r, seg]
@@ -811,18 +877,26 @@ def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
         tb = tseg[seg + 1]
         last = seg == nseg - 1
         restart = True
+        retry_small = False
         while t < tb:
             if restart:
                 sliding = _is_sliding(m0, m1, ipk)
                 ne = _build_events(m0, m1, ipk, evs)
+                big = 1.0
+                for k in range(n):
+                    big = max(big, abs(y[k]))
+                band = GUARD_BAND * big
+                t_piece = t
                 _rhs(t, y, m0, m1, e0, e1, sliding, ipk, fpk, K[0], wk)
                 diag[r, D_NFEV] += 1
                 for e in range(ne):
-                    g_old[e] = _event_value(e, evs, t, y, m0, m1, e0, e1, ipk, fpk, wk, bound)
+                    g_old[e] = _event_value(e, evs, t, y, m0, m1, e0, e1, ipk, fpk, wk, bound, band)
                 if h < 0.0:
-                    h = _initial_step(t, y, K[0], tb, rtol, atol, m0, m1, e0, e1, sliding, ipk,
-                                      fpk, wk)
+                    h = _initial_step(t, y, K[0], tb, max_step, rtol, atol, m0, m1, e0, e1,
+                                      sliding, ipk, fpk, wk)
                     diag[r, D_NFEV] += 1
+                if retry_small:
+                    h = 1e-9 * max(1.0, abs(t))
                 diag[r, D_RESTARTS] += 1
                 restart = False
             # -- one accepted step (scipy's RK45 step control) --
@@ -835,6 +909,7 @@ def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
                 if h < 10.0 * abs(np.nextafter(t, np.inf) - t):
                     failed = True
                     break
+                h = min(h, max_step)
                 t_new = min(t + h, tb)
                 hh = t_new - t
                 errn = _rk_step(t, y, hh, K, y_new, ytmp, rtol, atol, m0, m1, e0, e1, sliding,
@@ -859,12 +934,12 @@ def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
             ie = -1
             te = t_new
             for e in range(ne):
-                g_new[e] = _event_value(e, evs, t_new, y_new, m0, m1, e0, e1, ipk, fpk, wk, bound)
+                g_new[e] = _event_value(e, evs, t_new, y_new, m0, m1, e0, e1, ipk, fpk, wk, bound, band)
                 d = evs[e, 3]
                 up = g_old[e] <= 0.0 and g_new[e] >= 0.0
                 down = g_old[e] >= 0.0 and g_new[e] <= 0.0
                 if (d > 0 and up) or (d < 0 and down):
-                    root = _brent(e, t, t_new, t, hh, y, Q, evs, m0, m1, e0, e1, ipk, fpk, wk, bound)
+                    root = _brent(e, t, t_new, t, hh, y, Q, evs, m0, m1, e0, e1, ipk, fpk, wk, bound, band)
                     if ie < 0 or root < te:
                         ie = e
                         te = root
@@ -889,6 +964,13 @@ def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
                 y[k] = ytmp[k]
                 finite = finite and math.isfinite(y[k])
             h = hh
+            restart = True
+            if te <= t_piece + 1e-13 * max(1.0, abs(t)) and not retry_small:
+                # a root at the restart point itself: a guard sits on its surface there and a
+                # large first step crossed it again later; retry with a tiny first step
+                retry_small = True
+                continue
+            retry_small = False
             kind = evs[ie, 2]
             if kind == EV_DIVERGE or not finite:
                 status = STATUS_DIVERGED if finite else STATUS_FAILED
@@ -896,9 +978,10 @@ def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
                 break
             i = evs[ie, 0]
             old = m0 if i == 0 else m1
-            m0, m1, e0, e1, entered = _switch(i, evs[ie, 4], kind == EV_GUARD, t, y, m0, m1, e0,
-                                              e1, ipk, fpk, wk)
+            m0, m1, e0, e1, entered, grazed = _switch(i, evs[ie, 4], kind == EV_GUARD, t, y, m0, m1,
+                                                      e0, e1, ipk, fpk, wk)
             diag[r, D_SLIDING] += entered
+            diag[r, D_GRAZINGS] += grazed
             if nev < cap:
                 evlog[r, nev, 0] = t
                 evlog[r, nev, 1] = i
@@ -919,7 +1002,6 @@ def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
                 _stop(r, res, status, t, y)
                 res[r, RES_WORST] = i
                 break
-            restart = True
         if status != STATUS_OK:
             break
 
@@ -941,9 +1023,10 @@ def run_batch(ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
     y0 : float64 (N, ny)
         Initial states.
     opt : float64 (N, N_OPT)
-        rtol, atol, divergence bound, max events per run.
-    out : float64 (N, ns, ny + N_EXTRA_COLS) or (N, 0, ...)
-        Samples (states, r_des, rdot_des, x1, x2, u, plant outputs); zero length for summaries.
+        rtol, atol, divergence bound, max events, max step per run.
+    out : float64 (N, ns, ncols) or (N, 0, ncols)
+        Samples (states, r_des, rdot_des, x1, x2, u, for linear controllers K1, K2, phi, then
+        the plant outputs); zero length for summaries.
     res : float64 (N, N_RES)
         Per-run status and summary metrics (written).
     evlog : float64 (N, cap, 4)
@@ -951,5 +1034,11 @@ def run_batch(ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
     diag : int64 (N, N_DIAG)
         Counters (written).
     """
+    n = y0.shape[1]
     for r in prange(fp.shape[0]):
-        _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag)
+        vec = np.empty((9, n))
+        K = np.empty((7, n))
+        Q = np.empty((n, 4))
+        evs = np.zeros((MAX_EV, 5), dtype=np.int64)
+        gbuf = np.empty((2, MAX_EV))
+        _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, evs, gbuf)

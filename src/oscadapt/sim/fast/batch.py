@@ -1,0 +1,211 @@
+"""Batches: N variations of one scenario, run in parallel by the compiled kernel.
+
+``overrides`` maps dotted scenario keys to N values each. The kernel's parameter rows are built
+without building N scenarios: the first run's scenario and, per key, one probe scenario with
+only that key changed are encoded; every kernel parameter that the key changes must equal the
+key's value (or its negative, e.g. ``sign_b``-scaled rows) in both, and is then filled straight
+from the override array. Keys with any other effect (a derived parameter such as the stick-slip
+saturation limit a0 + a1, or a change of segments, sample grid or element kinds) make the batch
+encode every run from its own scenario (slower, same results) or, for structural changes, fail.
+The runs at the ends of each override array (first, last, minimum, maximum) are built as full
+scenarios, which validates their values and checks the direct rows bit for bit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping
+
+import numpy as np
+
+from ...errors import ParameterError, ScenarioError
+from ...scenarios import Scenario
+from ..trajectory import Trajectory
+from . import codes as C
+from .encode import Encoded, encode_schedule
+from .engine import allocate, build_trajectory
+from .kernel import run_batch
+
+#: Status names of the kernel's status codes.
+STATUS_NAMES = {C.STATUS_OK: "ok", C.STATUS_DIVERGED: "diverged", C.STATUS_FAILED: "failed",
+                C.STATUS_ZENO: "zeno", C.STATUS_MAX_EVENTS: "max_events"}
+
+
+@dataclass(frozen=True)
+class BatchSummary:
+    """Per-run metrics of a batch (arrays of length N, in the order of the overrides).
+
+    Attributes
+    ----------
+    final_abs_x1, final_abs_x2
+        |x1| and |x2| at the last output sample (of the samples reached, for stopped runs).
+    err_final
+        max over the samples of the final 10% of the run of max(|x1|, |x2|) (``inf`` for runs
+        that stopped early), the ``err`` of the paper's *converged* check.
+    max_abs_u
+        max |u| over the samples.
+    diverged
+        True for runs that left the divergence bound or turned non-finite.
+    t_diverged
+        The time they stopped (``nan`` for the others).
+    status
+        "ok", "diverged", "failed" (non-finite / step-size underflow, also ``diverged``),
+        "zeno" or "max_events".
+    steps, events
+        Accepted steps and switching events per run.
+    """
+
+    final_abs_x1: np.ndarray
+    final_abs_x2: np.ndarray
+    err_final: np.ndarray
+    max_abs_u: np.ndarray
+    diverged: np.ndarray
+    t_diverged: np.ndarray
+    status: np.ndarray
+    steps: np.ndarray
+    events: np.ndarray
+
+    def __len__(self) -> int:
+        return self.final_abs_x1.size
+
+
+def _override_arrays(overrides: Mapping[str, object]) -> dict[str, np.ndarray]:
+    if not overrides:
+        raise ParameterError("overrides", dict(overrides), "at least one dotted key with an array of values")
+    arrays, n = {}, None
+    for key, values in overrides.items():
+        a = np.asarray(values, dtype=float)
+        if a.ndim != 1 or a.size == 0:
+            raise ParameterError(key, values, "a non-empty one-dimensional array of numbers")
+        if not np.all(np.isfinite(a)):
+            raise ParameterError(key, a[~np.isfinite(a)][0], "finite numbers")
+        if n is not None and a.size != n:
+            raise ParameterError(key, f"an array of length {a.size}",
+                                 f"the length {n} of the other override arrays")
+        n = a.size
+        arrays[key] = a
+    return arrays
+
+
+def _flat(enc: Encoded) -> np.ndarray:
+    return np.concatenate([enc.fp.ravel(), enc.y0, enc.opt])
+
+
+def _same_structure(a: Encoded, b: Encoded) -> bool:
+    return (np.array_equal(a.ip, b.ip) and np.array_equal(a.tseg, b.tseg)
+            and np.array_equal(a.ts, b.ts) and a.columns == b.columns)
+
+
+def _encode_run(scenario: Scenario, arrays: dict[str, np.ndarray], i: int) -> Encoded:
+    return encode_schedule(scenario.with_overrides({k: float(a[i]) for k, a in arrays.items()})
+                           .schedule())
+
+
+def _direct_map(scenario: Scenario, arrays: dict[str, np.ndarray], base: Encoded):
+    """[(flat index, key, sign)] when every key sets kernel parameters directly, else None."""
+    first = {k: float(a[0]) for k, a in arrays.items()}
+    flat_base = _flat(base)
+    mapping, seen = [], set()
+    for key, a in arrays.items():
+        others = a[a != a[0]]
+        if others.size == 0:
+            continue
+        probe = encode_schedule(scenario.with_overrides({**first, key: float(others[0])}).schedule())
+        if not _same_structure(base, probe):
+            raise ScenarioError(f"{key} changes the segments, sample grid or element kinds of the "
+                                "scenario; it cannot vary within a batch")
+        flat_probe = _flat(probe)
+        for j in np.flatnonzero(flat_probe != flat_base):
+            sign = next((s for s in (1.0, -1.0)
+                         if flat_base[j] == s * a[0] and flat_probe[j] == s * others[0]), None)
+            if sign is None or j in seen:
+                return None
+            seen.add(j)
+            mapping.append((int(j), key, sign))
+    return mapping
+
+
+def batch_parameters(scenario: Scenario, overrides: Mapping[str, object]):
+    """The representative encoding and the per-run kernel arrays of a batch.
+
+    Returns
+    -------
+    enc : Encoded
+        The first run's encoding (structure, names, grid).
+    fp, y0, opt : ndarray
+        Per-run parameters (N, nseg, N_FP), initial states (N, ny) and options (N, N_OPT).
+    """
+    arrays = _override_arrays(overrides)
+    n = next(iter(arrays.values())).size
+    base = _encode_run(scenario, arrays, 0)
+    representatives = sorted({0, n - 1, *(int(np.argmin(a)) for a in arrays.values()),
+                              *(int(np.argmax(a)) for a in arrays.values())})
+    checks = {i: _encode_run(scenario, arrays, i) for i in representatives}
+    for i, enc in checks.items():
+        if not _same_structure(base, enc):
+            raise ScenarioError(f"the overrides ({', '.join(arrays)}) of run {i} change the segments, "
+                                "sample grid or element kinds of the scenario; they cannot vary "
+                                "within a batch")
+    mapping = _direct_map(scenario, arrays, base)
+    if mapping is None:
+        flats = np.stack([_flat(_encode_run(scenario, arrays, i)) for i in range(n)])
+    else:
+        flats = np.tile(_flat(base), (n, 1))
+        for j, key, sign in mapping:
+            flats[:, j] = sign * arrays[key]
+        for i, enc in checks.items():
+            if not np.array_equal(flats[i], _flat(enc)):
+                flats = np.stack([_flat(_encode_run(scenario, arrays, i)) for i in range(n)])
+                break
+    nfp = base.fp.size
+    fp = np.ascontiguousarray(flats[:, :nfp]).reshape((n,) + base.fp.shape)
+    y0 = np.ascontiguousarray(flats[:, nfp:nfp + base.y0.size])
+    opt = np.ascontiguousarray(flats[:, nfp + base.y0.size:])
+    return base, fp, y0, opt
+
+
+def simulate_many(scenario: Scenario, overrides: Mapping[str, object],
+                  summary: bool = False) -> list[Trajectory] | BatchSummary:
+    """Run N variations of ``scenario`` in parallel with the fast engine.
+
+    Parameters
+    ----------
+    scenario
+        The scenario every run starts from.
+    overrides
+        Dotted keys (``"controller.lambda3"``, ``"plant.b"``, ``"initial.r"``,
+        ``"solver.rtol"``, ...) mapped to arrays of N finite values; run ``i`` is
+        ``scenario.with_overrides({key: values[i], ...})``. Keys that change the segments, the
+        sample grid or element kinds (``t_end``, a ``kind``) cannot vary.
+    summary
+        False: return the N trajectories (samples on the scenario's grid; event lists are not
+        kept, ``diagnostics["events"]`` counts them). True: return per-run metrics only, so
+        memory stays O(N).
+
+    Returns
+    -------
+    list of Trajectory or BatchSummary
+
+    Notes
+    -----
+    Runs are independent (each with its own step sizes) and spread over numba's threads
+    (``numba.set_num_threads``); the results are bit-identical whatever the number of threads,
+    and equal to :func:`~oscadapt.sim.fast.simulate_fast` on each run's scenario.
+    """
+    enc, fp, y0, opt = batch_parameters(scenario, overrides)
+    n = fp.shape[0]
+    out, res, evlog, diag = allocate(n, enc, samples=not summary, event_capacity=0)
+    run_batch(enc.ip, fp, enc.tseg, enc.ts, y0, opt, out, res, evlog, diag)
+    if not summary:
+        return [build_trajectory(enc, out[r], res[r], evlog[r], diag[r], opt[r], scenario.name,
+                                 warn=False) for r in range(n)]
+    codes = res[:, C.RES_STATUS].astype(int)
+    finished = codes == C.STATUS_OK
+    diverged = (codes == C.STATUS_DIVERGED) | (codes == C.STATUS_FAILED)
+    return BatchSummary(
+        final_abs_x1=res[:, C.RES_FINAL_X1].copy(), final_abs_x2=res[:, C.RES_FINAL_X2].copy(),
+        err_final=np.where(finished, res[:, C.RES_ERR_FINAL], np.inf),
+        max_abs_u=res[:, C.RES_MAX_U].copy(), diverged=diverged,
+        t_diverged=np.where(diverged, res[:, C.RES_T_STOP], np.nan),
+        status=np.array([STATUS_NAMES[c] for c in range(len(STATUS_NAMES))])[codes],
+        steps=diag[:, C.D_STEPS].copy(), events=diag[:, C.D_EVENTS].copy())
