@@ -109,8 +109,8 @@ def _cmd_run(args) -> int:
     png_path = plot_run(scenario, traj, out / f"{stem}.png")
     d = traj.diagnostics
     print(f"{scenario.name}: {traj.status} in {seconds:.2f} s ({d.get('steps', 0)} steps, "
-          f"{d.get('nfev', 0)} evaluations, {d.get('events', 0)} switches); "
-          f"final r = {traj['r'][-1]:.6g}, x1 = {traj['x1'][-1]:.3g}")
+          f"{d.get('nfev', 0)} evaluations, {d.get('events', 0)} switches); final "
+          + ", ".join(f"{k} = {traj[k][-1]:.6g}" for k in traj.columns[1:4]))
     print(f"wrote {csv_path} and {png_path}")
     if traj.diverged:
         print(f"oscadapt: {traj.message}; the trajectory up to there is in {csv_path}", file=sys.stderr)

@@ -20,6 +20,7 @@ not at all.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import matplotlib
@@ -28,7 +29,7 @@ from matplotlib.figure import Figure
 
 from .output import atomic_file
 
-LAYOUTS = ("gains", "phase", "stick-slip", "comparison", "quadratic")
+LAYOUTS = ("gains", "phase", "stick-slip", "comparison", "quadratic", "statespace")
 TIME = "t [s]"
 FIGSIZE, DPI = (10.0, 7.0), 110
 STYLE = {"font.size": 9, "axes.titlesize": 9, "legend.fontsize": 8, "axes.labelsize": 9,
@@ -148,6 +149,27 @@ def _draw_gains(fig, sc, runs, stick_slip=False):
                r"$r_{des}$, $r$", adapt_from=a)
 
 
+def _signals(traj, pattern: str) -> list[str]:
+    """The signals of ``traj`` whose names match ``pattern`` (in CSV order)."""
+    rx = re.compile(pattern + "$")
+    return [c for c in traj.columns if rx.match(c)]
+
+
+def _draw_statespace(fig, sc, runs):
+    """A state-space loop (Theorem 1 and its corollaries): the error or output signals (with
+    the command when there is one), the inputs, the gains K and phi."""
+    m, a = runs["main"], sc.adapt_from
+    axes = _grid(fig, 2, 2)
+    if "r_des" in m:
+        first = ([_line(m, "r_des", color="0.3"), _line(m, "r", style=DASHED, color="C0")], r"$r_{des}$, $r$")
+    else:
+        first = ([_line(m, k) for k in _signals(m, r"y\d+|x\d+")], "$y$, $x$")
+    _panel(axes[0], "a", "output" if "r_des" not in m else "position", *first, adapt_from=a)
+    _panel(axes[1], "b", "control", [_line(m, k) for k in _signals(m, r"u\d*")], "$u$", adapt_from=a)
+    _panel(axes[2], "c", "gains", [_line(m, k) for k in _signals(m, r"K\d+(_\d+)?")], "$K$", adapt_from=a)
+    _panel(axes[3], "d", r"$\phi$", [_line(m, k) for k in _signals(m, r"phi\d*")], r"$\phi$", adapt_from=a)
+
+
 def _draw_phase(fig, sc, runs):
     m, a = runs["main"], sc.adapt_from
     gs = fig.add_gridspec(2, 3, width_ratios=[1.7, 1, 1])
@@ -208,7 +230,7 @@ def _require(runs, names):
 
 
 DRAW = {"gains": _draw_gains, "phase": _draw_phase, "comparison": _draw_comparison,
-        "quadratic": _draw_quadratic,
+        "quadratic": _draw_quadratic, "statespace": _draw_statespace,
         "stick-slip": lambda fig, sc, runs: _draw_gains(fig, sc, runs, stick_slip=True)}
 
 
@@ -236,13 +258,15 @@ def plot_figure(scenario, runs: dict, path) -> Path:
 
 
 #: Layouts that draw one run only; the others compare variants.
-SINGLE_RUN_LAYOUTS = ("gains", "phase", "stick-slip")
+SINGLE_RUN_LAYOUTS = ("gains", "phase", "stick-slip", "statespace")
 
 
 def plot_run(scenario, traj, path) -> Path:
     """Draw one run (``oscadapt run``): the scenario's own layout where it shows a single run,
     the gains layout otherwise."""
-    layout = scenario.data.get("plot", {}).get("layout", "gains")
+    default = "gains" if "f_u" in traj or "zeta" in traj else "statespace"
+    layout = scenario.data.get("plot", {}).get("layout", default)
     if layout not in SINGLE_RUN_LAYOUTS:
-        scenario = scenario.with_overrides({"plot.layout": "gains"})
+        layout = default
+    scenario = scenario.with_overrides({"plot.layout": layout})
     return plot_figure(scenario, {"main": traj}, path)

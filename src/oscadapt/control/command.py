@@ -17,9 +17,9 @@ class Constant:
     def __post_init__(self):
         object.__setattr__(self, "value", check_real("value", self.value))
 
-    def derivatives(self, t: float) -> tuple[float, float, float]:
-        """(r_des, r_des', r_des'') at t."""
-        return (self.value, 0.0, 0.0)
+    def derivatives(self, t: float, order: int = 2) -> tuple[float, ...]:
+        """(r_des, r_des', ..., r_des^(order)) at t."""
+        return (self.value,) + (0.0,) * order
 
 
 @dataclass(frozen=True)
@@ -35,11 +35,15 @@ class Sine:
         for name in ("amplitude", "omega", "phase", "offset"):
             object.__setattr__(self, name, check_real(name, getattr(self, name)))
 
-    def derivatives(self, t: float) -> tuple[float, float, float]:
+    def derivatives(self, t: float, order: int = 2) -> tuple[float, ...]:
+        """(r_des, r_des', ..., r_des^(order)) at t."""
         a, w = self.amplitude, self.omega
         s = math.sin(w * t + self.phase)
         c = math.cos(w * t + self.phase)
-        return (self.offset + a * s, a * w * c, -a * w * w * s)
+        if order == 2:  # the oscillators' hot path
+            return (self.offset + a * s, a * w * c, -a * w * w * s)
+        cycle = (s, c, -s, -c)
+        return tuple((self.offset if k == 0 else 0.0) + a * w**k * cycle[k % 4] for k in range(order + 1))
 
 
 COMMANDS = {"constant": Constant, "sine": Sine}

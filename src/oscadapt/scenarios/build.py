@@ -10,11 +10,17 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+import numpy as np
+
 from ..control import COMMANDS, AdaptiveStateFeedback, LinearStateFeedback
+from ..control.design import DesignError, check_theorem1
+from ..control.theorem1 import corollary1, corollary2, lyapunov_P, theorem1
 from ..errors import ParameterError, ScenarioError
 from ..nonlinear import CATALOGUE
 from ..plants import DAMPING, Oscillator, StickSlip
+from ..plants.statespace import CanonicalPlant, LinearPlant
 from ..sim.closedloop import ClosedLoop
+from ..sim.statespace import StateSpaceLoop
 
 
 def _table(data: Any, path: str) -> dict:
@@ -61,7 +67,8 @@ def build_element(table: Any, path: str):
     return construct(CATALOGUE[_kind(table, path, CATALOGUE)], table, path)
 
 
-PLANT_KINDS = ("oscillator", "stick_slip")
+PLANT_KINDS = ("oscillator", "stick_slip", "linear", "canonical")
+STATE_SPACE_PLANTS = {"linear": LinearPlant, "canonical": CanonicalPlant}
 
 
 def build_plant(table: Any, path: str = "plant"):
@@ -69,6 +76,8 @@ def build_plant(table: Any, path: str = "plant"):
     kind = _kind(table, path, PLANT_KINDS)
     if kind == "stick_slip":
         return construct(StickSlip, table, path)
+    if kind in STATE_SPACE_PLANTS:
+        return construct(STATE_SPACE_PLANTS[kind], table, path)
     known = {"kind", "mass", "b", "damping", "stiffness", "input"}
     for key in table:
         if key not in known:
@@ -89,6 +98,54 @@ def build_plant(table: Any, path: str = "plant"):
 
 
 CONTROLLER_KINDS = ("adaptive", "linear")
+GENERAL_CONTROLLERS = {
+    "theorem1": ({"M", "Gamma", "Lambda", "lambda"}, set()),
+    "corollary1": ({"Gamma", "Lambda", "lambda"}, {"B", "P", "A_s", "R"}),
+    "corollary2": ({"Lambda", "lambda"}, {"sign_b", "a_s", "poles", "R", "Gamma"}),
+}
+
+
+def build_general_controller(table: dict, path: str, plant):
+    """A Theorem 1 controller (``theorem1``, ``corollary1``, ``corollary2``) and adapt_from."""
+    kind = _kind(table, path, GENERAL_CONTROLLERS)
+    required, optional = GENERAL_CONTROLLERS[kind]
+    allowed = required | optional | {"kind", "adapt_from"}
+    for key in table:
+        if key not in allowed:
+            raise ScenarioError(f"{path}.{key} is not a known key: expected one of " + ", ".join(sorted(allowed)))
+    for key in sorted(required):
+        if key not in table:
+            raise ScenarioError(f"{path}.{key} is missing")
+    try:
+        if kind == "theorem1":
+            ctrl = theorem1(table["M"], table["Gamma"], table["Lambda"], table["lambda"])
+        elif kind == "corollary1":
+            B = table.get("B", getattr(plant, "B", None))
+            if B is None:
+                raise ScenarioError(f"{path}.B is missing (the plant has no B to take it from)")
+            if "P" in table:
+                P = table["P"]
+            elif "A_s" in table:
+                P = lyapunov_P(table["A_s"], table.get("R", np.eye(np.shape(table["A_s"])[0])))
+            else:
+                raise ScenarioError(f"{path}: give P, or A_s (and R) to compute it")
+            ctrl = corollary1(B, P, table["Gamma"], table["Lambda"], table["lambda"])
+        else:
+            ctrl = corollary2(table.get("sign_b", 1), table["Lambda"], table["lambda"], a_s=table.get("a_s"),
+                              poles=table.get("poles"), R=table.get("R"), Gamma=table.get("Gamma", 1.0))
+    except ParameterError as exc:
+        raise exc.prefixed(path) from None
+    except DesignError as exc:
+        raise ScenarioError(f"{path}: {exc}") from None
+    return ctrl, _adapt_from(table, path)
+
+
+def _adapt_from(table: dict, path: str) -> float:
+    adapt_from = table.get("adapt_from", 0.0)
+    if isinstance(adapt_from, bool) or not isinstance(adapt_from, (int, float)) or not adapt_from >= 0 \
+            or adapt_from != adapt_from or adapt_from == float("inf"):
+        raise ParameterError(f"{path}.adapt_from", adapt_from, "a finite time >= 0")
+    return float(adapt_from)
 
 
 def build_controller(table: Any, path: str = "controller"):
@@ -104,17 +161,14 @@ def build_controller(table: Any, path: str = "controller"):
     for key in ("p", "lambda1", "lambda2", "lambda3"):
         if key not in table:
             raise ScenarioError(f"{path}.{key} is missing")
-    adapt_from = table.get("adapt_from", 0.0)
-    if isinstance(adapt_from, bool) or not isinstance(adapt_from, (int, float)) or not adapt_from >= 0 \
-            or adapt_from != adapt_from or adapt_from == float("inf"):
-        raise ParameterError(f"{path}.adapt_from", adapt_from, "a finite time >= 0")
+    adapt_from = _adapt_from(table, path)
     try:
         ctrl = AdaptiveStateFeedback.second_order(
             table["p"], table["lambda1"], table["lambda2"], table["lambda3"],
             lambda12=table.get("lambda12", 0.0), sign_b=table.get("sign_b", 1))
     except ParameterError as exc:
         raise exc.prefixed(path) from None
-    return ctrl, float(adapt_from)
+    return ctrl, adapt_from
 
 
 def build_command(table: Any, path: str = "command"):
@@ -122,10 +176,53 @@ def build_command(table: Any, path: str = "command"):
     return construct(COMMANDS[_kind(table, path, COMMANDS)], table, path)
 
 
-def build_loop(data: dict, t: float) -> ClosedLoop:
+def build_loop(data: dict, t: float) -> ClosedLoop | StateSpaceLoop:
     """The closed loop described by scenario ``data`` in force at time ``t``."""
-    controller, adapt_from = build_controller(data.get("controller"), "controller")
-    adapting = adapt_from is not None and t >= adapt_from
-    return ClosedLoop(plant=build_plant(data.get("plant")), controller=controller,
-                      command=build_command(data.get("command", {"kind": "constant", "value": 0.0})),
-                      adapting=adapting)
+    plant = build_plant(data.get("plant"))
+    command = build_command(data.get("command", {"kind": "constant", "value": 0.0}))
+    ctable = _table(data.get("controller"), "controller")
+    if isinstance(plant, (Oscillator, StickSlip)):
+        controller, adapt_from = build_controller(ctable, "controller")
+        adapting = adapt_from is not None and t >= adapt_from
+        return ClosedLoop(plant=plant, controller=controller, command=command, adapting=adapting)
+    controller, adapt_from = build_general_controller(ctable, "controller", plant)
+    try:
+        loop = StateSpaceLoop(plant, controller, command=command, adapting=t >= adapt_from)
+    except ParameterError as exc:
+        raise ScenarioError(f"the controller does not fit the plant: {exc}") from None
+    if "model" in data:
+        check_model(_table(data["model"], "model"), plant, ctable, controller)
+    return loop
+
+
+MODEL_KEYS = {"A", "B", "C", "E", "d", "K_s", "R"}
+
+
+def check_model(table: dict, plant, ctable: dict, controller) -> None:
+    """Run Theorem 1's design checks against the ``[model]`` table (defaults from the plant)."""
+    for key in table:
+        if key not in MODEL_KEYS:
+            raise ScenarioError(f"model.{key} is not a known key: expected one of " + ", ".join(sorted(MODEL_KEYS)))
+    if "K_s" not in table:
+        raise ScenarioError("model.K_s is missing (the stabilising gain the theorem assumes)")
+    if isinstance(plant, LinearPlant):
+        A, B, C, E, d = plant.A, plant.B, plant.C, plant.E, plant.d
+    elif isinstance(plant, CanonicalPlant):
+        A, B, d = plant.companion()
+        C = E = np.eye(A.shape[0])
+    else:
+        A = B = C = E = d = None
+    given = {"A": A, "B": B, "C": C, "E": E, "d": d, **{k: v for k, v in table.items() if k != "K_s"}}
+    for key in ("A", "B", "C", "E"):
+        if given[key] is None:
+            raise ScenarioError(f"model.{key} is missing (this plant kind gives no default)")
+    R = table.get("R", ctable.get("R"))
+    try:
+        B = np.asarray(given["B"], dtype=float)
+        # Corollary 2 updates with B0 = B / |b|, so its M is B^T P / |b| (proof of Corollary 2)
+        M = controller.M * (np.abs(B).max() if ctable.get("kind") == "corollary2" else 1.0)
+        check_theorem1(given["A"], B, given["C"], given["E"], M, table["K_s"], R=R, d=given["d"])
+    except ParameterError as exc:
+        raise exc.prefixed("model") from None
+    except DesignError as exc:
+        raise ScenarioError(f"model: {exc}") from None

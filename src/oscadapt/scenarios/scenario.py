@@ -15,10 +15,9 @@ from ..sim.schedule import Schedule, Segment, SolverOptions
 from .build import build_loop, construct
 
 TOP_KEYS = {"id", "title", "figure", "description", "t_end", "output_dt", "plant", "command",
-            "controller", "initial", "solver", "events", "variants", "claims", "plot"}
+            "controller", "initial", "solver", "events", "variants", "claims", "plot", "model"}
 REQUIRED = ("id", "title", "t_end", "plant", "controller", "initial")
 EVENT_PREFIXES = ("plant.", "command.", "controller.")
-INITIAL_KEYS = ("r", "rdot", "eta", "kappa", "K1", "K2", "phi")
 CLAIM_KEYS = {"id", "says", "run", "measure", "signal", "window", "open_start", "open_end", "t", "target", "op",
               "threshold", "expect", "reason"}
 MEASURES = ("err", "max", "min", "max_abs", "abs_error_at", "phi_static_force_error",
@@ -199,13 +198,6 @@ class Scenario:
             raise ParameterError("output_dt", dt, f"a step <= t_end = {t_end:g}")
         if not isinstance(d["initial"], dict):
             raise ScenarioError("initial: expected a table such as {r = 0.0, rdot = 0.0}")
-        for key, value in d["initial"].items():
-            if key not in INITIAL_KEYS:
-                raise ScenarioError(f"initial.{key} is not a known key: expected one of " + ", ".join(INITIAL_KEYS))
-            _number(value, f"initial.{key}")
-        for key in ("r", "rdot"):
-            if key not in d["initial"]:
-                raise ScenarioError(f"initial.{key} is missing")
         self._validate_events(t_end)
         for name, var in d.get("variants", {}).items():
             if not isinstance(var, dict) or set(var) - {"title", "set"}:
@@ -213,11 +205,17 @@ class Scenario:
         for k, claim in enumerate(d.get("claims", [])):
             self._validate_claim(k, claim)
         sched = self.schedule()  # builds every closed loop: validates plant, controller, command
-        names = sched.state_names
-        for key in d["initial"]:
-            if key not in names:
-                raise ScenarioError(f"initial.{key} is not a state of this closed loop: its states are "
-                                    + ", ".join(names))
+        loop = sched.segments[0].loop
+        for key, value in d["initial"].items():
+            if key not in loop.initial_keys:
+                raise ScenarioError(f"initial.{key} is not a state of this closed loop: expected one of "
+                                    + ", ".join(loop.initial_keys))
+            if key in loop.state_names:
+                _number(value, f"initial.{key}")
+        for key in loop.required_initial:
+            if key not in d["initial"]:
+                raise ScenarioError(f"initial.{key} is missing")
+        sched.y0()
         for name in self.variant_names:
             self.variant(name)
 

@@ -48,6 +48,18 @@ class ClosedLoop:
     def n_plant(self) -> int:
         return len(self.plant.state_names)
 
+    #: Initial values a scenario must give.
+    required_initial = ("r", "rdot")
+
+    @property
+    def initial_keys(self) -> tuple[str, ...]:
+        """The keys an ``[initial]`` table may have: the state names."""
+        return self.state_names
+
+    def initial_vector(self, initial: dict) -> np.ndarray:
+        """y(0) from initial values by state name (absent ones are 0)."""
+        return np.array([float(initial.get(name, 0.0)) for name in self.state_names])
+
     # -- evaluation --------------------------------------------------------------------------
     def _split(self, t, y):
         npl = self.n_plant

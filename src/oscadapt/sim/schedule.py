@@ -86,7 +86,8 @@ class Schedule:
         return self.segments[0].loop.state_names
 
     def y0(self) -> np.ndarray:
-        return np.array([float(self.initial.get(name, 0.0)) for name in self.state_names])
+        """The initial state vector, in the order of :attr:`state_names`."""
+        return self.segments[0].loop.initial_vector(self.initial)
 
     def sample_times(self) -> np.ndarray:
         """0, dt, 2 dt, ... and t_end."""

@@ -3,14 +3,24 @@
 from __future__ import annotations
 
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-#: The order of the columns in CSV files (those a run has).
-COLUMN_ORDER = ("t", "r", "rdot", "r_des", "rdot_des", "x1", "x2", "K1", "K2", "phi", "u", "f_u",
-                "eta", "kappa", "zeta", "F_f")
+#: The order of the column groups in CSV files: a name matching an earlier pattern comes first.
+COLUMN_ORDER = (r"r", r"rdot", r"rddot|r_d\d+", r"r_des", r"rdot_des", r"x\d+", r"y\d+", r"K\d+(_\d+)?",
+                r"phi\d*", r"u\d*", r"f_u", r"eta", r"kappa", r"zeta", r"F_f")
+_PATTERNS = [re.compile(p + "$") for p in COLUMN_ORDER]
+
+
+def _column_rank(name: str) -> tuple[int, int, str]:
+    digits = re.findall(r"\d+", name)
+    for rank, pattern in enumerate(_PATTERNS):
+        if pattern.match(name):
+            return rank, int(digits[0]) if digits else 0, name
+    return len(_PATTERNS), 0, name
 
 
 @dataclass(eq=False)
@@ -46,9 +56,8 @@ class Trajectory:
 
     @property
     def columns(self) -> list[str]:
-        """The signal names in CSV order."""
-        known = [c for c in COLUMN_ORDER if c == "t" or c in self.data]
-        return known + [c for c in self.data if c not in known]
+        """The signal names in CSV order (states, command, errors, gains, inputs, the rest)."""
+        return ["t"] + sorted(self.data, key=_column_rank)
 
     @property
     def diverged(self) -> bool:

@@ -68,7 +68,13 @@ OPT_ATOL = 1
 OPT_BOUND = 2
 OPT_MAX_EVENTS = 3
 OPT_MAX_STEP = 4
-N_OPT = 5
+OPT_METHOD = 5      # METHOD_* below
+N_OPT = 6
+
+METHOD_DP5 = 0      # explicit Dormand-Prince 5(4)
+METHOD_RODAS4 = 1   # Rosenbrock (linearly implicit), for stiff loops
+#: The scenarios' ``solver.method`` values that select Rodas4 (the implicit scipy methods).
+IMPLICIT_METHODS = ("Radau", "BDF", "LSODA")
 
 # -- catalogue element codes -----------------------------------------------------------------
 EL_IDENTITY = 0
@@ -122,6 +128,8 @@ STATUS_MAX_EVENTS = 4
 DIAG_KEYS = ("nfev", "njev", "nlu", "steps", "events", "restarts", "sliding_entries", "grazings",
              "rejected_steps")
 D_NFEV = 0
+D_NJEV = 1
+D_NLU = 2
 D_STEPS = 3
 D_EVENTS = 4
 D_RESTARTS = 5

@@ -46,7 +46,7 @@ class Encoded:
     y0 : ndarray
         Initial state.
     opt : ndarray, shape (N_OPT,)
-        rtol, atol, divergence bound, max events.
+        rtol, atol, divergence bound, max events, max step, method (``METHOD_*``).
     state_names, columns, slot_names
         Names of the states, of the kernel's output columns, and of the two slots.
     """
@@ -62,16 +62,17 @@ class Encoded:
     slot_names: tuple[str, ...]
 
 
-def _unsupported(what: str, obj) -> SimulationError:
-    return SimulationError(f"the fast engine cannot run {what} {type(obj).__name__}; "
-                           "use engine='reference'")
+def _unsupported(what: str, obj, supported) -> SimulationError:
+    names = ", ".join(supported)
+    return SimulationError(f"the fast engine supports {what} {names}, not "
+                           f"{type(obj).__name__}; use engine='reference'")
 
 
 def _encode_element(element, ip: np.ndarray, fp: np.ndarray, ip_col: int, fp_col: int) -> None:
     try:
-        code, fields = C.ELEMENTS[element.kind]
-    except KeyError:
-        raise _unsupported("the catalogue element", element) from None
+        code, fields = C.ELEMENTS[getattr(element, "kind", None)]
+    except (KeyError, TypeError):
+        raise _unsupported("the catalogue elements", element, C.ELEMENTS) from None
     ip[ip_col] = code
     for k, name in enumerate(fields):
         fp[fp_col + k] = getattr(element, name)
@@ -80,56 +81,60 @@ def _encode_element(element, ip: np.ndarray, fp: np.ndarray, ip_col: int, fp_col
 def encode_loop(loop: ClosedLoop) -> tuple[np.ndarray, np.ndarray]:
     """The integer codes and float parameters of one closed loop.
 
+    Kinds are matched exactly (``type(x) is``), so a subclass or a new plant, controller or
+    command kind is refused rather than misread.
+
     Raises
     ------
     SimulationError
-        For a plant, element, controller or command the kernel has no code for.
+        For a plant, damping, element, controller or command the kernel has no code for (the
+        message names what the fast engine supports and points to ``engine='reference'``).
     """
     ip = np.zeros(C.N_IP, dtype=np.int64)
     fp = np.zeros(C.N_FP)
     plant = loop.plant
-    if isinstance(plant, Oscillator):
+    if type(plant) is Oscillator:
         ip[C.IP_PLANT] = C.PLANT_OSCILLATOR
         fp[C.FP_MASS] = plant.mass
         fp[C.FP_B] = plant.b
-        if isinstance(plant.damping, LinearDamping):
+        if type(plant.damping) is LinearDamping:
             ip[C.IP_DAMPING] = C.DAMPING_LINEAR
             fp[C.FP_DAMP] = plant.damping.c
-        elif isinstance(plant.damping, VanDerPolDamping):
+        elif type(plant.damping) is VanDerPolDamping:
             ip[C.IP_DAMPING] = C.DAMPING_VANDERPOL
             fp[C.FP_DAMP] = plant.damping.eps
         else:
-            raise _unsupported("the damping", plant.damping)
-    elif isinstance(plant, StickSlip):
+            raise _unsupported("the dampings", plant.damping, ("LinearDamping", "VanDerPolDamping"))
+    elif type(plant) is StickSlip:
         ip[C.IP_PLANT] = C.PLANT_STICKSLIP
         for col, name in _STICKSLIP_FIELDS:
             fp[col] = getattr(plant, name)
     else:
-        raise _unsupported("the plant", plant)
+        raise _unsupported("the plants", plant, ("Oscillator", "StickSlip"))
     _encode_element(plant.slots[0].element, ip, fp, C.IP_EL0, C.FP_EL0)
     _encode_element(plant.slots[1].element, ip, fp, C.IP_EL1, C.FP_EL1)
 
     ctrl = loop.controller
-    if isinstance(ctrl, AdaptiveStateFeedback):
+    if type(ctrl) is AdaptiveStateFeedback:
         ip[C.IP_CTRL] = C.CTRL_ADAPTIVE
         (g00, g01), (g10, g11) = ctrl.gain
         fp[C.FP_CTRL:C.FP_CTRL + 7] = (ctrl.m[0], ctrl.m[1], g00, g01, g10, g11, ctrl.lam)
-    elif isinstance(ctrl, LinearStateFeedback):
+    elif type(ctrl) is LinearStateFeedback:
         ip[C.IP_CTRL] = C.CTRL_LINEAR
         fp[C.FP_CTRL:C.FP_CTRL + 2] = ctrl.gains
     else:
-        raise _unsupported("the controller", ctrl)
+        raise _unsupported("the controllers", ctrl, ("AdaptiveStateFeedback", "LinearStateFeedback"))
     ip[C.IP_ADAPTING] = int(bool(loop.adapting))
 
     cmd = loop.command
-    if isinstance(cmd, Constant):
+    if type(cmd) is Constant:
         ip[C.IP_CMD] = C.CMD_CONSTANT
         fp[C.FP_CMD] = cmd.value
-    elif isinstance(cmd, Sine):
+    elif type(cmd) is Sine:
         ip[C.IP_CMD] = C.CMD_SINE
         fp[C.FP_CMD:C.FP_CMD + 4] = (cmd.amplitude, cmd.omega, cmd.phase, cmd.offset)
     else:
-        raise _unsupported("the command", cmd)
+        raise _unsupported("the commands", cmd, ("Constant", "Sine"))
     return ip, fp
 
 
@@ -148,8 +153,9 @@ def encode_schedule(schedule: Schedule) -> Encoded:
                               "segment (the state vector cannot change during a run)")
     tseg = np.array([segs[0].t_start] + [s.t_end for s in segs], dtype=float)
     opts = schedule.options
+    method = C.METHOD_RODAS4 if opts.method in C.IMPLICIT_METHODS else C.METHOD_DP5
     opt = np.array([opts.rtol, opts.atol, opts.divergence_bound, float(opts.max_events),
-                    opts.max_step])
+                    opts.max_step, float(method)])
     names = tuple(schedule.state_names)
     gains = LINEAR_GAIN_OUTPUTS if ip[0, C.IP_CTRL] == C.CTRL_LINEAR else ()
     columns = names + LOOP_OUTPUTS + gains + PLANT_OUTPUTS[int(ip[0, C.IP_PLANT])]

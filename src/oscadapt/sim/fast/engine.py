@@ -11,7 +11,7 @@ from ..schedule import Schedule
 from ..trajectory import Trajectory
 from . import codes as C
 from .encode import Encoded, encode_schedule
-from .kernel import run_batch
+from .kernel import run_serial
 
 
 def allocate(n_runs: int, enc: Encoded, samples: bool, event_capacity: int):
@@ -110,6 +110,6 @@ def simulate_fast(schedule: Schedule, name: str = "") -> Trajectory:
     enc = encode_schedule(schedule)
     out, res, evlog, diag = allocate(1, enc, samples=True,
                                      event_capacity=schedule.options.max_events + 1)
-    run_batch(enc.ip, enc.fp[None], enc.tseg, enc.ts, enc.y0[None], enc.opt[None], out, res, evlog,
+    run_serial(enc.ip, enc.fp[None], enc.tseg, enc.ts, enc.y0[None], enc.opt[None], out, res, evlog,
               diag)
     return build_trajectory(enc, out[0], res[0], evlog[0], diag[0], enc.opt, name)

@@ -33,14 +33,14 @@ import numpy as np
 from numba import njit, prange
 
 from .codes import (
-    CMD_SINE, CTRL_ADAPTIVE, CTRL_LINEAR, D_EVENTS, D_GRAZINGS, D_NFEV, D_REJECTED, D_RESTARTS,
-    D_SLIDING, D_STEPS,
-    DAMPING_LINEAR, EL_CUBIC, EL_DEADZONE, EL_IDEAL_RELAY, EL_IDENTITY, EL_LINEAR, EL_LINEAR_RELAY,
-    EL_ODD_QUADRATIC, EL_PLAY, EL_RATE_SIGN, EL_RELAY_HYSTERESIS, EL_SATURATION, EL_SIGN, FP_B,
-    FP_CMD, FP_CTRL, FP_DAMP, FP_EL0, FP_EL1, FP_MASS, FP_SS_A0, FP_SS_A2, FP_SS_DS, FP_SS_K,
-    FP_SS_KS, FP_SS_L, FP_SS_M, FP_SS_TAU_K, FP_SS_TAU_R, FP_SS_VS, IP_ADAPTING, IP_CMD, IP_CTRL,
-    IP_DAMPING, IP_EL0, IP_EL1, IP_PLANT, IP_RECONCILE, OPT_ATOL, OPT_BOUND, OPT_MAX_EVENTS,
-    OPT_MAX_STEP, OPT_RTOL, PLANT_OSCILLATOR, PLANT_STICKSLIP, RES_ERR_FINAL, RES_FINAL_X1, RES_FINAL_X2,
+    CMD_SINE, CTRL_ADAPTIVE, CTRL_LINEAR, D_EVENTS, D_GRAZINGS, D_NFEV, D_NJEV, D_NLU, D_REJECTED,
+    D_RESTARTS, D_SLIDING, D_STEPS, DAMPING_LINEAR, EL_CUBIC, EL_DEADZONE, EL_IDEAL_RELAY,
+    EL_IDENTITY, EL_LINEAR, EL_LINEAR_RELAY, EL_ODD_QUADRATIC, EL_PLAY, EL_RATE_SIGN,
+    EL_RELAY_HYSTERESIS, EL_SATURATION, EL_SIGN, FP_B, FP_CMD, FP_CTRL, FP_DAMP, FP_EL0, FP_EL1,
+    FP_MASS, FP_SS_A0, FP_SS_A2, FP_SS_DS, FP_SS_K, FP_SS_KS, FP_SS_L, FP_SS_M, FP_SS_TAU_K,
+    FP_SS_TAU_R, FP_SS_VS, IP_ADAPTING, IP_CMD, IP_CTRL, IP_DAMPING, IP_EL0, IP_EL1, IP_PLANT,
+    IP_RECONCILE, METHOD_RODAS4, OPT_ATOL, OPT_BOUND, OPT_MAX_EVENTS, OPT_MAX_STEP, OPT_METHOD,
+    OPT_RTOL, PLANT_OSCILLATOR, PLANT_STICKSLIP, RES_ERR_FINAL, RES_FINAL_X1, RES_FINAL_X2,
     RES_MAX_U, RES_N_SAMPLES, RES_STATUS, RES_T_STOP, RES_WORST, RES_WORST_VALUE, STATUS_DIVERGED,
     STATUS_FAILED, STATUS_MAX_EVENTS, STATUS_OK, STATUS_ZENO,
 )
@@ -67,18 +67,18 @@ EPS = np.finfo(np.float64).eps
 #: every call that passes arrays through a branch costs several atomic increments (10x slower).
 _hot = njit(cache=True, _nrt=False)
 
-# Dormand-Prince 5(4), as scipy.integrate.RK45 (coefficients, error weights, dense output).
-RK_C = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0])
-RK_A = np.array([
-    [0.0, 0.0, 0.0, 0.0, 0.0],
-    [1 / 5, 0.0, 0.0, 0.0, 0.0],
-    [3 / 40, 9 / 40, 0.0, 0.0, 0.0],
-    [44 / 45, -56 / 15, 32 / 9, 0.0, 0.0],
-    [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729, 0.0],
-    [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656],
-])
-RK_B = np.array([35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84])
-RK_E = np.array([-71 / 57600, 0.0, 71 / 16695, -71 / 1920, 17253 / 339200, -22 / 525, 1 / 40])
+# Dormand-Prince 5(4), as scipy.integrate.RK45. The stage, solution and error weights are module
+# constants (numba folds them into the unrolled stages); RK_P is the quartic dense output.
+DP_C2, DP_C3, DP_C4, DP_C5 = 1 / 5, 3 / 10, 4 / 5, 8 / 9
+DP_A21 = 1 / 5
+DP_A31, DP_A32 = 3 / 40, 9 / 40
+DP_A41, DP_A42, DP_A43 = 44 / 45, -56 / 15, 32 / 9
+DP_A51, DP_A52, DP_A53, DP_A54 = 19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729
+DP_A61, DP_A62, DP_A63, DP_A64, DP_A65 = (9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176,
+                                          -5103 / 18656)
+DP_B1, DP_B3, DP_B4, DP_B5, DP_B6 = 35 / 384, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84
+DP_E1, DP_E3, DP_E4, DP_E5, DP_E6, DP_E7 = (-71 / 57600, 71 / 16695, -71 / 1920, 17253 / 339200,
+                                            -22 / 525, 1 / 40)
 RK_P = np.array([
     [1.0, -8048581381 / 2820520608, 8663915743 / 2820520608, -12715105075 / 11282082432],
     [0.0, 0.0, 0.0, 0.0],
@@ -88,10 +88,34 @@ RK_P = np.array([
     [0.0, -282668133 / 205662961, 2019193451 / 616988883, -1453857185 / 822651844],
     [0.0, 40617522 / 29380423, -110615467 / 29380423, 69997945 / 29380423],
 ])
+# Rodas4 (Hairer & Wanner, Solving ODEs II, sec. IV.7), in the form
+#   (1/(h g) - J) k_i = f(t + alpha_i h, y + sum_j A_ij k_j) + sum_j C_ij / h k_j + gamma_i h df/dt,
+#   y_new = y + sum_i M_i k_i, error estimate k_6 (embedded order 3).
+RO_GAMMA0 = 0.25
+RO_ALPHA = np.array([0.0, 0.386, 0.21, 0.63, 1.0, 1.0])
+RO_GAMMA = np.array([0.25, -0.1043, 0.1035, -0.3620000000000023e-01, 0.0, 0.0])
+RO_A = np.array([
+    [0.0, 0.0, 0.0, 0.0, 0.0],
+    [1.544, 0.0, 0.0, 0.0, 0.0],
+    [0.9466785280815826, 0.2557011698983284, 0.0, 0.0, 0.0],
+    [3.314825187068521, 2.896124015972201, 0.9986419139977817, 0.0, 0.0],
+    [1.221224509226641, 6.019134481288629, 12.53708332932087, -0.6878860361058950, 0.0],
+    [1.221224509226641, 6.019134481288629, 12.53708332932087, -0.6878860361058950, 1.0],
+])
+RO_C = np.array([
+    [0.0, 0.0, 0.0, 0.0, 0.0],
+    [-5.6688, 0.0, 0.0, 0.0, 0.0],
+    [-2.430093356833875, -0.2063599157091915, 0.0, 0.0, 0.0],
+    [-0.1073529058151375, -9.594562251023355, -20.47028614809616, 0.0, 0.0],
+    [7.496443313967647, -10.24680431464352, -33.99990352819905, 11.70890893206160, 0.0],
+    [8.083246795921522, -7.981132988064893, -31.52159432874371, 16.31930543123136,
+     -6.058818238834054],
+])
+RO_M = np.array([1.221224509226641, 6.019134481288629, 12.53708332932087, -0.6878860361058950,
+                 1.0, 1.0])
 SAFETY = 0.9
 MIN_FACTOR = 0.2
 MAX_FACTOR = 10.0
-ERR_EXP = -1.0 / 5.0
 
 
 # --------------------------------------------------------------------------------------------
@@ -597,7 +621,7 @@ def _switch(i, target, is_guard, t, y, m0, m1, e0, e1, ipk, fpk, wk):
 
 
 # --------------------------------------------------------------------------------------------
-# Dormand-Prince 5(4)
+# the two methods: Dormand-Prince 5(4) (explicit) and Rodas4 (Rosenbrock, for stiff loops)
 # --------------------------------------------------------------------------------------------
 @_hot
 def _rms_scaled(a, y, rtol, atol):
@@ -609,8 +633,19 @@ def _rms_scaled(a, y, rtol, atol):
 
 
 @_hot
-def _initial_step(t, y, f, t_bound, max_step, rtol, atol, m0, m1, e0, e1, sliding, ipk, fpk, wk):
-    """scipy's select_initial_step for a method of error order 4."""
+def _error_norm(err, y, y_new, rtol, atol):
+    """scipy's RMS norm of ``err`` scaled by atol + rtol max(|y|, |y_new|)."""
+    acc = 0.0
+    for k in range(y.shape[0]):
+        q = err[k] / (atol + max(abs(y[k]), abs(y_new[k])) * rtol)
+        acc += q * q
+    return math.sqrt(acc / y.shape[0])
+
+
+@_hot
+def _initial_step(t, y, f, t_bound, max_step, rtol, atol, order, m0, m1, e0, e1, sliding, ipk,
+                  fpk, wk):
+    """scipy's select_initial_step for a method whose error estimate has order ``order``."""
     n = y.shape[0]
     interval = t_bound - t
     d0 = _rms_scaled(y, y, rtol, atol)
@@ -628,44 +663,193 @@ def _initial_step(t, y, f, t_bound, max_step, rtol, atol, m0, m1, e0, e1, slidin
     if d1 <= 1e-15 and d2 <= 1e-15:
         h1 = max(1e-6, h0 * 1e-3)
     else:
-        h1 = (0.01 / max(d1, d2)) ** (1.0 / 5.0)
+        h1 = (0.01 / max(d1, d2)) ** (1.0 / (order + 1))
     return min(100.0 * h0, h1, interval, max_step)
 
 
 @_hot
-def _rk_step(t, y, h, K, y_new, ytmp, rtol, atol, m0, m1, e0, e1, sliding, ipk, fpk, wk):
-    """One Dormand-Prince step from (t, y) with K[0] = f(t, y); returns the error norm."""
+def _dp5_step(t, y, h, K, y_new, ytmp, rtol, atol, m0, m1, e0, e1, sliding, ipk, fpk, wk):
+    """One Dormand-Prince step from (t, y) with K[0] = f(t, y), the stages unrolled.
+
+    Returns the error norm (nan for a non-finite solution); K[6] = f(t + h, y_new).
+    """
     n = y.shape[0]
-    for s in range(1, 6):
-        for k in range(n):
-            acc = 0.0
-            for j in range(s):
-                acc += RK_A[s, j] * K[j, k]
-            ytmp[k] = y[k] + h * acc
-        _rhs(t + RK_C[s] * h, ytmp, m0, m1, e0, e1, sliding, ipk, fpk, K[s], wk)
+    k0 = K[0]
+    k1 = K[1]
+    k2 = K[2]
+    k3 = K[3]
+    k4 = K[4]
+    k5 = K[5]
+    k6 = K[6]
+    for k in range(n):
+        ytmp[k] = y[k] + h * (DP_A21 * k0[k])
+    _rhs(t + DP_C2 * h, ytmp, m0, m1, e0, e1, sliding, ipk, fpk, k1, wk)
+    for k in range(n):
+        ytmp[k] = y[k] + h * (DP_A31 * k0[k] + DP_A32 * k1[k])
+    _rhs(t + DP_C3 * h, ytmp, m0, m1, e0, e1, sliding, ipk, fpk, k2, wk)
+    for k in range(n):
+        ytmp[k] = y[k] + h * (DP_A41 * k0[k] + DP_A42 * k1[k] + DP_A43 * k2[k])
+    _rhs(t + DP_C4 * h, ytmp, m0, m1, e0, e1, sliding, ipk, fpk, k3, wk)
+    for k in range(n):
+        ytmp[k] = y[k] + h * (DP_A51 * k0[k] + DP_A52 * k1[k] + DP_A53 * k2[k] + DP_A54 * k3[k])
+    _rhs(t + DP_C5 * h, ytmp, m0, m1, e0, e1, sliding, ipk, fpk, k4, wk)
+    for k in range(n):
+        ytmp[k] = y[k] + h * (DP_A61 * k0[k] + DP_A62 * k1[k] + DP_A63 * k2[k] + DP_A64 * k3[k]
+                              + DP_A65 * k4[k])
+    _rhs(t + h, ytmp, m0, m1, e0, e1, sliding, ipk, fpk, k5, wk)
     finite = True
     for k in range(n):
-        acc = 0.0
-        for j in range(6):
-            acc += RK_B[j] * K[j, k]
-        y_new[k] = y[k] + h * acc
+        y_new[k] = y[k] + h * (DP_B1 * k0[k] + DP_B3 * k2[k] + DP_B4 * k3[k] + DP_B5 * k4[k]
+                               + DP_B6 * k5[k])
         finite = finite and math.isfinite(y_new[k])
     if not finite:
         return np.nan
-    _rhs(t + h, y_new, m0, m1, e0, e1, sliding, ipk, fpk, K[6], wk)
-    acc2 = 0.0
+    _rhs(t + h, y_new, m0, m1, e0, e1, sliding, ipk, fpk, k6, wk)
+    acc = 0.0
     for k in range(n):
-        err = 0.0
-        for j in range(7):
-            err += RK_E[j] * K[j, k]
-        q = h * err / (atol + max(abs(y[k]), abs(y_new[k])) * rtol)
-        acc2 += q * q
-    return math.sqrt(acc2 / n)
+        err = h * (DP_E1 * k0[k] + DP_E3 * k2[k] + DP_E4 * k3[k] + DP_E5 * k4[k] + DP_E6 * k5[k]
+                   + DP_E7 * k6[k])
+        q = err / (atol + max(abs(y[k]), abs(y_new[k])) * rtol)
+        acc += q * q
+    return math.sqrt(acc / n)
 
 
 @_hot
-def _dense_coefficients(K, Q):
+def _lu(a, piv):
+    """LU factorisation of ``a`` in place with partial pivoting; False when singular."""
+    n = a.shape[0]
+    for k in range(n):
+        p = k
+        big = abs(a[k, k])
+        for i in range(k + 1, n):
+            if abs(a[i, k]) > big:
+                big = abs(a[i, k])
+                p = i
+        piv[k] = p
+        if big == 0.0 or not math.isfinite(big):
+            return False
+        if p != k:
+            for j in range(n):
+                tmp = a[k, j]
+                a[k, j] = a[p, j]
+                a[p, j] = tmp
+        inv = 1.0 / a[k, k]
+        for i in range(k + 1, n):
+            f = a[i, k] * inv
+            a[i, k] = f
+            if f != 0.0:
+                for j in range(k + 1, n):
+                    a[i, j] -= f * a[k, j]
+    return True
+
+
+@_hot
+def _lu_solve(a, piv, b):
+    """Solve (LU) x = b in place, with the factors and pivots of :func:`_lu`."""
+    n = a.shape[0]
+    for k in range(n):
+        p = piv[k]
+        if p != k:
+            tmp = b[k]
+            b[k] = b[p]
+            b[p] = tmp
+    for i in range(n):
+        acc = b[i]
+        for j in range(i):
+            acc -= a[i, j] * b[j]
+        b[i] = acc
+    for i in range(n - 1, -1, -1):
+        acc = b[i]
+        for j in range(i + 1, n):
+            acc -= a[i, j] * b[j]
+        b[i] = acc / a[i, i]
+
+
+@_hot
+def _jacobian(t, y, K, J, ytmp, m0, m1, e0, e1, sliding, ipk, fpk, wk):
+    """df/dy into ``J`` and df/dt into K[7] at (t, y) by forward differences from K[0] = f(t, y)
+    (increments as Hairer's RODAS); K[1] is scratch."""
+    n = y.shape[0]
+    f0 = K[0]
+    fj = K[1]
+    for k in range(n):
+        ytmp[k] = y[k]
+    for j in range(n):
+        ytmp[j] = y[j] + math.sqrt(EPS * max(1e-5, abs(y[j])))
+        d = ytmp[j] - y[j]
+        _rhs(t, ytmp, m0, m1, e0, e1, sliding, ipk, fpk, fj, wk)
+        for k in range(n):
+            J[k, j] = (fj[k] - f0[k]) / d
+        ytmp[j] = y[j]
+    dt = math.sqrt(EPS) * max(1e-6, abs(t))
+    dfdt = K[7]
+    _rhs(t + dt, y, m0, m1, e0, e1, sliding, ipk, fpk, dfdt, wk)
+    for k in range(n):
+        dfdt[k] = (dfdt[k] - f0[k]) / dt
+
+
+@_hot
+def _rodas_step(t, y, h, K, J, G, piv, y_new, ytmp, rtol, atol, m0, m1, e0, e1, sliding, ipk,
+                fpk, wk):
+    """One Rodas4 step from (t, y) with K[0] = f(t, y), ``J`` = df/dy and K[7] = df/dt there.
+
+    The stages go to K[1..6]. Returns the error norm (nan for a singular matrix or a non-finite
+    solution); K[6] = f(t + h, y_new) afterwards.
+    """
+    n = y.shape[0]
+    ghinv = 1.0 / (h * RO_GAMMA0)
+    for i in range(n):
+        for j in range(n):
+            G[i, j] = -J[i, j]
+        G[i, i] += ghinv
+    if not _lu(G, piv):
+        return np.nan
+    for s in range(6):
+        ks = K[1 + s]
+        if s == 0:
+            for k in range(n):
+                ks[k] = K[0, k]
+        else:
+            for k in range(n):
+                acc = y[k]
+                for j in range(s):
+                    acc += RO_A[s, j] * K[1 + j, k]
+                ytmp[k] = acc
+            _rhs(t + RO_ALPHA[s] * h, ytmp, m0, m1, e0, e1, sliding, ipk, fpk, ks, wk)
+        hg = h * RO_GAMMA[s]
+        for k in range(n):
+            acc = ks[k] + hg * K[7, k]
+            for j in range(s):
+                acc += RO_C[s, j] / h * K[1 + j, k]
+            ks[k] = acc
+        _lu_solve(G, piv, ks)
+    finite = True
+    for k in range(n):
+        acc = y[k]
+        for j in range(6):
+            acc += RO_M[j] * K[1 + j, k]
+        y_new[k] = acc
+        finite = finite and math.isfinite(acc)
+    if not finite:
+        return np.nan
+    errn = _error_norm(K[6], y, y_new, rtol, atol)
+    _rhs(t + h, y_new, m0, m1, e0, e1, sliding, ipk, fpk, K[6], wk)
+    return errn
+
+
+@_hot
+def _dense_coefficients(implicit, K, Q, y, y_new, h):
+    """The step's interpolant in :func:`_dense`'s form: DP5's quartic, or for Rodas4 the cubic
+    Hermite interpolant of y, f at both ends (K[0] and K[6])."""
     n = Q.shape[0]
+    if implicit:
+        for k in range(n):
+            d = (y_new[k] - y[k]) / h
+            Q[k, 0] = K[0, k]
+            Q[k, 1] = 3.0 * d - 2.0 * K[0, k] - K[6, k]
+            Q[k, 2] = K[0, k] + K[6, k] - 2.0 * d
+            Q[k, 3] = 0.0
+        return
     for k in range(n):
         for c in range(4):
             acc = 0.0
@@ -676,11 +860,10 @@ def _dense_coefficients(K, Q):
 
 @_hot
 def _dense(tt, t0, h, y0, Q, out):
-    """The quartic interpolant of the step [t0, t0 + h] at tt, into ``out``."""
+    """The interpolant of the step [t0, t0 + h] at tt, into ``out``."""
     x = (tt - t0) / h
     for k in range(y0.shape[0]):
         out[k] = y0[k] + h * x * (Q[k, 0] + x * (Q[k, 1] + x * (Q[k, 2] + x * Q[k, 3])))
-
 
 @_hot
 def _event_on_dense(e, tt, t0, h, y0, Q, evs, m0, m1, e0, e1, ipk, fpk, wk, bound, band):
@@ -821,12 +1004,12 @@ def _stop(r, res, status, t, y):
 
 
 @_hot
-def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, evs, gbuf):
+def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, piv, evs, gbuf):
     """Integrate run ``r`` over all segments (see the module docstring).
 
-    ``vec`` (9, ny), ``K`` (7, ny), ``Q`` (ny, 4), ``evs`` (MAX_EV, 5) and ``gbuf`` (2, MAX_EV) are
-    the run's work arrays, allocated by the caller so that this loop runs without reference
-    counting.
+    ``vec`` (9, ny), ``K`` (8, ny), ``Q`` (ny, 4), ``mats`` (2, ny, ny), ``piv`` (ny,), ``evs``
+    (MAX_EV, 5) and ``gbuf`` (2, MAX_EV) are the run's work arrays, allocated by the caller so
+    that this loop runs without reference counting.
     """
     n = y0.shape[1]
     nseg = ip.shape[0]
@@ -835,17 +1018,21 @@ def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, evs, gb
     bound = opt[r, OPT_BOUND]
     max_events = opt[r, OPT_MAX_EVENTS]
     max_step = opt[r, OPT_MAX_STEP]
+    implicit = opt[r, OPT_METHOD] == METHOD_RODAS4
+    order = 3 if implicit else 4
+    err_exp = -1.0 / (order + 1)
     cap = evlog.shape[1]
+    ns = ts.shape[0]
     y = vec[0]
     y_new = vec[1]
     ytmp = vec[2]
     wk = vec[3:9]
+    J = mats[0]
+    G = mats[1]
     g_old = gbuf[0]
     g_new = gbuf[1]
     for k in range(n):
         y[k] = y0[r, k]
-    for k in range(diag.shape[1]):
-        diag[r, k] = 0
     res[r, RES_STATUS] = STATUS_OK
     res[r, RES_T_STOP] = tseg[nseg]
     res[r, RES_WORST] = -1
@@ -855,6 +1042,14 @@ def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, evs, gb
     res[r, RES_ERR_FINAL] = 0.0
     res[r, RES_MAX_U] = 0.0
     res[r, RES_N_SAMPLES] = 0
+    nfev = 0
+    njev = 0
+    nlu = 0
+    steps = 0
+    rejected = 0
+    restarts = 0
+    entries = 0
+    grazings = 0
 
     t = tseg[0]
     m0, m1, e0, e1 = _initial_discrete(t, y, ip[0], fp[r, 0], wk)
@@ -869,6 +1064,7 @@ def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, evs, gb
     band = 0.0
     t_piece = t
     retry_small = False
+    need_jac = True
     for seg in range(nseg):
         ipk = ip[seg]
         fpk = fp[r, seg]
@@ -888,18 +1084,19 @@ def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, evs, gb
                 band = GUARD_BAND * big
                 t_piece = t
                 _rhs(t, y, m0, m1, e0, e1, sliding, ipk, fpk, K[0], wk)
-                diag[r, D_NFEV] += 1
+                nfev += 1
                 for e in range(ne):
                     g_old[e] = _event_value(e, evs, t, y, m0, m1, e0, e1, ipk, fpk, wk, bound, band)
                 if h < 0.0:
-                    h = _initial_step(t, y, K[0], tb, max_step, rtol, atol, m0, m1, e0, e1,
+                    h = _initial_step(t, y, K[0], tb, max_step, rtol, atol, order, m0, m1, e0, e1,
                                       sliding, ipk, fpk, wk)
-                    diag[r, D_NFEV] += 1
+                    nfev += 1
                 if retry_small:
                     h = 1e-9 * max(1.0, abs(t))
-                diag[r, D_RESTARTS] += 1
+                restarts += 1
+                need_jac = True
                 restart = False
-            # -- one accepted step (scipy's RK45 step control) --
+            # -- one accepted step (scipy's step-size control) --
             step_rejected = False
             hh = 0.0
             t_new = t
@@ -912,39 +1109,57 @@ def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, evs, gb
                 h = min(h, max_step)
                 t_new = min(t + h, tb)
                 hh = t_new - t
-                errn = _rk_step(t, y, hh, K, y_new, ytmp, rtol, atol, m0, m1, e0, e1, sliding,
-                                ipk, fpk, wk)
-                diag[r, D_NFEV] += 6
+                if implicit:
+                    if need_jac:
+                        _jacobian(t, y, K, J, ytmp, m0, m1, e0, e1, sliding, ipk, fpk, wk)
+                        njev += 1
+                        nfev += n + 1
+                        need_jac = False
+                    errn = _rodas_step(t, y, hh, K, J, G, piv, y_new, ytmp, rtol, atol, m0, m1,
+                                       e0, e1, sliding, ipk, fpk, wk)
+                    nlu += 1
+                else:
+                    errn = _dp5_step(t, y, hh, K, y_new, ytmp, rtol, atol, m0, m1, e0, e1, sliding,
+                                     ipk, fpk, wk)
+                nfev += 6
                 if errn < 1.0:
-                    factor = MAX_FACTOR if errn == 0.0 else min(MAX_FACTOR, SAFETY * errn ** ERR_EXP)
+                    factor = MAX_FACTOR if errn == 0.0 else min(MAX_FACTOR, SAFETY * errn ** err_exp)
                     if step_rejected:
                         factor = min(1.0, factor)
                     h_next = hh * factor
                     break
-                shrink = SAFETY * errn ** ERR_EXP if math.isfinite(errn) else MIN_FACTOR
+                shrink = SAFETY * errn ** err_exp if math.isfinite(errn) else MIN_FACTOR
                 h = hh * max(MIN_FACTOR, shrink)
                 step_rejected = True
-                diag[r, D_REJECTED] += 1
+                rejected += 1
             if failed:
                 status = STATUS_FAILED
                 _stop(r, res, status, t, y)
                 break
-            _dense_coefficients(K, Q)
+            steps += 1
+            need_jac = True
             # -- events: the earliest sign change in its direction, located on the dense output --
+            have_q = False
             ie = -1
             te = t_new
             for e in range(ne):
-                g_new[e] = _event_value(e, evs, t_new, y_new, m0, m1, e0, e1, ipk, fpk, wk, bound, band)
+                g_new[e] = _event_value(e, evs, t_new, y_new, m0, m1, e0, e1, ipk, fpk, wk, bound,
+                                        band)
                 d = evs[e, 3]
                 up = g_old[e] <= 0.0 and g_new[e] >= 0.0
                 down = g_old[e] >= 0.0 and g_new[e] <= 0.0
                 if (d > 0 and up) or (d < 0 and down):
-                    root = _brent(e, t, t_new, t, hh, y, Q, evs, m0, m1, e0, e1, ipk, fpk, wk, bound, band)
+                    if not have_q:
+                        _dense_coefficients(implicit, K, Q, y, y_new, hh)
+                        have_q = True
+                    root = _brent(e, t, t_new, t, hh, y, Q, evs, m0, m1, e0, e1, ipk, fpk, wk,
+                                  bound, band)
                     if ie < 0 or root < te:
                         ie = e
                         te = root
-            diag[r, D_STEPS] += 1
             if ie < 0:
+                if not have_q and ks < ns and ts[ks] <= t_new + T_TOL:
+                    _dense_coefficients(implicit, K, Q, y, y_new, hh)
                 ks = _record(r, ks, t_new, last and t_new == tb, t, hh, y, Q, m0, m1, e0, e1,
                              sliding, ipk, fpk, wk, ts, out, res)
                 t = t_new
@@ -980,15 +1195,14 @@ def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, evs, gb
             old = m0 if i == 0 else m1
             m0, m1, e0, e1, entered, grazed = _switch(i, evs[ie, 4], kind == EV_GUARD, t, y, m0, m1,
                                                       e0, e1, ipk, fpk, wk)
-            diag[r, D_SLIDING] += entered
-            diag[r, D_GRAZINGS] += grazed
+            entries += entered
+            grazings += grazed
             if nev < cap:
                 evlog[r, nev, 0] = t
                 evlog[r, nev, 1] = i
                 evlog[r, nev, 2] = old
                 evlog[r, nev, 3] = m0 if i == 0 else m1
             nev += 1
-            diag[r, D_EVENTS] = nev
             if t - last_event_t < 1e-12 * max(1.0, abs(t)):
                 same_time += 1
                 if same_time > 50:
@@ -1004,6 +1218,36 @@ def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, evs, gb
                 break
         if status != STATUS_OK:
             break
+    diag[r, D_NFEV] = nfev
+    diag[r, D_NJEV] = njev
+    diag[r, D_NLU] = nlu
+    diag[r, D_STEPS] = steps
+    diag[r, D_EVENTS] = nev
+    diag[r, D_RESTARTS] = restarts
+    diag[r, D_SLIDING] = entries
+    diag[r, D_GRAZINGS] = grazings
+    diag[r, D_REJECTED] = rejected
+
+
+@njit(cache=True)
+def _run_with_work(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
+    """:func:`_run` with freshly allocated work arrays."""
+    n = y0.shape[1]
+    vec = np.empty((9, n))
+    K = np.empty((8, n))
+    Q = np.empty((n, 4))
+    mats = np.empty((2, n, n))
+    piv = np.empty(n, dtype=np.int64)
+    evs = np.zeros((MAX_EV, 5), dtype=np.int64)
+    gbuf = np.empty((2, MAX_EV))
+    _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, piv, evs, gbuf)
+
+
+@njit(cache=True)
+def run_serial(ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
+    """:func:`run_batch` on the calling thread (no thread-pool start-up: for single runs)."""
+    for r in range(fp.shape[0]):
+        _run_with_work(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag)
 
 
 @njit(parallel=True, cache=True)
@@ -1023,7 +1267,7 @@ def run_batch(ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
     y0 : float64 (N, ny)
         Initial states.
     opt : float64 (N, N_OPT)
-        rtol, atol, divergence bound, max events, max step per run.
+        rtol, atol, divergence bound, max events, max step, method per run.
     out : float64 (N, ns, ncols) or (N, 0, ncols)
         Samples (states, r_des, rdot_des, x1, x2, u, for linear controllers K1, K2, phi, then
         the plant outputs); zero length for summaries.
@@ -1034,11 +1278,5 @@ def run_batch(ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
     diag : int64 (N, N_DIAG)
         Counters (written).
     """
-    n = y0.shape[1]
     for r in prange(fp.shape[0]):
-        vec = np.empty((9, n))
-        K = np.empty((7, n))
-        Q = np.empty((n, 4))
-        evs = np.zeros((MAX_EV, 5), dtype=np.int64)
-        gbuf = np.empty((2, MAX_EV))
-        _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, evs, gbuf)
+        _run_with_work(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag)

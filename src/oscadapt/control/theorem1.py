@@ -1,0 +1,229 @@
+"""The general direct adaptive law of Theorem 1 (MIMO output feedback), and its design paths.
+
+u = K y + phi,  K' = -Gamma M z y^T Lambda,  phi' = -lambda M z.
+
+:func:`theorem1` takes M, Gamma, Lambda, lambda as given; :func:`corollary1` builds
+M = B^T P for full-state feedback (C = E = I); :func:`corollary2` builds the controller for a
+plant of any order n in controllable canonical form (13) from sign(b) and a chosen stable row
+a_s (or closed-loop poles) and R, with P from the Lyapunov equation 0 = A_s^T P + P A_s + R and
+M = B0^T P. None of these needs the plant; :mod:`oscadapt.control.design` checks a plant
+against the theorem's assumptions when one is given.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import solve_continuous_lyapunov
+
+from ..errors import ParameterError, check_real
+
+
+def as_matrix(name: str, value, shape: tuple[int | None, int | None] | None = None) -> np.ndarray:
+    """``value`` as a finite 2-D float array (a scalar is 1 x 1, a list a row), checked."""
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ParameterError(name, value, "a matrix of real numbers (a list of rows)") from None
+    if arr.ndim == 0:
+        arr = arr.reshape(1, 1)
+    elif arr.ndim == 1:
+        arr = arr.reshape(1, -1)
+    if arr.ndim != 2 or arr.size == 0:
+        raise ParameterError(name, value, "a non-empty matrix (a list of rows)")
+    if not np.all(np.isfinite(arr)):
+        raise ParameterError(name, value, "a matrix of finite numbers")
+    if shape is not None:
+        want = tuple(arr.shape[i] if s is None else s for i, s in enumerate(shape))
+        if arr.shape != want:
+            raise ParameterError(name, value, f"a {want[0]} x {want[1]} matrix (got {arr.shape[0]} x {arr.shape[1]})")
+    return arr
+
+
+def as_vector(name: str, value, size: int | None = None) -> np.ndarray:
+    """``value`` as a finite 1-D float array, checked."""
+    try:
+        arr = np.array(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ParameterError(name, value, "a vector of real numbers") from None
+    if arr.size == 0 or not np.all(np.isfinite(arr)):
+        raise ParameterError(name, value, "a non-empty vector of finite numbers")
+    if size is not None and arr.size != size:
+        raise ParameterError(name, value, f"a vector of {size} numbers (got {arr.size})")
+    return arr
+
+
+def check_positive_definite(name: str, value) -> np.ndarray:
+    """A symmetric positive-definite matrix, or an error listing its eigenvalues."""
+    mat = as_matrix(name, value)
+    if mat.shape[0] != mat.shape[1]:
+        raise ParameterError(name, value, "a square matrix")
+    if not np.allclose(mat, mat.T, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(mat).max())):
+        raise ParameterError(name, value, "a symmetric matrix")
+    eig = np.linalg.eigvalsh(mat)
+    if eig.min() <= 0:
+        raise ParameterError(name, value, f"a positive-definite matrix (eigenvalues {np.array2string(eig, precision=4)})")
+    return mat
+
+
+@dataclass(frozen=True, eq=False)
+class OutputFeedbackAdaptive:
+    """The controller of Theorem 1: u = K y + phi with K' = -Gamma M z y^T Lambda, phi' = -lam M z.
+
+    Parameters
+    ----------
+    M
+        The nu x nz matrix of the range (KYP) condition B^T P = M E.
+    Gamma, Lambda
+        Positive-definite adaptation gains, nu x nu and ny x ny.
+    lam
+        The disturbance-adaptation gain lambda > 0.
+
+    The controller's states are K (nu x ny, row by row) and phi (nu), named K1, K2, ... and phi
+    for a single input, K1_1, K1_2, ... and phi1, phi2, ... otherwise.
+    """
+
+    M: np.ndarray
+    Gamma: np.ndarray
+    Lambda: np.ndarray
+    lam: float
+
+    def __post_init__(self):
+        M = as_matrix("M", self.M)
+        Gamma = check_positive_definite("Gamma", self.Gamma)
+        Lambda = check_positive_definite("Lambda", self.Lambda)
+        if Gamma.shape[0] != M.shape[0]:
+            raise ParameterError("Gamma", self.Gamma, f"a {M.shape[0]} x {M.shape[0]} matrix (M has {M.shape[0]} rows)")
+        object.__setattr__(self, "M", M)
+        object.__setattr__(self, "Gamma", Gamma)
+        object.__setattr__(self, "Lambda", Lambda)
+        object.__setattr__(self, "lam", check_real("lambda", self.lam, positive=True))
+        nu, ny = self.nu, self.ny
+        if nu == 1:
+            names = [f"K{j + 1}" for j in range(ny)] + ["phi"]
+        else:
+            names = [f"K{i + 1}_{j + 1}" for i in range(nu) for j in range(ny)] + [f"phi{i + 1}" for i in range(nu)]
+        object.__setattr__(self, "state_names", tuple(names))
+
+    @property
+    def nu(self) -> int:
+        return self.M.shape[0]
+
+    @property
+    def nz(self) -> int:
+        return self.M.shape[1]
+
+    @property
+    def ny(self) -> int:
+        return self.Lambda.shape[0]
+
+    def split(self, c) -> tuple[np.ndarray, np.ndarray]:
+        """(K, phi) from the controller's state vector."""
+        c = np.asarray(c, dtype=float)
+        k = self.nu * self.ny
+        return c[:k].reshape(self.nu, self.ny), c[k:k + self.nu]
+
+    def initial_state(self, K=None, phi=None) -> np.ndarray:
+        """The state vector from K(0) (nu x ny) and phi(0) (nu); zeros by default."""
+        K0 = np.zeros((self.nu, self.ny)) if K is None else as_matrix("initial.K", K, (self.nu, self.ny))
+        phi0 = np.zeros(self.nu) if phi is None else as_vector("initial.phi", phi, self.nu)
+        return np.concatenate([K0.ravel(), phi0])
+
+    def control(self, y, c) -> np.ndarray:
+        """u = K y + phi."""
+        K, phi = self.split(c)
+        return K @ np.asarray(y, dtype=float) + phi
+
+    def derivative(self, y, z, c) -> np.ndarray:
+        """[vec K', phi'] while adapting."""
+        mz = self.M @ np.asarray(z, dtype=float)
+        dK = -np.outer(self.Gamma @ mz, self.Lambda @ np.asarray(y, dtype=float))
+        return np.concatenate([dK.ravel(), -self.lam * mz])
+
+
+def theorem1(M, Gamma, Lambda, lam: float) -> OutputFeedbackAdaptive:
+    """Theorem 1's controller from its matrices."""
+    return OutputFeedbackAdaptive(M=M, Gamma=Gamma, Lambda=Lambda, lam=lam)
+
+
+def lyapunov_P(A_s, R) -> np.ndarray:
+    """The solution P of 0 = A_s^T P + P A_s + R (scipy.linalg)."""
+    A_s = as_matrix("A_s", A_s)
+    n = A_s.shape[0]
+    R = as_matrix("R", R, (n, n))
+    P = solve_continuous_lyapunov(A_s.T, -R)
+    return 0.5 * (P + P.T)
+
+
+def corollary1(B, P, Gamma, Lambda, lam: float) -> OutputFeedbackAdaptive:
+    """Corollary 1 (full state, C = E = I): M = B^T P."""
+    B = as_matrix("B", B)
+    if B.shape[0] == 1 and B.shape[1] > 1:
+        B = B.T
+    P = check_positive_definite("P", P)
+    if P.shape[0] != B.shape[0]:
+        raise ParameterError("P", P.tolist(), f"a {B.shape[0]} x {B.shape[0]} matrix (B has {B.shape[0]} rows)")
+    return OutputFeedbackAdaptive(M=B.T @ P, Gamma=Gamma, Lambda=Lambda, lam=lam)
+
+
+def companion(a_s) -> np.ndarray:
+    """A_s = [[0 I], [a_s]] of eq. (13) for the last row a_s."""
+    a_s = as_vector("a_s", a_s)
+    n = a_s.size
+    A = np.zeros((n, n))
+    A[:-1, 1:] = np.eye(n - 1)
+    A[-1] = a_s
+    return A
+
+
+def row_from_poles(poles) -> np.ndarray:
+    """The stable row a_s whose companion matrix has the given closed-loop poles."""
+    poles = np.atleast_1d(np.asarray(poles, dtype=complex))
+    if poles.size == 0 or not np.all(np.isfinite(poles)):
+        raise ParameterError("poles", poles.tolist(), "a non-empty list of finite poles")
+    coeffs = np.poly(poles)  # s^n + c1 s^(n-1) + ... + cn
+    if np.max(np.abs(coeffs.imag)) > 1e-9 * np.max(np.abs(coeffs)):
+        raise ParameterError("poles", poles.tolist(), "poles in complex-conjugate pairs")
+    return -coeffs.real[1:][::-1]
+
+
+def corollary2(sign_b: int, Lambda, lam: float, *, a_s=None, poles=None, R=None,
+               Gamma: float = 1.0) -> OutputFeedbackAdaptive:
+    """Corollary 2 for a plant of any order n in controllable canonical form (13).
+
+    Only sign(b) of the plant is needed. Give the stable last row ``a_s`` of A_s (or the
+    desired closed-loop ``poles``) and R (default the identity, which makes (A_s, R)
+    controllable); P solves the Lyapunov equation, M = B0^T P = sign(b) P[n-1, :].
+    ``Lambda`` is n x n (or a scalar for n = 1), ``Gamma`` a positive scalar.
+    """
+    if sign_b not in (1, -1) or isinstance(sign_b, bool):
+        raise ParameterError("sign_b", sign_b, "+1 or -1")
+    if (a_s is None) == (poles is None):
+        raise ParameterError("a_s", a_s, "exactly one of a_s and poles")
+    a_s = row_from_poles(poles) if a_s is None else as_vector("a_s", a_s)
+    A_s = companion(a_s)
+    eig = np.linalg.eigvals(A_s)
+    if np.max(eig.real) >= 0:
+        raise ParameterError("a_s", a_s.tolist(), "a row that makes A_s Hurwitz (its eigenvalues are "
+                             f"{np.array2string(eig, precision=4)})")
+    n = a_s.size
+    R = np.eye(n) if R is None else check_positive_semidefinite("R", R, n)
+    from .design import check_controllable
+
+    check_controllable(A_s, R)
+    P = lyapunov_P(A_s, R)
+    M = sign_b * P[-1:, :]
+    Gamma = as_matrix("Gamma", Gamma, (1, 1))
+    return OutputFeedbackAdaptive(M=M, Gamma=Gamma, Lambda=as_matrix("Lambda", Lambda, (n, n)), lam=lam)
+
+
+def check_positive_semidefinite(name: str, value, n: int) -> np.ndarray:
+    """A symmetric positive-semidefinite n x n matrix, or an error with its eigenvalues."""
+    mat = as_matrix(name, value, (n, n))
+    if not np.allclose(mat, mat.T):
+        raise ParameterError(name, value, "a symmetric matrix")
+    eig = np.linalg.eigvalsh(mat)
+    if eig.min() < -1e-12 * max(1.0, abs(eig).max()):
+        raise ParameterError(name, value, f"a positive-semidefinite matrix (eigenvalues {np.array2string(eig, precision=4)})")
+    return mat

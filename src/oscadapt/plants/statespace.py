@@ -1,0 +1,145 @@
+"""Plants in state-space form for the general controllers of Theorem 1 and its corollaries.
+
+* :class:`LinearPlant`: x' = A x + B u + d, y = C x, z = E x (eqs. (1)-(3)).
+* :class:`CanonicalPlant`: r^(n) - a_n r^(n-1) - ... - a_1 r = b u + d0 (eq. (25)), whose
+  command-following error x = [r - r_des, (r - r_des)', ...] is measured (y = z = x, eq. (26)).
+* :class:`CallablePlant`: any x' = f(t, x, u, params), python-control's ``updfcn`` convention,
+  with optional output maps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from ..control.theorem1 import as_matrix, as_vector
+from ..errors import ParameterError, check_real
+
+
+@dataclass(frozen=True, eq=False)
+class LinearPlant:
+    """x' = A x + B u + d with y = C x and z = E x (C and E default to the identity)."""
+
+    A: Any
+    B: Any
+    d: Any = None
+    C: Any = None
+    E: Any = None
+
+    def __post_init__(self):
+        A = as_matrix("A", self.A)
+        n = A.shape[0]
+        if A.shape != (n, n):
+            raise ParameterError("A", self.A, f"a square matrix (got {A.shape[0]} x {A.shape[1]})")
+        B = as_matrix("B", self.B)
+        if B.shape[0] != n and B.shape == (1, n):
+            B = B.T
+        B = as_matrix("B", B, (n, None))
+        object.__setattr__(self, "A", A)
+        object.__setattr__(self, "B", B)
+        object.__setattr__(self, "d", np.zeros(n) if self.d is None else as_vector("d", self.d, n))
+        object.__setattr__(self, "C", np.eye(n) if self.C is None else as_matrix("C", self.C, (None, n)))
+        object.__setattr__(self, "E", np.eye(n) if self.E is None else as_matrix("E", self.E, (None, n)))
+        object.__setattr__(self, "state_names", tuple(f"x{i + 1}" for i in range(n)))
+
+    @property
+    def nu(self) -> int:
+        return self.B.shape[1]
+
+    def derivative(self, t, x, u) -> np.ndarray:
+        return self.A @ x + self.B @ u + self.d
+
+    def measured(self, t, x, command=None) -> tuple[np.ndarray, np.ndarray]:
+        """(y, z) at state x."""
+        return self.C @ x, self.E @ x
+
+
+def _derivative_names(n: int) -> tuple[str, ...]:
+    base = ("r", "rdot", "rddot")
+    return tuple(base[k] if k < 3 else f"r_d{k}" for k in range(n))
+
+
+@dataclass(frozen=True, eq=False)
+class CanonicalPlant:
+    """r^(n) = a_1 r + a_2 r' + ... + a_n r^(n-1) + b u + d0 (eq. (25), with a disturbance d0).
+
+    The states are r and its first n - 1 derivatives; the controller measures the tracking
+    error x = [r - r_des, ..., (r - r_des)^(n-1)] (y = z = x).
+    """
+
+    a: Any
+    b: float = 1.0
+    d0: float = 0.0
+
+    def __post_init__(self):
+        object.__setattr__(self, "a", as_vector("a", self.a))
+        object.__setattr__(self, "b", check_real("b", self.b, nonzero=True))
+        object.__setattr__(self, "d0", check_real("d0", self.d0))
+        object.__setattr__(self, "state_names", _derivative_names(self.a.size))
+
+    nu = 1
+
+    def derivative(self, t, x, u) -> np.ndarray:
+        out = np.empty_like(x)
+        out[:-1] = x[1:]
+        out[-1] = self.a @ x + self.b * u[0] + self.d0
+        return out
+
+    def measured(self, t, x, command) -> tuple[np.ndarray, np.ndarray]:
+        err = x - np.asarray(command.derivatives(t, x.size - 1)[: x.size])
+        return err, err
+
+    def companion(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(A, B, d) of the error dynamics (26) for a constant command r_des = 0 (a model to
+        check designs against)."""
+        n = self.a.size
+        A = np.zeros((n, n))
+        A[:-1, 1:] = np.eye(n - 1)
+        A[-1] = self.a
+        B = np.zeros((n, 1))
+        B[-1, 0] = self.b
+        d = np.zeros(n)
+        d[-1] = self.d0
+        return A, B, d
+
+
+@dataclass(frozen=True, eq=False)
+class CallablePlant:
+    """Any plant x' = f(t, x, u, params) (python-control's ``updfcn`` convention).
+
+    ``output(t, x, params)`` gives y and ``performance(t, x, params)`` gives z; both default to
+    the full state. Neither may depend on u (the loop u = K y + phi would be algebraic).
+    """
+
+    f: Callable
+    n_states: int
+    nu: int = 1
+    params: dict = field(default_factory=dict)
+    output: Callable | None = None
+    performance: Callable | None = None
+    names: tuple[str, ...] | None = None
+
+    def __post_init__(self):
+        if not callable(self.f):
+            raise ParameterError("f", self.f, "a function f(t, x, u, params) -> dx")
+        for key in ("n_states", "nu"):
+            value = getattr(self, key)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ParameterError(key, value, "an integer >= 1")
+        names = self.names or tuple(f"x{i + 1}" for i in range(self.n_states))
+        if len(names) != self.n_states:
+            raise ParameterError("names", self.names, f"{self.n_states} state names")
+        object.__setattr__(self, "state_names", tuple(names))
+
+    def derivative(self, t, x, u) -> np.ndarray:
+        dx = np.asarray(self.f(t, x, u, self.params), dtype=float).reshape(-1)
+        if dx.size != self.n_states:
+            raise ParameterError("f", self.f, f"a function returning {self.n_states} derivatives (got {dx.size})")
+        return dx
+
+    def measured(self, t, x, command=None) -> tuple[np.ndarray, np.ndarray]:
+        y = x if self.output is None else np.atleast_1d(np.asarray(self.output(t, x, self.params), dtype=float))
+        z = x if self.performance is None else np.atleast_1d(np.asarray(self.performance(t, x, self.params), dtype=float))
+        return y, z
