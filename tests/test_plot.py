@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 import struct
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,8 +15,10 @@ from oscadapt.plot import LAYOUTS, plot_figure
 from oscadapt.sim.trajectory import Trajectory
 
 # one short paper scenario per layout
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 BY_LAYOUT = {"gains": "deadzone-stiffness", "phase": "vanderpol-regulation", "stick-slip": "stick-slip",
-             "comparison": "input-deadzone", "quadratic": "input-quadratic"}
+             "comparison": "input-deadzone", "quadratic": "input-quadratic",
+             "statespace": str(EXAMPLES / "mimo-theorem1.toml")}
 
 
 @functools.lru_cache(maxsize=None)

@@ -71,6 +71,12 @@ class AdaptiveStateFeedback:
     def n(self) -> int:
         return len(self.m)
 
+    def to_theorem1(self):
+        """The same law as Theorem 1's controller: M = m, Gamma = 1, Lambda = gain."""
+        from .theorem1 import OutputFeedbackAdaptive
+
+        return OutputFeedbackAdaptive(M=[list(self.m)], Gamma=[[1.0]], Lambda=self.gain, lam=self.lam)
+
     def initial_state(self, values: dict[str, float]) -> list[float]:
         return [float(values.get(name, 0.0)) for name in self.state_names]
 

@@ -2,6 +2,7 @@
 
 from .base import Plant, Slot
 from .oscillator import DAMPING, LinearDamping, Oscillator, VanDerPolDamping
+from .statespace import CallablePlant, CanonicalPlant, LinearPlant
 from .stickslip import StickSlip
 
-__all__ = ["DAMPING", "LinearDamping", "Oscillator", "Plant", "Slot", "StickSlip", "VanDerPolDamping"]
+__all__ = ["CallablePlant", "CanonicalPlant", "DAMPING", "LinearPlant", "LinearDamping", "Oscillator", "Plant", "Slot", "StickSlip", "VanDerPolDamping"]

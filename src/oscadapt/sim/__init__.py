@@ -3,6 +3,7 @@
 from .closedloop import ClosedLoop
 from .reference import simulate_reference
 from .schedule import Schedule, Segment, SolverOptions
+from .statespace import StateSpaceLoop
 from .trajectory import Trajectory
 
-__all__ = ["ClosedLoop", "Schedule", "Segment", "SolverOptions", "Trajectory", "simulate_reference"]
+__all__ = ["ClosedLoop", "Schedule", "Segment", "SolverOptions", "StateSpaceLoop", "Trajectory", "simulate_reference"]

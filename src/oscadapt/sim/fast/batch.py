@@ -26,6 +26,9 @@ from .encode import Encoded, encode_schedule
 from .engine import allocate, build_trajectory
 from .kernel import run_batch
 
+#: Events kept per run in the first pass of a trajectory batch; runs with more are run again
+#: with room for all of theirs (same results: the runs are deterministic).
+EVENTS_PER_RUN = 256
 #: Status names of the kernel's status codes.
 STATUS_NAMES = {C.STATUS_OK: "ok", C.STATUS_DIVERGED: "diverged", C.STATUS_FAILED: "failed",
                 C.STATUS_ZENO: "zeno", C.STATUS_MAX_EVENTS: "max_events"}
@@ -178,9 +181,8 @@ def simulate_many(scenario: Scenario, overrides: Mapping[str, object],
         ``scenario.with_overrides({key: values[i], ...})``. Keys that change the segments, the
         sample grid or element kinds (``t_end``, a ``kind``) cannot vary.
     summary
-        False: return the N trajectories (samples on the scenario's grid; event lists are not
-        kept, ``diagnostics["events"]`` counts them). True: return per-run metrics only, so
-        memory stays O(N).
+        False: return the N trajectories (samples on the scenario's grid, and event lists, as
+        single runs). True: return per-run metrics only, so memory stays O(N).
 
     Returns
     -------
@@ -190,15 +192,16 @@ def simulate_many(scenario: Scenario, overrides: Mapping[str, object],
     -----
     Runs are independent (each with its own step sizes) and spread over numba's threads
     (``numba.set_num_threads``); the results are bit-identical whatever the number of threads,
-    and equal to :func:`~oscadapt.sim.fast.simulate_fast` on each run's scenario.
+    and equal to :func:`~oscadapt.sim.fast.simulate_fast` on each run's scenario. Trajectory
+    batches keep up to :data:`EVENTS_PER_RUN` events per run in a first pass and run the runs
+    with more again, with room for all of their events.
     """
     enc, fp, y0, opt = batch_parameters(scenario, overrides)
     n = fp.shape[0]
-    out, res, evlog, diag = allocate(n, enc, samples=not summary, event_capacity=0)
-    run_batch(enc.ip, fp, enc.tseg, enc.ts, y0, opt, out, res, evlog, diag)
     if not summary:
-        return [build_trajectory(enc, out[r], res[r], evlog[r], diag[r], opt[r], scenario.name,
-                                 warn=False) for r in range(n)]
+        return _trajectories(scenario.name, enc, fp, y0, opt)
+    out, res, evlog, diag = allocate(n, enc, samples=False, event_capacity=0)
+    run_batch(enc.ip, fp, enc.tseg, enc.ts, y0, opt, out, res, evlog, diag)
     codes = res[:, C.RES_STATUS].astype(int)
     finished = codes == C.STATUS_OK
     diverged = (codes == C.STATUS_DIVERGED) | (codes == C.STATUS_FAILED)
@@ -209,3 +212,21 @@ def simulate_many(scenario: Scenario, overrides: Mapping[str, object],
         t_diverged=np.where(diverged, res[:, C.RES_T_STOP], np.nan),
         status=np.array([STATUS_NAMES[c] for c in range(len(STATUS_NAMES))])[codes],
         steps=diag[:, C.D_STEPS].copy(), events=diag[:, C.D_EVENTS].copy())
+
+
+def _trajectories(name: str, enc: Encoded, fp: np.ndarray, y0: np.ndarray,
+                  opt: np.ndarray) -> list[Trajectory]:
+    """The trajectories of a batch, each with its whole event list."""
+    n = fp.shape[0]
+    cap = int(min(EVENTS_PER_RUN, opt[:, C.OPT_MAX_EVENTS].max() + 1))
+    out, res, evlog, diag = allocate(n, enc, samples=True, event_capacity=cap)
+    run_batch(enc.ip, fp, enc.tseg, enc.ts, y0, opt, out, res, evlog, diag)
+    runs = {r: (out[r], res[r], evlog[r], diag[r]) for r in range(n)}
+    again = np.flatnonzero(diag[:, C.D_EVENTS] > cap)
+    if again.size:
+        cap2 = int(diag[again, C.D_EVENTS].max())
+        out2, res2, evlog2, diag2 = allocate(again.size, enc, samples=True, event_capacity=cap2)
+        run_batch(enc.ip, fp[again], enc.tseg, enc.ts, y0[again], opt[again], out2, res2, evlog2,
+                  diag2)
+        runs.update({int(r): (out2[k], res2[k], evlog2[k], diag2[k]) for k, r in enumerate(again)})
+    return [build_trajectory(enc, *runs[r], opt[r], name, warn=False) for r in range(n)]

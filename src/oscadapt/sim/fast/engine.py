@@ -81,9 +81,9 @@ def build_trajectory(enc: Encoded, out: np.ndarray, res_row: np.ndarray, evlog: 
 def simulate_fast(schedule: Schedule, name: str = "") -> Trajectory:
     """Integrate ``schedule`` with the compiled engine.
 
-    Dormand-Prince 5(4) with scipy's step control at the schedule's rtol/atol, switching instants
-    located inside steps on the dense output, sliding with Filippov's equivalent value, segment
-    boundaries exact (see :mod:`oscadapt.sim.fast.kernel`). The first call in a process loads
+    Dormand-Prince 5(4) (or Rodas4, see Notes) with scipy's step control at the schedule's
+    rtol/atol, switching instants located inside steps on the dense output, sliding with
+    Filippov's equivalent value, segment boundaries exact (see :mod:`oscadapt.sim.fast.kernel`). The first call in a process loads
     the compiled kernel from numba's on-disk cache, or compiles it (tens of seconds) when the
     cache is missing or stale.
 
@@ -98,14 +98,16 @@ def simulate_fast(schedule: Schedule, name: str = "") -> Trajectory:
     -------
     Trajectory
         The same columns, sample grid, events and diagnostics keys as the reference engine
-        (``njev`` and ``nlu`` are 0; ``rejected_steps`` is added).
+        (``njev`` and ``nlu`` count Jacobians and LU factorisations, 0 for Dormand-Prince;
+        ``rejected_steps`` is added).
 
     Notes
     -----
-    ``schedule.options.method`` chooses the reference engine's scipy integrator; this engine
-    always uses its explicit Dormand-Prince method, also for the stiff stick-slip loop: its
-    fastest modes (about -1100 1/s, from ks, ds and tau_r) bound the step to about 3 ms, so a
-    10 s run takes some 5 000 steps, a few milliseconds compiled, and agrees with Radau to 1e-11.
+    ``schedule.options.method`` chooses the method: Radau, BDF and LSODA (the implicit scipy
+    methods; the stick-slip scenario asks for Radau) select the Rosenbrock method Rodas4, every
+    other value Dormand-Prince 5(4). On the stick-slip loop at rtol 1e-8 both agree with the
+    reference to about 1e-9 in r; there accuracy, not stability, bounds the steps (about 4 200
+    with Rodas4, 4 700 with DP5), so Rodas4 pays off only on stiffer variants.
     """
     enc = encode_schedule(schedule)
     out, res, evlog, diag = allocate(1, enc, samples=True,

@@ -4,7 +4,11 @@ One generic kernel serves every scenario: the closed loop arrives as integer cod
 parameters per segment (see :mod:`oscadapt.sim.fast.codes`) and the kernel branches on the codes.
 It mirrors the reference engine's hybrid loop:
 
-* Dormand-Prince 5(4) with scipy's step-size control and its quartic dense output;
+* Dormand-Prince 5(4) with scipy's step-size control and its quartic dense output (stages
+  unrolled with literal coefficients), or, for scenarios that ask for an implicit method
+  (``solver.method`` Radau, BDF or LSODA: the stiff stick-slip loop), the Rosenbrock method
+  Rodas4 with a forward-difference Jacobian per step, the same step control (exponent 1/4 of
+  its order-3 error estimate) and a cubic Hermite dense output;
 * every guard of the current discrete state (and, while sliding, the equivalent value reaching
   -1 or +1, and the divergence bound) is evaluated at each step end; a sign change in the
   guard's direction is located inside the step by Brent's method on the dense output, the mode
@@ -18,11 +22,13 @@ It mirrors the reference engine's hybrid loop:
   :meth:`oscadapt.sim.closedloop.ClosedLoop.equivalent_unit`), any other element only grazed it
   and keeps its mode;
 * segment boundaries are exact (steps are clipped to them, and to ``max_step``); samples come
-  from the dense output.
+  from the dense output, whose coefficients are only formed for steps that hold a sample or a
+  sign change.
 
 Every plant has exactly two slots, so modes and memories travel as scalars ``(m0, m1, e0, e1)``.
 :func:`run_batch` runs many closed loops in parallel, each with its own steps; runs share no
-state, so the results are bit-identical whatever the number of threads.
+state, so the results are bit-identical whatever the number of threads. :func:`run_serial` runs
+them on the calling thread (single runs: it saves the thread pool's start-up, ~0.3 ms).
 """
 
 from __future__ import annotations
@@ -79,7 +85,7 @@ DP_A61, DP_A62, DP_A63, DP_A64, DP_A65 = (9017 / 3168, -355 / 33, 46732 / 5247, 
 DP_B1, DP_B3, DP_B4, DP_B5, DP_B6 = 35 / 384, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84
 DP_E1, DP_E3, DP_E4, DP_E5, DP_E6, DP_E7 = (-71 / 57600, 71 / 16695, -71 / 1920, 17253 / 339200,
                                             -22 / 525, 1 / 40)
-RK_P = np.array([
+RK_P = np.array([  # row 1 (the second stage) is zero, and skipped
     [1.0, -8048581381 / 2820520608, 8663915743 / 2820520608, -12715105075 / 11282082432],
     [0.0, 0.0, 0.0, 0.0],
     [0.0, 131558114200 / 32700410799, -68118460800 / 10900136933, 87487479700 / 32700410799],
@@ -850,12 +856,16 @@ def _dense_coefficients(implicit, K, Q, y, y_new, h):
             Q[k, 2] = K[0, k] + K[6, k] - 2.0 * d
             Q[k, 3] = 0.0
         return
-    for k in range(n):
-        for c in range(4):
-            acc = 0.0
-            for j in range(7):
-                acc += K[j, k] * RK_P[j, c]
-            Q[k, c] = acc
+    for c in range(4):
+        p0 = RK_P[0, c]
+        p2 = RK_P[2, c]
+        p3 = RK_P[3, c]
+        p4 = RK_P[4, c]
+        p5 = RK_P[5, c]
+        p6 = RK_P[6, c]
+        for k in range(n):
+            Q[k, c] = (K[0, k] * p0 + K[2, k] * p2 + K[3, k] * p3 + K[4, k] * p4 + K[5, k] * p5
+                       + K[6, k] * p6)
 
 
 @_hot
@@ -1158,10 +1168,11 @@ def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, p
                         ie = e
                         te = root
             if ie < 0:
-                if not have_q and ks < ns and ts[ks] <= t_new + T_TOL:
-                    _dense_coefficients(implicit, K, Q, y, y_new, hh)
-                ks = _record(r, ks, t_new, last and t_new == tb, t, hh, y, Q, m0, m1, e0, e1,
-                             sliding, ipk, fpk, wk, ts, out, res)
+                if ks < ns and ts[ks] <= t_new + T_TOL:
+                    if not have_q:
+                        _dense_coefficients(implicit, K, Q, y, y_new, hh)
+                    ks = _record(r, ks, t_new, last and t_new == tb, t, hh, y, Q, m0, m1, e0, e1,
+                                 sliding, ipk, fpk, wk, ts, out, res)
                 t = t_new
                 for k in range(n):
                     y[k] = y_new[k]
