@@ -40,9 +40,18 @@ LABELS = {"K1": "$K_1$", "K2": "$K_2$", "phi": r"$\phi$", "u": "$u$", "f_u": "$f
           "rdot": r"$\dot r$", "r_des": r"$r_{des}$", "zeta": r"$\zeta$"}
 
 
+def _math_label(key: str) -> str:
+    """``K1_2`` -> $K_{1,2}$, ``phi2`` -> $\\phi_{2}$, ``x3`` -> $x_{3}$; others as they are."""
+    m = re.fullmatch(r"([A-Za-z]+?)(\d+(?:_\d+)?)", key)
+    if not m:
+        return LABELS.get(key, key)
+    name = {"phi": r"\phi"}.get(m.group(1), m.group(1))
+    return f"${name}_{{{m.group(2).replace('_', ',')}}}$"
+
+
 def _line(traj, key, label=None, style=SOLID, color=None):
     """One curve of a panel: signal ``key`` of ``traj``."""
-    return traj, key, label or LABELS.get(key, key), {**({"color": color} if color else {}), **style}
+    return traj, key, label or LABELS.get(key) or _math_label(key), {**({"color": color} if color else {}), **style}
 
 
 def _panel(ax, letter, title, lines, ylabel, *, adapt_from=None, twin=None, note=None):
