@@ -108,14 +108,7 @@ GENERAL_CONTROLLERS = {
 def build_general_controller(table: dict, path: str, plant):
     """A Theorem 1 controller (``theorem1``, ``corollary1``, ``corollary2``) and adapt_from."""
     kind = _kind(table, path, GENERAL_CONTROLLERS)
-    required, optional = GENERAL_CONTROLLERS[kind]
-    allowed = required | optional | {"kind", "adapt_from"}
-    for key in table:
-        if key not in allowed:
-            raise ScenarioError(f"{path}.{key} is not a known key: expected one of " + ", ".join(sorted(allowed)))
-    for key in sorted(required):
-        if key not in table:
-            raise ScenarioError(f"{path}.{key} is missing")
+    _check_keys(table, path, *GENERAL_CONTROLLERS[kind])
     try:
         if kind == "theorem1":
             ctrl = theorem1(table["M"], table["Gamma"], table["Lambda"], table["lambda"])
@@ -140,6 +133,17 @@ def build_general_controller(table: dict, path: str, plant):
     return ctrl, _adapt_from(table, path)
 
 
+def _check_keys(table: dict, path: str, required: set, optional: set) -> None:
+    """Unknown and missing keys of a controller table (``kind`` and ``adapt_from`` always allowed)."""
+    allowed = required | optional | {"kind", "adapt_from"}
+    for key in table:
+        if key not in allowed:
+            raise ScenarioError(f"{path}.{key} is not a known key: expected one of " + ", ".join(sorted(allowed)))
+    for key in sorted(required):
+        if key not in table:
+            raise ScenarioError(f"{path}.{key} is missing")
+
+
 def _adapt_from(table: dict, path: str) -> float:
     adapt_from = table.get("adapt_from", 0.0)
     if isinstance(adapt_from, bool) or not isinstance(adapt_from, (int, float)) or not adapt_from >= 0 \
@@ -154,13 +158,7 @@ def build_controller(table: Any, path: str = "controller"):
     kind = _kind(table, path, CONTROLLER_KINDS)
     if kind == "linear":
         return construct(LinearStateFeedback, table, path), None
-    params = {"p", "lambda1", "lambda2", "lambda12", "lambda3", "sign_b", "adapt_from", "kind"}
-    for key in table:
-        if key not in params:
-            raise ScenarioError(f"{path}.{key} is not a known key: expected one of " + ", ".join(sorted(params)))
-    for key in ("p", "lambda1", "lambda2", "lambda3"):
-        if key not in table:
-            raise ScenarioError(f"{path}.{key} is missing")
+    _check_keys(table, path, {"p", "lambda1", "lambda2", "lambda3"}, {"lambda12", "sign_b"})
     adapt_from = _adapt_from(table, path)
     try:
         ctrl = AdaptiveStateFeedback.second_order(

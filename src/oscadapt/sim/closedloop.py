@@ -69,6 +69,11 @@ class ClosedLoop:
         x = (yp[0] - rd[0], yp[1] - rd[1])
         return yp, c, rd, x
 
+    def _slot_values(self, t, y):
+        """The elements' inputs at (t, y) (they do not depend on the modes)."""
+        yp, c, rd, x = self._split(t, y)
+        return self.plant.slot_values(yp, self.controller.control(x, c))
+
     def evaluate(self, t, y, modes, mems):
         """(dy, u, v, w) at (t, y): derivative, control, element inputs and outputs."""
         yp, c, rd, x = self._split(t, y)
@@ -101,17 +106,14 @@ class ClosedLoop:
         if el.uses_rate:
             v, vdot = self.slot_inputs(t, y, modes, mems)
             return el.switching_value(v[i], vdot[i])
-        yp, c, rd, x = self._split(t, y)
-        return self.plant.slot_values(yp, self.controller.control(x, c))[i]
+        return self._slot_values(t, y)[i]
 
     def guard_value(self, i, guard, t, y, modes, mems) -> float:
         """The value of slot ``i``'s ``guard`` at (t, y)."""
         if guard.on_rate:
             v, vdot = self.slot_inputs(t, y, modes, mems)
             return guard.surface(v[i], vdot[i], mems[i])
-        yp, c, rd, x = self._split(t, y)
-        v = self.plant.slot_values(yp, self.controller.control(x, c))
-        return guard.surface(v[i], 0.0, mems[i])
+        return guard.surface(self._slot_values(t, y)[i], 0.0, mems[i])
 
     def rate_along_flow(self, fn, t, y, modes, mems) -> float:
         """d/dt of ``fn(t, y)`` along the flow of the discrete state, by central differences."""
