@@ -6,7 +6,7 @@ and N = 100 000 measurements run in child processes, to measure a cold cache and
 
 Workloads (issue 4): (a) one run of hardening-spring (Fig. 1); (b) N = 1000 runs of it sweeping
 lambda3 over logspace(0, 2); (c) the event-heavy input-relay scenario; (d) a summary batch of
-N = 100 000. Errors are |r(40) - r_true(40)| against DOP853 at rtol 1e-12 on a plain right-hand
+N = 100 000; (e) the stiff stick-slip loop, implicit (Rodas4) and explicit (DP5) paths. Errors are |r(40) - r_true(40)| against DOP853 at rtol 1e-12 on a plain right-hand
 side. The plain baselines (solve_ivp, python-control, C) read their parameters from the
 scenario's schedule, split at its segment boundaries.
 """
@@ -182,8 +182,13 @@ def main() -> None:
     simulate_fast(sched)
 
     print("(a) one run ...", flush=True)
-    t_fast, tr = median_time(lambda: simulate_fast(sched), 50)
-    rows_a.append(("oscadapt fast (DP5, rtol 1e-8)", t_fast, tr.diagnostics["steps"], abs(tr["r"][-1] - truth[0])))
+    t_fast, tr = median_time(lambda: simulate_fast(sched), 200)
+    rows_a.append(("oscadapt fast (DP5, rtol 1e-8, the scenario's max_step 0.05)", t_fast,
+                   tr.diagnostics["steps"], abs(tr["r"][-1] - truth[0])))
+    free = sc.with_overrides({"solver.max_step": 1e9}).schedule()
+    t_free, tr = median_time(lambda: simulate_fast(free), 200)
+    rows_a.append(("oscadapt fast (DP5, rtol 1e-8, no max_step: solve_ivp's settings)", t_free,
+                   tr.diagnostics["steps"], abs(tr["r"][-1] - truth[0])))
     t_ref, tr = median_time(lambda: oa.simulate_reference(sched), 5)
     rows_a.append(("oscadapt reference (DOP853, rtol 1e-8)", t_ref, tr.diagnostics["steps"], abs(tr["r"][-1] - truth[0])))
     t_ivp, (y, steps) = median_time(lambda: solve_plain(segs, y0, "RK45", 1e-8, 1e-10), 7)
@@ -254,19 +259,39 @@ def main() -> None:
     t_rr, trr = median_time(lambda: oa.simulate_reference(relay), 3)
     relay_dr = float(np.max(np.abs(trf["r"] - trr["r"])))
 
+    print("(e) stick-slip ...", flush=True)
+    rows_e = stick_slip_rows()
+
     print("(d) summary batch N = 100 000 ...", flush=True)
     big = child(["--big"])
 
-    write_results(cold, warm, rows_a, rows_b, (t_rf, trf, t_rr, trr, relay_dr), big, notes,
-                  dict(t_fast=t_fast, t_ivp=t_ivp, t_c=t_c, t_ref=t_ref, t_cv=t_cv,
+    write_results(cold, warm, rows_a, rows_b, (t_rf, trf, t_rr, trr, relay_dr), big, rows_e, notes,
+                  dict(t_fast=t_fast, t_free=t_free, t_ivp=t_ivp, t_c=t_c, t_ref=t_ref, t_cv=t_cv,
                        t_s=next(t for name, t, *_ in rows_b if name.startswith("solve_ivp"))))
+
+
+def stick_slip_rows() -> list[tuple]:
+    """(engine, time, steps, Jacobians, max |r - r_ref|, K1 at the end) of the stick-slip run."""
+    sc = oa.load_scenario("stick-slip")
+    ref_sched = sc.schedule()
+    t_ref, ref = median_time(lambda: oa.simulate_reference(ref_sched), 3)
+    rows = [("oscadapt reference (scipy Radau)", t_ref, ref.diagnostics["steps"], ref.diagnostics["njev"],
+             0.0, ref["K1"][-1])]
+    for label, method in (("oscadapt fast, Rodas4 (solver.method = Radau)", "Radau"),
+                          ("oscadapt fast, DP5 (solver.method = DOP853)", "DOP853")):
+        sched = sc.with_overrides({"solver.method": method}).schedule()
+        simulate_fast(sched)
+        t, tr = median_time(lambda: simulate_fast(sched), 21)
+        rows.append((label, t, tr.diagnostics["steps"], tr.diagnostics["njev"],
+                     float(np.max(np.abs(tr["r"] - ref["r"]))), tr["K1"][-1]))
+    return rows
 
 
 def _fmt_time(s: float) -> str:
     return f"{s * 1e3:.3g} ms" if s < 1 else f"{s:.3g} s"
 
 
-def write_results(cold, warm, rows_a, rows_b, relay, big, notes, r) -> None:
+def write_results(cold, warm, rows_a, rows_b, relay, big, rows_e, notes, r) -> None:
     machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, {platform.system()} {platform.release()}"
     try:
         cpu = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
@@ -291,12 +316,13 @@ def write_results(cold, warm, rows_a, rows_b, relay, big, notes, r) -> None:
         "Times are medians of repeats in one process; errors are |r(40) - r_true(40)| against DOP853 "
         "at rtol 1e-12. The machine may be shared with other work; ratios are measured in the same run.", "",
         "## Compilation", "",
-        f"- First call in a fresh process with an empty numba cache (compiles the kernel): {cold['first_call_s']:.1f} s",
+        f"- First call in a fresh process with an empty numba cache (compiles the single-run kernel): {cold['first_call_s']:.1f} s",
         f"- First call in a second process (loads the kernel from the on-disk cache): {warm['first_call_s']:.2f} s", "",
         f"## (a) One run of {SCENARIO}", "",
         "| engine | wall time | steps | error at t = 40 |", "|---|---|---|---|",
         *[f"| {n} | {_fmt_time(t)} | {s} | {e:.2g} |" for n, t, s, e in rows_a], "",
-        f"- fast vs solve_ivp RK45: **{r['t_ivp'] / r['t_fast']:.0f}x** faster (target >= 200x)",
+        f"- fast vs solve_ivp RK45: **{r['t_ivp'] / r['t_fast']:.0f}x** faster with the scenario's max_step, "
+        f"**{r['t_ivp'] / r['t_free']:.0f}x** at solve_ivp's own settings (target >= 200x)",
         f"- fast vs scalar C RK4: {r['t_c'] / r['t_fast']:.2f}x (target >= 1, i.e. no slower)",
         f"- fast vs the reference engine: {r['t_ref'] / r['t_fast']:.0f}x", "",
         f"## (b) N = {N_BATCH} runs, lambda3 over logspace(0, 2)", "",
@@ -313,6 +339,9 @@ def write_results(cold, warm, rows_a, rows_b, relay, big, notes, r) -> None:
         f"- wall time {big['wall_s']:.1f} s on {big['threads']} thread(s) (target < 60 s), peak memory "
         f"of the process {big['peak_gib']:.2f} GiB (target < 2 GiB); {big['converged']} runs converged, "
         f"{big['diverged']} diverged.", "",
+        "## (e) stick-slip (Fig. 12, stiff; rtol 1e-8, 10 s)", "",
+        "| engine | wall time | steps | Jacobians | max abs(r - r_ref) | K1(10) |", "|---|---|---|---|---|---|",
+        *[f"| {n} | {_fmt_time(t)} | {s} | {j} | {d:.2g} | {k:.6f} |" for n, t, s, j, d, k in rows_e], "",
         *([f"- {n}" for n in notes]),
     ]
     (HERE / "RESULTS.md").write_text("\n".join(lines) + "\n", encoding="utf-8")

@@ -194,3 +194,72 @@ def test_batch_rejects_bad_overrides():
         simulate_many(sc, {"controller.lambda3": [1.0, -2.0]})
     with pytest.raises(oa.ScenarioError, match="t_end"):
         simulate_many(sc, {"t_end": [30.0, 40.0]})
+
+
+def test_batch_trajectories_carry_the_events_of_single_runs():
+    """More events than a batch keeps in its first pass: those runs are run again."""
+    from oscadapt.sim.fast.batch import EVENTS_PER_RUN
+    sc = oa.load_scenario("input-relay").with_overrides({"t_end": 5.0})
+    values = [1.5, 2.0]
+    trajs = simulate_many(sc, {"plant.input.M": values})
+    for value, traj in zip(values, trajs):
+        one = simulate_fast(sc.with_overrides({"plant.input.M": value}).schedule())
+        assert traj.events == one.events and traj.diagnostics == one.diagnostics
+        np.testing.assert_array_equal(traj["r"], one["r"])
+    assert max(len(t.events) for t in trajs) > EVENTS_PER_RUN
+
+
+def test_batch_trajectories_with_few_events():
+    sc = oa.load_scenario("relay-stiffness")
+    trajs = simulate_many(sc, {"controller.lambda3": [1.0, 10.0]})
+    for value, traj in zip([1.0, 10.0], trajs):
+        one = simulate_fast(sc.with_overrides({"controller.lambda3": value}).schedule())
+        assert traj.events == one.events
+
+
+# -- the implicit path -----------------------------------------------------------------------
+def test_stick_slip_runs_rodas4_and_agrees_with_the_reference():
+    """solver.method = "Radau" selects the Rosenbrock path (it factorises matrices)."""
+    sc = oa.load_scenario("stick-slip")
+    assert sc.schedule().options.method == "Radau"
+    fast, ref = _runs("stick-slip")["main"]
+    assert fast.diagnostics["njev"] > 0 and fast.diagnostics["nlu"] >= fast.diagnostics["steps"]
+    assert np.max(np.abs(fast["r"] - ref["r"])) < 1e-5
+    explicit = simulate_fast(sc.with_overrides({"solver.method": "DOP853", **TIGHT}).schedule())
+    assert explicit.diagnostics["njev"] == 0
+    assert np.max(np.abs(fast["r"] - explicit["r"])) < 1e-6
+
+
+def test_rodas4_has_order_four_on_a_smooth_loop():
+    """Tolerances 1e4 times tighter take about 10 times the steps (steps ~ rtol^(-1/4))."""
+    sc = oa.load_scenario("hardening-spring").with_overrides({"solver.method": "Radau"})
+    truth = oa.simulate_reference(sc.with_overrides({"solver.rtol": 1e-12, "solver.atol": 1e-14})
+                                  .schedule())
+    steps, errors = [], []
+    for rtol in (1e-6, 1e-10):
+        traj = simulate_fast(sc.with_overrides({"solver.rtol": rtol, "solver.atol": rtol * 1e-2}).schedule())
+        steps.append(traj.diagnostics["steps"])
+        errors.append(np.max(np.abs(traj["r"] - truth["r"])))
+    assert 6 < steps[1] / steps[0] < 16
+    assert errors[1] < 1e-9 and errors[0] < 1e-5
+
+
+# -- loops the kernel does not know ----------------------------------------------------------
+def test_fast_engine_refuses_kinds_it_does_not_know():
+    """A new plant or controller kind (here: subclasses) is refused with a clear error."""
+    import copy
+    import dataclasses
+
+    from oscadapt.sim.fast.encode import encode_loop
+    loop = oa.load_scenario("hardening-spring").schedule().segments[0].loop
+
+    def subclass(obj):
+        new = copy.copy(obj)
+        object.__setattr__(new, "__class__", type("NewKind", (type(obj),), {}))
+        return new
+
+    for field in ("plant", "controller", "command"):
+        bad = dataclasses.replace(loop, **{field: subclass(getattr(loop, field))})
+        with pytest.raises(oa.OscadaptError, match=r"the fast engine supports .*NewKind; "
+                                                   r"use engine='reference'"):
+            encode_loop(bad)

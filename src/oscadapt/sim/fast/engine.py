@@ -83,9 +83,9 @@ def simulate_fast(schedule: Schedule, name: str = "") -> Trajectory:
 
     Dormand-Prince 5(4) (or Rodas4, see Notes) with scipy's step control at the schedule's
     rtol/atol, switching instants located inside steps on the dense output, sliding with
-    Filippov's equivalent value, segment boundaries exact (see :mod:`oscadapt.sim.fast.kernel`). The first call in a process loads
-    the compiled kernel from numba's on-disk cache, or compiles it (tens of seconds) when the
-    cache is missing or stale.
+    Filippov's equivalent value, segment boundaries exact (see :mod:`oscadapt.sim.fast.kernel`).
+    The first call in a process loads the compiled kernel from numba's on-disk cache, or
+    compiles it (tens of seconds) when the cache is missing or stale.
 
     Parameters
     ----------
