@@ -2,7 +2,7 @@
 
 u = K x + phi,  K' = -s (G x)^T,  phi' = -lam s,  with s = m . x.
 
-For Corollary 2, ``m = B0^T P`` (the last row of P times sign b) and ``G = Lambda / Gamma``;
+For Corollary 2, ``m = B0^T P`` (the last row of P times sign b) and ``G = Gamma Lambda`` (K' = -Gamma B0^T P x x^T Lambda, eq. (15));
 the second-order closed form (19)-(21), and (22)-(24) with lambda12 = 0, is
 :meth:`AdaptiveStateFeedback.second_order`. Theorem 1 (output feedback, MIMO) generalises this
 with y, z and matrix gains; it will be a sibling class with the same interface.
@@ -26,7 +26,7 @@ class AdaptiveStateFeedback:
     m
         The row B0^T P, length n (sign b is in it).
     gain
-        The n x n symmetric positive-definite matrix Lambda / Gamma.
+        The n x n symmetric positive-definite matrix Gamma Lambda (the update is K' = -s (G x)^T).
     lam
         The disturbance-adaptation gain lambda > 0 (lambda3 of the paper).
     """

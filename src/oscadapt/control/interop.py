@@ -5,7 +5,7 @@ Needs the optional dependency: ``pip install "oscadapt[control]"``.
 
 from __future__ import annotations
 
-from ..errors import OscadaptError
+from ..errors import OscadaptError, ParameterError
 from .theorem1 import OutputFeedbackAdaptive
 
 
@@ -22,6 +22,9 @@ def to_control(controller, name: str = "adaptive"):
     except ImportError:
         raise OscadaptError('python-control is not installed: pip install "oscadapt[control]"') from None
     if not isinstance(controller, OutputFeedbackAdaptive):
+        if not hasattr(controller, "to_theorem1"):
+            raise ParameterError("controller", type(controller).__name__,
+                                 "an adaptive controller (OutputFeedbackAdaptive or AdaptiveStateFeedback)")
         controller = controller.to_theorem1()
     ny, nz, nu = controller.ny, controller.nz, controller.nu
 

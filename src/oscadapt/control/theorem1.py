@@ -20,24 +20,29 @@ from scipy.linalg import solve_continuous_lyapunov
 from ..errors import ParameterError, check_real
 
 
+def _shown(value):
+    """A value as an error message shows it: arrays as nested lists, on one line."""
+    return np.asarray(value).tolist() if isinstance(value, np.ndarray) else value
+
+
 def as_matrix(name: str, value, shape: tuple[int | None, int | None] | None = None) -> np.ndarray:
     """``value`` as a finite 2-D float array (a scalar is 1 x 1, a list a row), checked."""
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
-        raise ParameterError(name, value, "a matrix of real numbers (a list of rows)") from None
+        raise ParameterError(name, _shown(value), "a matrix of real numbers (a list of rows)") from None
     if arr.ndim == 0:
         arr = arr.reshape(1, 1)
     elif arr.ndim == 1:
         arr = arr.reshape(1, -1)
     if arr.ndim != 2 or arr.size == 0:
-        raise ParameterError(name, value, "a non-empty matrix (a list of rows)")
+        raise ParameterError(name, _shown(value), "a non-empty matrix (a list of rows)")
     if not np.all(np.isfinite(arr)):
-        raise ParameterError(name, value, "a matrix of finite numbers")
+        raise ParameterError(name, _shown(value), "a matrix of finite numbers")
     if shape is not None:
         want = tuple(arr.shape[i] if s is None else s for i, s in enumerate(shape))
         if arr.shape != want:
-            raise ParameterError(name, value, f"a {want[0]} x {want[1]} matrix (got {arr.shape[0]} x {arr.shape[1]})")
+            raise ParameterError(name, _shown(value), f"a {want[0]} x {want[1]} matrix (got {arr.shape[0]} x {arr.shape[1]})")
     return arr
 
 
@@ -46,11 +51,11 @@ def as_vector(name: str, value, size: int | None = None) -> np.ndarray:
     try:
         arr = np.array(value, dtype=float).reshape(-1)
     except (TypeError, ValueError):
-        raise ParameterError(name, value, "a vector of real numbers") from None
+        raise ParameterError(name, _shown(value), "a vector of real numbers") from None
     if arr.size == 0 or not np.all(np.isfinite(arr)):
-        raise ParameterError(name, value, "a non-empty vector of finite numbers")
+        raise ParameterError(name, _shown(value), "a non-empty vector of finite numbers")
     if size is not None and arr.size != size:
-        raise ParameterError(name, value, f"a vector of {size} numbers (got {arr.size})")
+        raise ParameterError(name, _shown(value), f"a vector of {size} numbers (got {arr.size})")
     return arr
 
 
@@ -58,12 +63,12 @@ def check_positive_definite(name: str, value) -> np.ndarray:
     """A symmetric positive-definite matrix, or an error listing its eigenvalues."""
     mat = as_matrix(name, value)
     if mat.shape[0] != mat.shape[1]:
-        raise ParameterError(name, value, "a square matrix")
+        raise ParameterError(name, _shown(value), "a square matrix")
     if not np.allclose(mat, mat.T, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(mat).max())):
-        raise ParameterError(name, value, "a symmetric matrix")
+        raise ParameterError(name, _shown(value), "a symmetric matrix")
     eig = np.linalg.eigvalsh(mat)
     if eig.min() <= 0:
-        raise ParameterError(name, value, f"a positive-definite matrix (eigenvalues {np.array2string(eig, precision=4)})")
+        raise ParameterError(name, _shown(value), f"a positive-definite matrix (eigenvalues {np.array2string(eig, precision=4, max_line_width=10**6)})")
     return mat
 
 
@@ -94,7 +99,7 @@ class OutputFeedbackAdaptive:
         Gamma = check_positive_definite("Gamma", self.Gamma)
         Lambda = check_positive_definite("Lambda", self.Lambda)
         if Gamma.shape[0] != M.shape[0]:
-            raise ParameterError("Gamma", self.Gamma, f"a {M.shape[0]} x {M.shape[0]} matrix (M has {M.shape[0]} rows)")
+            raise ParameterError("Gamma", _shown(self.Gamma), f"a {M.shape[0]} x {M.shape[0]} matrix (M has {M.shape[0]} rows)")
         object.__setattr__(self, "M", M)
         object.__setattr__(self, "Gamma", Gamma)
         object.__setattr__(self, "Lambda", Lambda)
@@ -159,9 +164,9 @@ def lyapunov_P(A_s, R) -> np.ndarray:
 def corollary1(B, P, Gamma, Lambda, lam: float) -> OutputFeedbackAdaptive:
     """Corollary 1 (full state, C = E = I): M = B^T P."""
     B = as_matrix("B", B)
-    if B.shape[0] == 1 and B.shape[1] > 1:
-        B = B.T
     P = check_positive_definite("P", P)
+    if B.shape[0] != P.shape[0] and B.shape == (1, P.shape[0]):  # a row given for a column
+        B = B.T
     if P.shape[0] != B.shape[0]:
         raise ParameterError("P", P.tolist(), f"a {B.shape[0]} x {B.shape[0]} matrix (B has {B.shape[0]} rows)")
     return OutputFeedbackAdaptive(M=B.T @ P, Gamma=Gamma, Lambda=Lambda, lam=lam)
@@ -201,12 +206,16 @@ def corollary2(sign_b: int, Lambda, lam: float, *, a_s=None, poles=None, R=None,
         raise ParameterError("sign_b", sign_b, "+1 or -1")
     if (a_s is None) == (poles is None):
         raise ParameterError("a_s", a_s, "exactly one of a_s and poles")
-    a_s = row_from_poles(poles) if a_s is None else as_vector("a_s", a_s)
+    if a_s is None:
+        a_s = row_from_poles(poles)
+        if np.max(np.real(poles)) >= 0:
+            raise ParameterError("poles", np.atleast_1d(poles).tolist(), "poles with negative real parts")
+    a_s = as_vector("a_s", a_s)
     A_s = companion(a_s)
     eig = np.linalg.eigvals(A_s)
     if np.max(eig.real) >= 0:
         raise ParameterError("a_s", a_s.tolist(), "a row that makes A_s Hurwitz (its eigenvalues are "
-                             f"{np.array2string(eig, precision=4)})")
+                             f"{np.array2string(eig, precision=4, max_line_width=10**6)})")
     n = a_s.size
     R = np.eye(n) if R is None else check_positive_semidefinite("R", R, n)
     from .design import check_controllable
@@ -222,8 +231,8 @@ def check_positive_semidefinite(name: str, value, n: int) -> np.ndarray:
     """A symmetric positive-semidefinite n x n matrix, or an error with its eigenvalues."""
     mat = as_matrix(name, value, (n, n))
     if not np.allclose(mat, mat.T):
-        raise ParameterError(name, value, "a symmetric matrix")
+        raise ParameterError(name, _shown(value), "a symmetric matrix")
     eig = np.linalg.eigvalsh(mat)
     if eig.min() < -1e-12 * max(1.0, abs(eig).max()):
-        raise ParameterError(name, value, f"a positive-semidefinite matrix (eigenvalues {np.array2string(eig, precision=4)})")
+        raise ParameterError(name, _shown(value), f"a positive-semidefinite matrix (eigenvalues {np.array2string(eig, precision=4, max_line_width=10**6)})")
     return mat

@@ -123,7 +123,7 @@ class Scenario:
     @property
     def adapt_from(self) -> float | None:
         ctrl = self.data["controller"]
-        return float(ctrl.get("adapt_from", 0.0)) if ctrl.get("kind") == "adaptive" else None
+        return None if ctrl.get("kind") == "linear" else float(ctrl.get("adapt_from", 0.0))
 
     # -- derivation ---------------------------------------------------------------------------
     def with_overrides(self, overrides: Mapping[str, Any]) -> "Scenario":
