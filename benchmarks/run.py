@@ -56,6 +56,10 @@ class CSegment(ctypes.Structure):
     _fields_ = [(name, ctypes.c_double) for name in SEGMENT_FIELDS]
 
 
+#: The accuracy the issue's speed targets are stated at: |r(40) - r_true(40)|.
+ERROR_TARGET = 1e-7
+
+
 def segments(scenario) -> list[dict]:
     """The parameters of each segment of the hardening-spring schedule."""
     out = []
@@ -189,6 +193,15 @@ def main() -> None:
     t_free, tr = median_time(lambda: simulate_fast(free), 200)
     rows_a.append(("oscadapt fast (DP5, rtol 1e-8, no max_step: solve_ivp's settings)", t_free,
                    tr.diagnostics["steps"], abs(tr["r"][-1] - truth[0])))
+    # the targets are stated at error <= 1e-7 at t = 40: the loosest tolerance that meets it
+    for rtol_target in (1e-4, 1e-5, 1e-6, 1e-7):
+        target_sched = sc.with_overrides({"solver.max_step": 1e9, "solver.rtol": rtol_target,
+                                          "solver.atol": rtol_target * 1e-2}).schedule()
+        if abs(simulate_fast(target_sched)["r"][-1] - truth[0]) <= ERROR_TARGET:
+            break
+    t_target, tr = median_time(lambda: simulate_fast(target_sched), 200)
+    rows_a.append((f"oscadapt fast (DP5, rtol {rtol_target:g}: the loosest with error <= {ERROR_TARGET:g})",
+                   t_target, tr.diagnostics["steps"], abs(tr["r"][-1] - truth[0])))
     t_ref, tr = median_time(lambda: oa.simulate_reference(sched), 5)
     rows_a.append(("oscadapt reference (DOP853, rtol 1e-8)", t_ref, tr.diagnostics["steps"], abs(tr["r"][-1] - truth[0])))
     t_ivp, (y, steps) = median_time(lambda: solve_plain(segs, y0, "RK45", 1e-8, 1e-10), 7)
@@ -266,7 +279,7 @@ def main() -> None:
     big = child(["--big"])
 
     write_results(cold, warm, rows_a, rows_b, (t_rf, trf, t_rr, trr, relay_dr), big, rows_e, notes,
-                  dict(t_fast=t_fast, t_free=t_free, t_ivp=t_ivp, t_c=t_c, t_ref=t_ref, t_cv=t_cv,
+                  dict(t_fast=t_fast, t_free=t_free, t_target=t_target, t_ivp=t_ivp, t_c=t_c, t_ref=t_ref, t_cv=t_cv,
                        t_s=next(t for name, t, *_ in rows_b if name.startswith("solve_ivp"))))
 
 
@@ -322,7 +335,9 @@ def write_results(cold, warm, rows_a, rows_b, relay, big, rows_e, notes, r) -> N
         "| engine | wall time | steps | error at t = 40 |", "|---|---|---|---|",
         *[f"| {n} | {_fmt_time(t)} | {s} | {e:.2g} |" for n, t, s, e in rows_a], "",
         f"- fast vs solve_ivp RK45: **{r['t_ivp'] / r['t_fast']:.0f}x** faster with the scenario's max_step, "
-        f"**{r['t_ivp'] / r['t_free']:.0f}x** at solve_ivp's own settings (target >= 200x)",
+        f"**{r['t_ivp'] / r['t_free']:.0f}x** at solve_ivp's own settings, "
+        f"**{r['t_ivp'] / r['t_target']:.0f}x** at the loosest tolerance whose error is within the "
+        f"target's {ERROR_TARGET:g} (target >= 200x at error <= {ERROR_TARGET:g})",
         f"- fast vs scalar C RK4: {r['t_c'] / r['t_fast']:.2f}x (target >= 1, i.e. no slower)",
         f"- fast vs the reference engine: {r['t_ref'] / r['t_fast']:.0f}x", "",
         f"## (b) N = {N_BATCH} runs, lambda3 over logspace(0, 2)", "",
