@@ -17,7 +17,6 @@ import oscadapt as oa
 from oscadapt.claims import check_claims
 from oscadapt.nonlinear import CATALOGUE
 from oscadapt.sim.fast import simulate_fast, simulate_many
-from oscadapt.sim.fast.codes import ELEMENTS
 
 TIGHT = {"solver.rtol": 1e-10, "solver.atol": 1e-12}
 #: Scenarios whose every run is smooth enough for r to agree to 1e-5 at every sample (issue 4).
@@ -118,10 +117,6 @@ def test_fast_play_operator_in_the_stiffness():
     ref = oa.simulate_reference(sc.schedule())
     assert [e[1:] for e in fast.events] == [e[1:] for e in ref.events]
     assert np.max(np.abs(fast["r"] - ref["r"])) < 1e-6
-
-
-def test_every_catalogue_element_has_a_kernel_code():
-    assert set(CATALOGUE) == set(ELEMENTS)
 
 
 def test_diverged_run_stops_with_a_message_and_keeps_its_samples():
@@ -244,22 +239,32 @@ def test_rodas4_has_order_four_on_a_smooth_loop():
     assert errors[1] < 1e-9 and errors[0] < 1e-5
 
 
-# -- loops the kernel does not know ----------------------------------------------------------
-def test_fast_engine_refuses_kinds_it_does_not_know():
-    """A new plant or controller kind (here: subclasses) is refused with a clear error."""
-    import copy
+# -- loops the compiled engine cannot build -------------------------------------------------
+def test_a_declaration_that_does_not_match_its_parameters_is_refused_naming_the_part():
+    """A declared method whose parameter list does not match the part's fields is an error at
+    build time that names the part and the method."""
     import dataclasses
 
-    from oscadapt.sim.fast.encode import encode_loop
+    from oscadapt.nonlinear import Cubic
+    from oscadapt.sim.fast.codegen import generate
+
+    class BadCubic(Cubic):
+        @staticmethod
+        def map(mode, mem, z, v, k1):      # k3 forgotten
+            return k1 * v
+
     loop = oa.load_scenario("hardening-spring").schedule().segments[0].loop
+    bad = dataclasses.replace(loop, plant=dataclasses.replace(loop.plant, stiffness=BadCubic()))
+    with pytest.raises(TypeError, match=r"BadCubic.map takes 5 arguments: expected 4 .* or 6"):
+        generate(bad)
 
-    def subclass(obj):
-        new = copy.copy(obj)
-        object.__setattr__(new, "__class__", type("NewKind", (type(obj),), {}))
-        return new
 
-    for field in ("plant", "controller", "command"):
-        bad = dataclasses.replace(loop, **{field: subclass(getattr(loop, field))})
-        with pytest.raises(oa.OscadaptError, match=r"the fast engine supports .*NewKind; "
-                                                   r"use engine='reference'"):
-            encode_loop(bad)
+def test_fast_engine_refuses_a_callable_plant_with_a_one_line_message():
+    from oscadapt.control import corollary2
+    from oscadapt.plants import CallablePlant
+    from oscadapt.sim import Schedule, Segment, StateSpaceLoop
+
+    plant = CallablePlant(lambda t, x, u, params: [x[1], -x[0] + u[0]], n_states=2)
+    loop = StateSpaceLoop(plant, corollary2(sign_b=1, poles=[-1.0, -2.0], Lambda=np.eye(2), lam=1.0))
+    with pytest.raises(oa.OscadaptError, match=r"cannot compile the plant CallablePlant.*use engine='reference'"):
+        simulate_fast(Schedule((Segment(0.0, 1.0, loop),), initial={"x": [1.0, 0.0]}))

@@ -290,7 +290,8 @@ def test_guards_play():
         == (pytest.approx(0.1), 1, 1)
     assert (engage_down.surface(1.0, 0.0, 0.4), engage_down.direction, engage_down.target) \
         == (pytest.approx(1.1), -1, -1)
-    assert engage_up.latch is None and engage_down.latch is None
+    # engaging keeps the latched output (the declared latch writes only when the input turns)
+    assert engage_up.latch(1.0, 0.0, 0.4) == 0.4 and engage_down.latch(1.0, 0.0, 0.4) == 0.4
 
 
 # --------------------------------------------------------------------------------------------

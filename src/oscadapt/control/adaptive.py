@@ -15,10 +15,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ParameterError, check_real
+from ..parts import Part, param
 
 
 @dataclass(frozen=True)
-class AdaptiveStateFeedback:
+class AdaptiveStateFeedback(Part):
     """u = K x + phi with the adaptive updates of Corollary 2 (scalar input, state x of size n).
 
     Parameters
@@ -29,11 +30,15 @@ class AdaptiveStateFeedback:
         The n x n symmetric positive-definite matrix Gamma Lambda (the update is K' = -s (G x)^T).
     lam
         The disturbance-adaptation gain lambda > 0 (lambda3 of the paper).
+
+    The declared laws (static, numba-compilable, see :mod:`oscadapt.parts`) are ``feedback``
+    (u), ``adapt`` (K', phi') and ``feedback_rate`` (u'); the controller's states are
+    ``c = [K1, ..., Kn, phi]``.
     """
 
-    m: tuple[float, ...]
-    gain: tuple[tuple[float, ...], ...]
-    lam: float
+    m: tuple = param(check="custom", shape="vector", doc="the row B0^T P")
+    gain: tuple = param(check="custom", shape="matrix", doc="the matrix Gamma Lambda")
+    lam: float = param(check="custom", doc="the disturbance-adaptation gain lambda3")
 
     def __post_init__(self):
         m = np.asarray(self.m, dtype=float)
@@ -77,31 +82,48 @@ class AdaptiveStateFeedback:
 
         return OutputFeedbackAdaptive(M=[list(self.m)], Gamma=[[1.0]], Lambda=self.gain, lam=self.lam)
 
+    # -- the declaration --------------------------------------------------------------------
+    @staticmethod
+    def feedback(x, c, m, gain, lam):
+        u = c[x.shape[0]]
+        for i in range(x.shape[0]):
+            u += c[i] * x[i]
+        return u
+
+    @staticmethod
+    def adapt(x, c, dc, m, gain, lam):
+        n = x.shape[0]
+        s = 0.0
+        for i in range(n):
+            s += m[i] * x[i]
+        for i in range(n):
+            gx = 0.0
+            for j in range(n):
+                gx += gain[i * n + j] * x[j]
+            dc[i] = -s * gx
+        dc[n] = -lam * s
+
+    @staticmethod
+    def feedback_rate(x, xdot, c, dc):
+        n = x.shape[0]
+        udot = dc[n]
+        for i in range(n):
+            udot += dc[i] * x[i] + c[i] * xdot[i]
+        return udot
+
+    # -- the reference engine's view ---------------------------------------------------------
     def initial_state(self, values: dict[str, float]) -> list[float]:
         return [float(values.get(name, 0.0)) for name in self.state_names]
 
     def control(self, x, c) -> float:
         """u = K x + phi."""
-        u = c[-1]
-        for i in range(len(x)):
-            u += c[i] * x[i]
-        return u
+        return float(self.call("feedback", np.asarray(x, dtype=float), np.asarray(c, dtype=float)))
 
     def derivative(self, x, c) -> list[float]:
         """[K', phi'] while adapting."""
-        n = len(x)
-        s = 0.0
-        for i in range(n):
-            s += self.m[i] * x[i]
-        out = []
-        for i in range(n):
-            gx = 0.0
-            row = self.gain[i]
-            for j in range(n):
-                gx += row[j] * x[j]
-            out.append(-s * gx)
-        out.append(-self.lam * s)
-        return out
+        dc = np.zeros(len(c))
+        self.call("adapt", np.asarray(x, dtype=float), np.asarray(c, dtype=float), dc)
+        return dc.tolist()
 
     def fixed_gains(self) -> dict[str, float]:
         """Gains that are not states (none: K and phi are the adaptive states)."""
@@ -109,17 +131,16 @@ class AdaptiveStateFeedback:
 
     def control_rate(self, x, xdot, c, cdot) -> float:
         """u' from the states and their derivatives (for guards on the input's rate)."""
-        udot = cdot[-1]
-        for i in range(len(x)):
-            udot += cdot[i] * x[i] + c[i] * xdot[i]
-        return udot
+        return float(self.call("feedback_rate", np.asarray(x, dtype=float),
+                               np.asarray(xdot, dtype=float), np.asarray(c, dtype=float),
+                               np.asarray(cdot, dtype=float)))
 
 
 @dataclass(frozen=True)
-class LinearStateFeedback:
+class LinearStateFeedback(Part):
     """The fixed baseline u = K x (the paper's u = -2 x1 - 4 x2)."""
 
-    gains: tuple[float, ...]
+    gains: tuple = param(check="custom", shape="vector", doc="the fixed gains K")
     state_names = ()
 
     def __post_init__(self):
@@ -132,23 +153,48 @@ class LinearStateFeedback:
     def n(self) -> int:
         return len(self.gains)
 
+    @property
+    def fixed_names(self) -> tuple[str, ...]:
+        """K1, K2, ... and phi: a linear run has the same columns as an adaptive one."""
+        return tuple(f"K{i + 1}" for i in range(self.n)) + ("phi",)
+
+    # -- the declaration --------------------------------------------------------------------
+    @staticmethod
+    def feedback(x, c, gains):
+        u = 0.0
+        for i in range(x.shape[0]):
+            u += gains[i] * x[i]
+        return u
+
+    @staticmethod
+    def feedback_rate(x, xdot, c, dc, gains):
+        udot = 0.0
+        for i in range(x.shape[0]):
+            udot += gains[i] * xdot[i]
+        return udot
+
+    @staticmethod
+    def fixed(out, gains):
+        for i in range(gains.shape[0]):
+            out[i] = gains[i]
+        out[gains.shape[0]] = 0.0
+
+    # -- the reference engine's view ---------------------------------------------------------
     def initial_state(self, values):
         return []
 
     def control(self, x, c) -> float:
-        u = 0.0
-        for i in range(len(x)):
-            u += self.gains[i] * x[i]
-        return u
+        return float(self.call("feedback", np.asarray(x, dtype=float), np.zeros(0)))
 
     def derivative(self, x, c):
         return []
 
     def fixed_gains(self) -> dict[str, float]:
         """K1, K2, ... and phi = 0, so a linear run has the same columns as an adaptive one."""
-        out = {f"K{i + 1}": g for i, g in enumerate(self.gains)}
-        out["phi"] = 0.0
-        return out
+        out = np.zeros(self.n + 1)
+        self.call("fixed", out)
+        return dict(zip(self.fixed_names, out.tolist()))
 
     def control_rate(self, x, xdot, c, cdot) -> float:
-        return self.control(xdot, c)
+        return float(self.call("feedback_rate", np.asarray(x, dtype=float),
+                               np.asarray(xdot, dtype=float), np.zeros(0), np.zeros(0)))

@@ -1,49 +1,64 @@
-"""Commands r_des(t) for step and time-varying command following, (25)-(26) and (33)."""
+"""Commands r_des(t) for step and time-varying command following, (25)-(26) and (33).
+
+A command declares ``level(t, k, *params)``: the k-th time derivative of r_des at t, in numba's
+subset of Python (see :mod:`oscadapt.parts`); both engines call it.
+"""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 
-from ..errors import check_real
+from ..parts import Part, param
 
 
 @dataclass(frozen=True)
-class Constant:
+class Command(Part):
+    """Base of the commands: :meth:`derivatives` from the declared ``level``."""
+
+    @staticmethod
+    def level(t, k, *params):
+        raise NotImplementedError
+
+    def derivatives(self, t: float, order: int = 2) -> tuple[float, ...]:
+        """(r_des, r_des', ..., r_des^(order)) at t."""
+        return tuple(float(self.call("level", float(t), k)) for k in range(order + 1))
+
+
+@dataclass(frozen=True)
+class Constant(Command):
     """r_des = value (a step when an event changes ``value``)."""
 
-    value: float = 0.0
+    value: float = param(0.0, doc="the commanded position")
 
-    def __post_init__(self):
-        object.__setattr__(self, "value", check_real("value", self.value))
-
-    def derivatives(self, t: float, order: int = 2) -> tuple[float, ...]:
-        """(r_des, r_des', ..., r_des^(order)) at t."""
-        return (self.value,) + (0.0,) * order
+    @staticmethod
+    def level(t, k, value):
+        return value if k == 0 else 0.0
 
 
 @dataclass(frozen=True)
-class Sine:
+class Sine(Command):
     """r_des = offset + amplitude sin(omega t + phase)."""
 
-    amplitude: float = 1.0
-    omega: float = 1.0
-    phase: float = 0.0
-    offset: float = 0.0
+    amplitude: float = param(1.0, doc="the amplitude")
+    omega: float = param(1.0, doc="the angular frequency")
+    phase: float = param(0.0, doc="the phase at t = 0")
+    offset: float = param(0.0, doc="the mean value")
 
-    def __post_init__(self):
-        for name in ("amplitude", "omega", "phase", "offset"):
-            object.__setattr__(self, name, check_real(name, getattr(self, name)))
-
-    def derivatives(self, t: float, order: int = 2) -> tuple[float, ...]:
-        """(r_des, r_des', ..., r_des^(order)) at t."""
-        a, w = self.amplitude, self.omega
-        s = math.sin(w * t + self.phase)
-        c = math.cos(w * t + self.phase)
-        if order == 2:  # the oscillators' hot path
-            return (self.offset + a * s, a * w * c, -a * w * w * s)
-        cycle = (s, c, -s, -c)
-        return tuple((self.offset if k == 0 else 0.0) + a * w**k * cycle[k % 4] for k in range(order + 1))
+    @staticmethod
+    def level(t, k, amplitude, omega, phase, offset):
+        arg = omega * t + phase
+        quarter = k % 4
+        if quarter == 0:
+            wave = math.sin(arg)
+        elif quarter == 1:
+            wave = math.cos(arg)
+        elif quarter == 2:
+            wave = -math.sin(arg)
+        else:
+            wave = -math.cos(arg)
+        out = amplitude * omega ** k * wave
+        return out + offset if k == 0 else out
 
 
 COMMANDS = {"constant": Constant, "sine": Sine}

@@ -18,6 +18,7 @@ import numpy as np
 from scipy.linalg import solve_continuous_lyapunov
 
 from ..errors import ParameterError, check_real
+from ..parts import Part, param
 
 
 def _shown(value):
@@ -73,7 +74,7 @@ def check_positive_definite(name: str, value) -> np.ndarray:
 
 
 @dataclass(frozen=True, eq=False)
-class OutputFeedbackAdaptive:
+class OutputFeedbackAdaptive(Part):
     """The controller of Theorem 1: u = K y + phi with K' = -Gamma M z y^T Lambda, phi' = -lam M z.
 
     Parameters
@@ -86,13 +87,15 @@ class OutputFeedbackAdaptive:
         The disturbance-adaptation gain lambda > 0.
 
     The controller's states are K (nu x ny, row by row) and phi (nu), named K1, K2, ... and phi
-    for a single input, K1_1, K1_2, ... and phi1, phi2, ... otherwise.
+    for a single input, K1_1, K1_2, ... and phi1, phi2, ... otherwise. The declared laws
+    (static, numba-compilable, see :mod:`oscadapt.parts`) are ``feedback`` (u) and ``adapt``
+    (K', phi').
     """
 
-    M: np.ndarray
-    Gamma: np.ndarray
-    Lambda: np.ndarray
-    lam: float
+    M: np.ndarray = param(check="custom", shape="matrix", doc="the range-condition matrix M")
+    Gamma: np.ndarray = param(check="custom", shape="matrix", doc="the input-side gain Gamma")
+    Lambda: np.ndarray = param(check="custom", shape="matrix", doc="the output-side gain Lambda")
+    lam: float = param(check="custom", doc="the disturbance-adaptation gain lambda")
 
     def __post_init__(self):
         M = as_matrix("M", self.M)
@@ -135,16 +138,53 @@ class OutputFeedbackAdaptive:
         phi0 = np.zeros(self.nu) if phi is None else as_vector("initial.phi", phi, self.nu)
         return np.concatenate([K0.ravel(), phi0])
 
+    # -- the declaration --------------------------------------------------------------------
+    @staticmethod
+    def feedback(yv, c, u, M, Gamma, Lambda, lam):
+        nu = u.shape[0]
+        ny = yv.shape[0]
+        for i in range(nu):
+            acc = c[nu * ny + i]
+            for j in range(ny):
+                acc += c[i * ny + j] * yv[j]
+            u[i] = acc
+
+    @staticmethod
+    def adapt(yv, zv, c, dc, M, Gamma, Lambda, lam):
+        ny = yv.shape[0]
+        nz = zv.shape[0]
+        nu = c.shape[0] // (ny + 1)
+        off = nu * ny
+        for i in range(nu):  # M z, kept in the phi' entries until the end
+            acc = 0.0
+            for k in range(nz):
+                acc += M[i * nz + k] * zv[k]
+            dc[off + i] = acc
+        for i in range(nu):
+            g = 0.0
+            for k in range(nu):
+                g += Gamma[i * nu + k] * dc[off + k]
+            for j in range(ny):
+                ly = 0.0
+                for k in range(ny):
+                    ly += Lambda[j * ny + k] * yv[k]
+                dc[i * ny + j] = -g * ly
+        for i in range(nu):
+            dc[off + i] = -lam * dc[off + i]
+
+    # -- the reference engine's view ---------------------------------------------------------
     def control(self, y, c) -> np.ndarray:
         """u = K y + phi."""
-        K, phi = self.split(c)
-        return K @ np.asarray(y, dtype=float) + phi
+        u = np.zeros(self.nu)
+        self.call("feedback", np.asarray(y, dtype=float), np.asarray(c, dtype=float), u)
+        return u
 
     def derivative(self, y, z, c) -> np.ndarray:
         """[vec K', phi'] while adapting."""
-        mz = self.M @ np.asarray(z, dtype=float)
-        dK = -np.outer(self.Gamma @ mz, self.Lambda @ np.asarray(y, dtype=float))
-        return np.concatenate([dK.ravel(), -self.lam * mz])
+        dc = np.zeros(len(c))
+        self.call("adapt", np.asarray(y, dtype=float), np.asarray(z, dtype=float),
+                  np.asarray(c, dtype=float), dc)
+        return dc
 
 
 def theorem1(M, Gamma, Lambda, lam: float) -> OutputFeedbackAdaptive:

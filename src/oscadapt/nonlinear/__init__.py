@@ -2,12 +2,12 @@
 
 from .base import CATALOGUE, SLIDE, Guard, HybridElement
 from .catalogue import (
-    Cubic, Deadzone, HysteresisRelay, IdealRelay, Identity, Linear, LinearPlusRelay, OddQuadratic,
-    Play, RateSign, Saturation, Sign, make_element,
+    BoucWen, Cubic, Deadzone, HysteresisRelay, IdealRelay, Identity, Linear, LinearPlusRelay,
+    OddQuadratic, Play, PrandtlIshlinskii, RateSign, Saturation, Sign, Tanh, make_element,
 )
 
 __all__ = [
-    "CATALOGUE", "SLIDE", "Guard", "HybridElement", "Cubic", "Deadzone", "HysteresisRelay",
-    "IdealRelay", "Identity", "Linear", "LinearPlusRelay", "OddQuadratic", "Play", "RateSign",
-    "Saturation", "Sign", "make_element",
+    "CATALOGUE", "SLIDE", "BoucWen", "Guard", "HybridElement", "Cubic", "Deadzone",
+    "HysteresisRelay", "IdealRelay", "Identity", "Linear", "LinearPlusRelay", "OddQuadratic",
+    "Play", "PrandtlIshlinskii", "RateSign", "Saturation", "Sign", "Tanh", "make_element",
 ]

@@ -1,22 +1,39 @@
-"""The hybrid-element protocol shared by every non-linearity of the catalogue.
+"""The hybrid-element protocol: how a catalogue element is declared, once, for both engines.
 
 A non-linearity maps an input signal ``v`` to an output ``w``. Hybrid ones (kinks, switches,
-memory) are described, not simulated, here: each declares
+memory) are *declared*, not simulated, here. An element class is a frozen dataclass whose fields
+are its parameters (:func:`oscadapt.parts.param`) and whose static methods, in the subset of
+Python that numba compiles, say everything the engines need. Each takes the element's
+parameters by name as its last arguments (scalars as floats, vectors as flat arrays):
 
-* its discrete **modes** (integers),
-* per mode a **smooth map** ``output(mode, v, memory)``, and
-* per mode its **guards**: switching surfaces ``g(v, vdot, memory) = 0`` crossed in a given
-  direction, the mode entered and, for elements with memory, the value latched on entry.
+``map(mode, mem, z, v, *params) -> w``
+    The smooth map of the discrete ``mode`` at input ``v``, given the memory values ``mem`` (a
+    float array, latched at switches) and the internal states ``z`` (integrated, e.g. Bouc-Wen).
+``start(v, vd, mem, *params) -> mode``
+    The mode at the start of a simulation with input ``v`` and rate ``vd``; writes ``mem``.
+``switch(mode, j, *params) -> (direction, target, on_rate)``
+    Guard ``j`` of ``mode`` (``j < guard_count()``): the direction of the crossing that fires
+    it (+1 rising, -1 falling, 0: ``mode`` has no guard ``j``), the mode entered, and whether
+    its surface depends on the input's rate.
+``surface(mode, j, mem, z, v, vd, *params) -> g``
+    The value of guard ``j``'s switching surface (zero on the surface).
+``latch(mode, j, mem, z, v, vd, *params)``
+    Writes the memory entered when guard ``j`` fires (elements with memory only).
+``rates(mode, mem, z, v, vd, dz, *params)``
+    Writes the rates of the internal states (elements with internal states only).
 
-The engines read these declarations, locate each crossing inside an integration step and
-restart there, so the smooth maps are only ever integrated where they are smooth. The memory
-(``memory``, a float latched at switches) and the mode are part of the closed loop's state, never
-hidden mutable state of the element: elements are immutable.
+The engines locate each crossing inside an integration step and restart there, so the smooth
+maps are only ever integrated where they are smooth. Mode, memory and internal states are part
+of the closed loop's state, never hidden mutable state of the element: elements are immutable.
 
 Elements whose switch is a sign (an ideal relay, ``v - h sign(v')``, the ``sgn`` of the
 stick-slip friction) can be reached from both sides at once; they declare ``slides = True`` and
 a sliding mode :data:`SLIDE` whose output takes the Filippov equivalent unit value ``alpha`` in
-[-1, 1] (passed as ``memory``) that the engine computes to keep the trajectory on the surface.
+[-1, 1] (``mem[0]``) that the engine computes to keep the trajectory on the surface.
+
+The reference-engine methods below (:meth:`HybridElement.output`, :meth:`~HybridElement.guards`,
+:meth:`~HybridElement.initial_state`, :meth:`~HybridElement.respond`, ...) are derived from the
+declaration; the compiled engine calls the same static methods (:mod:`oscadapt.sim.fast.codegen`).
 """
 
 from __future__ import annotations
@@ -26,18 +43,20 @@ from typing import Callable, ClassVar
 
 import numpy as np
 
+from ..parts import Part
+
 #: The sliding mode of elements with ``slides = True``.
 SLIDE = 0
 
 
 @dataclass(frozen=True)
 class Guard:
-    """A switching surface ``surface(v, vdot, memory) = 0`` left by crossing it in ``direction``.
+    """A switching surface ``surface(v, vdot, memory, z) = 0`` left by crossing it in ``direction``.
 
     Parameters
     ----------
     surface
-        The guard function of the input value, its rate and the element's memory.
+        The guard function of the input value, its rate, the element's memory and internal states.
     direction
         ``+1`` when the guard fires as ``surface`` rises through zero, ``-1`` as it falls.
     target
@@ -50,18 +69,19 @@ class Guard:
         evaluate the closed loop's derivative to evaluate the guard).
     """
 
-    surface: Callable[[float, float, float], float]
+    surface: Callable[..., float]
     direction: int
     target: int
-    latch: Callable[[float, float, float], float] | None = None
+    latch: Callable[..., object] | None = None
     on_rate: bool = False
 
 
-class HybridElement:
-    """Base class of the catalogue: a (possibly hybrid, possibly memory-carrying) static map.
+@dataclass(frozen=True)
+class HybridElement(Part):
+    """Base class of the catalogue: a (possibly hybrid, memory- or state-carrying) map.
 
-    Subclasses set :attr:`modes`, implement :meth:`output`, :meth:`guards` and
-    :meth:`initial_state`; memoryless ones also implement :meth:`mode_of`.
+    Subclasses declare :attr:`modes` and the static methods of the module docstring; the
+    defaults here describe a smooth, memoryless element with one mode.
     """
 
     #: The discrete modes; a smooth element has the single mode 0.
@@ -72,25 +92,105 @@ class HybridElement:
     slides: ClassVar[bool] = False
     #: True when a guard or the sliding surface depends on the input's rate.
     uses_rate: ClassVar[bool] = False
+    #: The most guards any mode has (see :meth:`guard_count`).
+    n_guards: ClassVar[int] = 0
 
-    # -- the per-mode description -----------------------------------------------------------
-    def output(self, mode: int, v: float, memory: float) -> float:
-        """The smooth map of ``mode`` at input ``v``."""
+    # -- the declaration (static, numba-compilable; parameters by name last) -----------------
+    @staticmethod
+    def map(mode, mem, z, v, *params):
         raise NotImplementedError
 
-    def guards(self, mode: int) -> tuple[Guard, ...]:
-        """The switching surfaces that leave ``mode`` (none for a smooth element)."""
+    @staticmethod
+    def start(v, vd, mem, *params):
+        return 0
+
+    @staticmethod
+    def switch(mode, j, *params):
+        return 0, mode, False
+
+    @staticmethod
+    def surface(mode, j, mem, z, v, vd, *params):
+        return 0.0
+
+    @staticmethod
+    def latch(mode, j, mem, z, v, vd, *params):
+        return None
+
+    @staticmethod
+    def rates(mode, mem, z, v, vd, dz, *params):
+        return None
+
+    # -- sizes (from parameter values; part of the compiled loop's structure) ---------------
+    def guard_count(self) -> int:
+        """How many guard indices ``j`` :meth:`switch` takes (the most any mode has)."""
+        return self.n_guards
+
+    def memory_size(self) -> int:
+        """How many memory values the element latches (at least 1: sliding uses ``mem[0]``)."""
+        return 1
+
+    def state_names(self) -> tuple[str, ...]:
+        """Names of the internal states integrated with the loop (none by default)."""
         return ()
+
+    def provisional_mode(self) -> int:
+        """A mode to evaluate the loop in before the element's initial state is known."""
+        return 1 if self.slides else self.modes[0]
+
+    def declares(self, name: str) -> bool:
+        """True when the element's class declares the static method ``name`` itself."""
+        return getattr(type(self), name) is not getattr(HybridElement, name)
+
+    # -- the reference engine's view, derived from the declaration ---------------------------
+    def memory_array(self, memory) -> np.ndarray:
+        """The memory as the declared functions take it (a float array)."""
+        mem = np.zeros(self.memory_size())
+        given = np.atleast_1d(np.asarray(memory, dtype=float)).ravel()
+        mem[:min(given.size, mem.size)] = given[:mem.size]
+        return mem
+
+    def memory_value(self, mem: np.ndarray):
+        """The memory as the reference engine keeps it: a float, or a tuple for several."""
+        return float(mem[0]) if mem.size == 1 else tuple(float(x) for x in mem)
+
+    def output(self, mode: int, v: float, memory, z=()) -> float:
+        """The smooth map of ``mode`` at input ``v``."""
+        return float(self.call("map", int(mode), self.memory_array(memory),
+                               np.asarray(z, dtype=float), float(v)))
+
+    def guards(self, mode: int) -> tuple[Guard, ...]:
+        """The switching surfaces that leave ``mode``."""
+        out = []
+        for j in range(self.guard_count()):
+            direction, target, on_rate = self.call("switch", int(mode), j)
+            if direction == 0:
+                continue
+
+            def surface(v, vd, memory, z=(), j=j):
+                return float(self.call("surface", int(mode), j, self.memory_array(memory),
+                                       np.asarray(z, dtype=float), float(v), float(vd)))
+
+            latch = None
+            if self.has_memory and self.declares("latch"):
+                def latch(v, vd, memory, z=(), j=j):
+                    mem = self.memory_array(memory)
+                    self.call("latch", int(mode), j, mem, np.asarray(z, dtype=float), float(v),
+                              float(vd))
+                    return self.memory_value(mem)
+            out.append(Guard(surface, int(direction), int(target), latch, bool(on_rate)))
+        return tuple(out)
+
+    def initial_state(self, v: float, vdot: float = 0.0) -> tuple[int, object]:
+        """The mode and memory at the start of a simulation with input ``v`` and rate ``vdot``."""
+        mem = np.zeros(self.memory_size())
+        mode = self.call("start", float(v), float(vdot), mem) if self.declares("start") else 0
+        return int(mode), self.memory_value(mem)
 
     def mode_of(self, v: float, vdot: float = 0.0) -> int:
         """The mode at input ``v`` of a memoryless element."""
-        return 0
+        return self.initial_state(v, vdot)[0]
 
-    def initial_state(self, v: float, vdot: float = 0.0) -> tuple[int, float]:
-        """The mode and memory at the start of a simulation with input ``v`` and rate ``vdot``."""
-        return self.mode_of(v, vdot), 0.0
-
-    def reconcile(self, mode: int, memory: float, v: float, vdot: float) -> tuple[int, float]:
+    def reconcile(self, mode: int, memory, v: float, vdot: float) -> tuple[int, object]:
         """The state after the element's parameters change at a scheduled time.
 
         Memoryless elements recompute their mode from the input; elements with memory keep it.
@@ -99,15 +199,22 @@ class HybridElement:
             return mode, memory
         return self.initial_state(v, vdot)
 
-    # -- sliding (only for ``slides = True``) ------------------------------------------------
     def switching_value(self, v: float, vdot: float) -> float:
-        """The quantity whose sign the element switches on (``v``, or ``vdot`` for rate signs)."""
-        return v
+        """The quantity whose sign a sliding element switches on (``v``, or ``vdot``)."""
+        return vdot if self.uses_rate else v
+
+    def state_rates(self, mode: int, memory, z, v: float, vdot: float) -> np.ndarray:
+        """The internal states' rates (empty for elements without internal states)."""
+        dz = np.zeros(len(self.state_names()))
+        if dz.size:
+            self.call("rates", int(mode), self.memory_array(memory), np.asarray(z, dtype=float),
+                      float(v), float(vdot), dz)
+        return dz
 
     # -- evaluation outside a simulation -----------------------------------------------------
     def __call__(self, v):
         """The static map, vectorised over ``v`` (memoryless elements only)."""
-        if self.has_memory:
+        if self.has_memory or self.state_names():
             raise TypeError(f"{type(self).__name__} has memory: use respond(v) on a sequence")
         arr = np.asarray(v, dtype=float)
         out = np.array([self.output(self.mode_of(x), x, 0.0) for x in arr.ravel()])
@@ -119,35 +226,39 @@ class HybridElement:
         The input is taken as piecewise linear between samples (``t`` defaults to 0, 1, 2, ...),
         so its rate is the backward difference. A value guard that changes sign between two
         samples fires at the linearly interpolated crossing; a rate guard fires at the earlier
-        sample, where the slope changed. This is the same mode logic the engines use, and the
-        way to drive an element from a sampled (real-time) loop.
+        sample, where the slope changed. Internal states advance by the explicit Euler rule
+        (exact for rate-independent laws sampled finely). This is the same mode logic the
+        engines use, and the way to drive an element from a sampled (real-time) loop.
         """
         v = np.asarray(v, dtype=float)
         t = np.arange(v.size, dtype=float) if t is None else np.asarray(t, dtype=float)
         out = np.empty_like(v)
+        z = np.zeros(len(self.state_names()))
         vdot_prev = (v[1] - v[0]) / (t[1] - t[0]) if v.size > 1 else 0.0
         mode, memory = self.initial_state(v[0], vdot_prev)
         if self.slides and mode == SLIDE:
             memory = 0.0
-        out[0] = self.output(mode, v[0], memory)
+        out[0] = self.output(mode, v[0], memory, z)
         for k in range(1, v.size):
             vdot = (v[k] - v[k - 1]) / (t[k] - t[k - 1])
-            for _ in range(len(self.modes) + 1):
-                fired = self._first_crossing(mode, memory, v[k - 1], vdot_prev, v[k], vdot)
+            for _ in range(self.guard_count() + 2):
+                fired = self._first_crossing(mode, memory, z, v[k - 1], vdot_prev, v[k], vdot)
                 if fired is None:
                     break
                 guard, v_cross, vdot_cross = fired
                 if guard.latch is not None:
-                    memory = guard.latch(v_cross, vdot_cross, memory)
+                    memory = guard.latch(v_cross, vdot_cross, memory, z)
                 mode = guard.target
-            out[k] = self.output(mode, v[k], memory)
+            if z.size:
+                z = z + (t[k] - t[k - 1]) * self.state_rates(mode, memory, z, v[k - 1], vdot)
+            out[k] = self.output(mode, v[k], memory, z)
             vdot_prev = vdot
         return out
 
-    def _first_crossing(self, mode, memory, v0, vdot0, v1, vdot1):
+    def _first_crossing(self, mode, memory, z, v0, vdot0, v1, vdot1):
         for guard in self.guards(mode):
-            g0 = guard.surface(v0, vdot0, memory)
-            g1 = guard.surface(v1, vdot1, memory)
+            g0 = guard.surface(v0, vdot0, memory, z)
+            g1 = guard.surface(v1, vdot1, memory, z)
             crossed = (g0 < 0 <= g1) if guard.direction > 0 else (g0 > 0 >= g1)
             if not crossed:
                 continue

@@ -4,26 +4,29 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ..errors import ParameterError, check_real
+from ..errors import ParameterError
 from ..nonlinear import HybridElement, Identity
-from .base import Slot
+from ..parts import Part, param
+from .base import Slot, SlotPlant
 
 
 @dataclass(frozen=True)
-class LinearDamping:
+class LinearDamping(Part):
     """Viscous damping force c r'."""
 
-    c: float = 0.0
+    c: float = param(0.0, doc="the damping coefficient")
 
-    def __post_init__(self):
-        object.__setattr__(self, "c", check_real("c", self.c))
+    @staticmethod
+    def law(y, c):
+        return c * y[1]
 
     def force(self, r: float, rdot: float) -> float:
-        return self.c * rdot
+        """The damping force at (r, r')."""
+        return float(self.call("law", [r, rdot]))
 
 
 @dataclass(frozen=True)
-class VanDerPolDamping:
+class VanDerPolDamping(Part):
     """Van der Pol damping g(r) r' with g(r) = -eps (1 - r^2).
 
     The sign is the classical one, with an attracting limit cycle of amplitude about 2; the
@@ -31,20 +34,22 @@ class VanDerPolDamping:
     (see docs/assumptions.md).
     """
 
-    eps: float = 1.0
+    eps: float = param(1.0, "positive", doc="the Van der Pol parameter")
 
-    def __post_init__(self):
-        object.__setattr__(self, "eps", check_real("eps", self.eps, positive=True))
+    @staticmethod
+    def law(y, eps):
+        return -eps * (1.0 - y[0] * y[0]) * y[1]
 
     def force(self, r: float, rdot: float) -> float:
-        return -self.eps * (1.0 - r * r) * rdot
+        """The damping force at (r, r')."""
+        return float(self.call("law", [r, rdot]))
 
 
 DAMPING = {"linear": LinearDamping, "vanderpol": VanDerPolDamping}
 
 
 @dataclass(frozen=True)
-class Oscillator:
+class Oscillator(SlotPlant):
     """m r'' + damping(r, r') + stiffness(r) = b input_map(u).
 
     Parameters
@@ -64,33 +69,42 @@ class Oscillator:
     stiffness: HybridElement
     damping: LinearDamping | VanDerPolDamping = field(default_factory=LinearDamping)
     input_map: HybridElement = field(default_factory=Identity)
-    b: float = 1.0
-    mass: float = 1.0
+    b: float = param(1.0, "nonzero", doc="the input coefficient")
+    mass: float = param(1.0, "positive", doc="the mass m")
 
-    state_names = ("r", "rdot")
+    extra_names = ("f_u",)
 
     def __post_init__(self):
-        object.__setattr__(self, "b", check_real("b", self.b, nonzero=True))
-        object.__setattr__(self, "mass", check_real("mass", self.mass, positive=True))
+        super().__post_init__()
         for name in ("stiffness", "input_map"):
             if not isinstance(getattr(self, name), HybridElement):
                 raise ParameterError(name, getattr(self, name), "a catalogue element")
+        if not isinstance(self.damping, tuple(DAMPING.values())):
+            raise ParameterError("damping", self.damping, "a damping law: " + ", ".join(DAMPING))
         object.__setattr__(self, "slots", (Slot("stiffness", self.stiffness, "r"),
                                            Slot("input", self.input_map, "u")))
 
-    def slot_values(self, y, u):
-        return [y[0], u]
+    def subparts(self):
+        return (self.damping,)
 
-    def slot_rates(self, y, dy, u, udot):
-        return [y[1], udot]
+    @staticmethod
+    def inputs(y, u, v):
+        v[0] = y[0]
+        v[1] = u
 
-    def derivative(self, y, u, w):
-        r, rdot = y[0], y[1]
-        accel = (self.b * w[1] - self.damping.force(r, rdot) - w[0]) / self.mass
-        return [rdot, accel]
+    @staticmethod
+    def input_rates(y, dy, u, udot, vd):
+        vd[0] = y[1]
+        vd[1] = udot
 
-    def outputs(self, y, u, w):
-        return {"f_u": w[1]}
+    @staticmethod
+    def field(y, u, w, aux, dy, b, mass):
+        dy[0] = y[1]
+        dy[1] = (b * w[1] - aux[0] - w[0]) / mass
+
+    @staticmethod
+    def extras(y, u, w, aux, out):
+        out[0] = w[1]
 
     def static_force(self, r: float) -> float:
         """f(r) for a memoryless stiffness: what b u must balance at rest at r."""

@@ -16,17 +16,22 @@ import numpy as np
 
 from ..control.theorem1 import as_matrix, as_vector
 from ..errors import ParameterError, check_real
+from ..parts import Part, param
 
 
 @dataclass(frozen=True, eq=False)
-class LinearPlant:
-    """x' = A x + B u + d with y = C x and z = E x (C and E default to the identity)."""
+class LinearPlant(Part):
+    """x' = A x + B u + d with y = C x and z = E x (C and E default to the identity).
 
-    A: Any
-    B: Any
-    d: Any = None
-    C: Any = None
-    E: Any = None
+    Declared (numba-compilable, see :mod:`oscadapt.parts`): ``field`` (x') and ``measure``
+    (y and z).
+    """
+
+    A: Any = param(check="custom", shape="matrix", doc="the state matrix")
+    B: Any = param(check="custom", shape="matrix", doc="the input matrix")
+    d: Any = param(None, "custom", "vector", doc="the constant disturbance")
+    C: Any = param(None, "custom", "matrix", doc="the measured output y = C x")
+    E: Any = param(None, "custom", "matrix", doc="the performance variable z = E x")
 
     def __post_init__(self):
         A = as_matrix("A", self.A)
@@ -48,12 +53,42 @@ class LinearPlant:
     def nu(self) -> int:
         return self.B.shape[1]
 
+    @staticmethod
+    def field(t, x, u, dx, A, B, d, C, E):
+        n = x.shape[0]
+        nu = u.shape[0]
+        for i in range(n):
+            acc = d[i]
+            for j in range(n):
+                acc += A[i * n + j] * x[j]
+            for j in range(nu):
+                acc += B[i * nu + j] * u[j]
+            dx[i] = acc
+
+    @staticmethod
+    def measure(t, x, rd, yv, zv, A, B, d, C, E):
+        n = x.shape[0]
+        for i in range(yv.shape[0]):
+            acc = 0.0
+            for j in range(n):
+                acc += C[i * n + j] * x[j]
+            yv[i] = acc
+        for i in range(zv.shape[0]):
+            acc = 0.0
+            for j in range(n):
+                acc += E[i * n + j] * x[j]
+            zv[i] = acc
+
     def derivative(self, t, x, u) -> np.ndarray:
-        return self.A @ x + self.B @ u + self.d
+        dx = np.zeros(len(x))
+        self.call("field", float(t), np.asarray(x, dtype=float), np.asarray(u, dtype=float), dx)
+        return dx
 
     def measured(self, t, x, command=None) -> tuple[np.ndarray, np.ndarray]:
         """(y, z) at state x."""
-        return self.C @ x, self.E @ x
+        yv, zv = np.zeros(self.C.shape[0]), np.zeros(self.E.shape[0])
+        self.call("measure", float(t), np.asarray(x, dtype=float), np.zeros(len(x)), yv, zv)
+        return yv, zv
 
 
 def _derivative_names(n: int) -> tuple[str, ...]:
@@ -62,16 +97,16 @@ def _derivative_names(n: int) -> tuple[str, ...]:
 
 
 @dataclass(frozen=True, eq=False)
-class CanonicalPlant:
+class CanonicalPlant(Part):
     """r^(n) = a_1 r + a_2 r' + ... + a_n r^(n-1) + b u + d0 (eq. (25), with a disturbance d0).
 
     The states are r and its first n - 1 derivatives; the controller measures the tracking
     error x = [r - r_des, ..., (r - r_des)^(n-1)] (y = z = x).
     """
 
-    a: Any
-    b: float = 1.0
-    d0: float = 0.0
+    a: Any = param(check="custom", shape="vector", doc="the coefficients a_1 ... a_n")
+    b: float = param(1.0, "custom", doc="the input coefficient")
+    d0: float = param(0.0, "custom", doc="the constant disturbance")
 
     def __post_init__(self):
         object.__setattr__(self, "a", as_vector("a", self.a))
@@ -81,15 +116,33 @@ class CanonicalPlant:
 
     nu = 1
 
+    @staticmethod
+    def field(t, x, u, dx, a, b, d0):
+        n = x.shape[0]
+        acc = b * u[0] + d0
+        for i in range(n):
+            acc += a[i] * x[i]
+        for i in range(n - 1):
+            dx[i] = x[i + 1]
+        dx[n - 1] = acc
+
+    @staticmethod
+    def measure(t, x, rd, yv, zv):
+        for i in range(x.shape[0]):
+            yv[i] = x[i] - rd[i]
+            zv[i] = x[i] - rd[i]
+
     def derivative(self, t, x, u) -> np.ndarray:
-        out = np.empty_like(x)
-        out[:-1] = x[1:]
-        out[-1] = self.a @ x + self.b * u[0] + self.d0
-        return out
+        dx = np.zeros(len(x))
+        self.call("field", float(t), np.asarray(x, dtype=float), np.asarray(u, dtype=float), dx)
+        return dx
 
     def measured(self, t, x, command) -> tuple[np.ndarray, np.ndarray]:
-        err = x - np.asarray(command.derivatives(t, x.size - 1)[: x.size])
-        return err, err
+        n = len(x)
+        yv, zv = np.zeros(n), np.zeros(n)
+        rd = np.asarray(command.derivatives(t, n - 1)[:n], dtype=float)
+        self.call("measure", float(t), np.asarray(x, dtype=float), rd, yv, zv)
+        return yv, zv
 
     def companion(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(A, B, d) of the error dynamics (26) for a constant command r_des = 0 (a model to

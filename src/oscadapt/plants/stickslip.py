@@ -13,63 +13,80 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ..errors import check_real
+from numba.extending import register_jitable
+
 from ..nonlinear import Saturation, Sign
-from .base import Slot
+from ..parts import param
+from .base import Slot, SlotPlant
+
+
+@register_jitable
+def eta_rate(y, tau_r):
+    """eta' of eq. (40)."""
+    return (1.0 - y[3]) * y[1] - y[3] * y[2] / tau_r
+
+
+@register_jitable
+def friction(y, w, a0, a2, tau_r):
+    """F_f of eq. (36) given the slot outputs w = (sat value, sgn value)."""
+    kappa = y[3]
+    return (1.0 - kappa) * w[0] + kappa * (a0 * w[1] + a2 * eta_rate(y, tau_r))
 
 
 @dataclass(frozen=True)
-class StickSlip:
+class StickSlip(SlotPlant):
     """Stick-slip friction plant (Canudas de Wit et al. 1993) as used in Fig. 12."""
 
-    m: float = 1.0
-    k: float = 100.0
-    L: float = 10.0
-    a0: float = 1.0
-    a1: float = 1.5
-    a2: float = 0.6
-    tau_k: float = 0.01
-    tau_r: float = 0.001
-    ks: float = 1.0e4
-    ds: float = 1100.0
-    v_s: float = 0.04
+    m: float = param(1.0, "positive", doc="the mass")
+    k: float = param(100.0, "positive", doc="the bar's spring constant")
+    L: float = param(10.0, doc="the bar's rest length")
+    a0: float = param(1.0, "positive", doc="the Coulomb friction level")
+    a1: float = param(1.5, "positive", doc="the static friction excess")
+    a2: float = param(0.6, "positive", doc="the viscous friction coefficient")
+    tau_k: float = param(0.01, "positive", doc="the slip-fraction time constant")
+    tau_r: float = param(0.001, "positive", doc="the bristle relaxation time")
+    ks: float = param(1.0e4, "positive", doc="the bristle stiffness")
+    ds: float = param(1100.0, "positive", doc="the bristle damping")
+    v_s: float = param(0.04, "positive", doc="the Stribeck velocity scale")
 
     state_names = ("r", "rdot", "eta", "kappa")
+    extra_names = ("zeta", "F_f")
 
     def __post_init__(self):
-        for name in ("m", "k", "a0", "a1", "a2", "tau_k", "tau_r", "ks", "ds", "v_s"):
-            object.__setattr__(self, name, check_real(name, getattr(self, name), positive=True))
-        object.__setattr__(self, "L", check_real("L", self.L))
+        super().__post_init__()
         object.__setattr__(self, "slots", (Slot("stick", Saturation(self.a0 + self.a1), "bristle"),
                                            Slot("slip_sign", Sign(), "eta_rate")))
 
     def eta_rate(self, y) -> float:
         """eta' of eq. (40)."""
-        return (1.0 - y[3]) * y[1] - y[3] * y[2] / self.tau_r
+        return float(eta_rate(y, self.tau_r))
 
-    def slot_values(self, y, u):
-        ed = self.eta_rate(y)
-        return [self.ks * y[2] + self.ds * ed, ed]
+    @staticmethod
+    def inputs(y, u, v, m, k, L, a0, a1, a2, tau_k, tau_r, ks, ds, v_s):
+        ed = eta_rate(y, tau_r)
+        v[0] = ks * y[2] + ds * ed
+        v[1] = ed
 
-    def slot_rates(self, y, dy, u, udot):
-        # d/dt eta' from (40); only needed by rate guards, which these slots do not have
-        edd = (1.0 - y[3]) * dy[1] - dy[3] * y[1] - (dy[3] * y[2] + y[3] * dy[2]) / self.tau_r
-        return [self.ks * dy[2] + self.ds * edd, edd]
+    @staticmethod
+    def input_rates(y, dy, u, udot, vd, m, k, L, a0, a1, a2, tau_k, tau_r, ks, ds, v_s):
+        edd = (1.0 - y[3]) * dy[1] - dy[3] * y[1] - (dy[3] * y[2] + y[3] * dy[2]) / tau_r
+        vd[0] = ks * dy[2] + ds * edd
+        vd[1] = edd
+
+    @staticmethod
+    def field(y, u, w, aux, dy, m, k, L, a0, a1, a2, tau_k, tau_r, ks, ds, v_s):
+        ed = eta_rate(y, tau_r)
+        q = ed / v_s
+        dy[0] = y[1]
+        dy[1] = (u - friction(y, w, a0, a2, tau_r)) / m
+        dy[2] = ed
+        dy[3] = (-y[3] + 1.0 - math.exp(-(q * q))) / tau_k
+
+    @staticmethod
+    def extras(y, u, w, aux, out, m, k, L, a0, a1, a2, tau_k, tau_r, ks, ds, v_s):
+        out[0] = y[0] - L + u / k
+        out[1] = friction(y, w, a0, a2, tau_r)
 
     def friction(self, y, w) -> float:
         """F_f of eq. (36) given the slot outputs (sat value, sgn value)."""
-        kappa = y[3]
-        ed = self.eta_rate(y)
-        f_dyn = self.a0 * w[1] + self.a2 * ed
-        return (1.0 - kappa) * w[0] + kappa * f_dyn
-
-    def derivative(self, y, u, w):
-        ed = self.eta_rate(y)
-        kappa_dot = (-y[3] + 1.0 - math.exp(-(ed / self.v_s) ** 2)) / self.tau_k
-        return [y[1], (u - self.friction(y, w)) / self.m, ed, kappa_dot]
-
-    def outputs(self, y, u, w):
-        return {"zeta": y[0] - self.L + u / self.k, "F_f": self.friction(y, w)}
-
-    def static_force(self, r: float) -> float:
-        return 0.0
+        return float(friction(y, w, self.a0, self.a2, self.tau_r))

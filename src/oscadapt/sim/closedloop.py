@@ -1,6 +1,7 @@
 """The closed loop: plant + controller + command, evaluated in a given discrete state.
 
-The closed loop's continuous state is ``y = [plant states..., controller states...]``; its
+The closed loop's continuous state is ``y = [plant states..., controller states..., element
+states...]`` (the internal states of the slots' elements, e.g. Bouc-Wen's z, in slot order); its
 discrete state is, per slot of the plant, the element's mode and memory (for a sliding slot,
 the memory holds the Filippov equivalent unit value). Engines own the time loop; this class
 only says what the vector field, the element inputs and the outputs are at ``(t, y)``.
@@ -38,7 +39,13 @@ class ClosedLoop:
 
     @property
     def state_names(self) -> tuple[str, ...]:
-        return tuple(self.plant.state_names) + tuple(self.controller.state_names)
+        return (tuple(self.plant.state_names) + tuple(self.controller.state_names)
+                + self.element_state_names)
+
+    @property
+    def element_state_names(self) -> tuple[str, ...]:
+        """The slots' internal states, named ``<slot>_<state>``."""
+        return tuple(f"{s.name}_{name}" for s in self.plant.slots for name in s.element.state_names())
 
     @property
     def slots(self):
@@ -63,11 +70,22 @@ class ClosedLoop:
     # -- evaluation --------------------------------------------------------------------------
     def _split(self, t, y):
         npl = self.n_plant
+        nc = len(self.controller.state_names)
         yp = y[:npl]
-        c = y[npl:]
+        c = y[npl:npl + nc]
         rd = self.command.derivatives(t)
         x = (yp[0] - rd[0], yp[1] - rd[1])
         return yp, c, rd, x
+
+    def element_states(self, y) -> list[np.ndarray]:
+        """Each slot's internal states (empty arrays for elements without)."""
+        k = self.n_plant + len(self.controller.state_names)
+        out = []
+        for s in self.plant.slots:
+            n = len(s.element.state_names())
+            out.append(np.asarray(y[k:k + n], dtype=float))
+            k += n
+        return out
 
     def _slot_values(self, t, y):
         """The elements' inputs at (t, y) (they do not depend on the modes)."""
@@ -77,15 +95,23 @@ class ClosedLoop:
     def evaluate(self, t, y, modes, mems):
         """(dy, u, v, w) at (t, y): derivative, control, element inputs and outputs."""
         yp, c, rd, x = self._split(t, y)
+        zs = self.element_states(y)
         u = self.controller.control(x, c)
         v = self.plant.slot_values(yp, u)
-        w = [s.element.output(modes[i], v[i], mems[i]) for i, s in enumerate(self.plant.slots)]
+        w = [s.element.output(modes[i], v[i], mems[i], zs[i]) for i, s in enumerate(self.plant.slots)]
         dyp = self.plant.derivative(yp, u, w)
         if self.adapting and len(c):
             dc = self.controller.derivative(x, c)
         else:
             dc = [0.0] * len(c)
-        return dyp + dc, u, v, w
+        dz = []
+        if self.element_state_names:
+            xdot = (dyp[0] - rd[1], dyp[1] - rd[2])
+            udot = self.controller.control_rate(x, xdot, c, dc)
+            vdot = self.plant.slot_rates(yp, dyp, u, udot)
+            for i, s in enumerate(self.plant.slots):
+                dz.extend(s.element.state_rates(modes[i], mems[i], zs[i], v[i], vdot[i]).tolist())
+        return list(dyp) + list(dc) + dz, u, v, w
 
     def derivative(self, t, y, modes, mems) -> np.ndarray:
         """dy/dt at (t, y) in the discrete state (modes, mems)."""
@@ -97,7 +123,7 @@ class ClosedLoop:
         yp, c, rd, x = self._split(t, y)
         npl = self.n_plant
         xdot = (dy[0] - rd[1], dy[1] - rd[2])
-        udot = self.controller.control_rate(x, xdot, c, dy[npl:])
+        udot = self.controller.control_rate(x, xdot, c, dy[npl:npl + len(c)])
         return v, self.plant.slot_rates(yp, dy[:npl], u, udot)
 
     def switching_value(self, i, t, y, modes, mems) -> float:
@@ -110,10 +136,11 @@ class ClosedLoop:
 
     def guard_value(self, i, guard, t, y, modes, mems) -> float:
         """The value of slot ``i``'s ``guard`` at (t, y)."""
+        z = self.element_states(y)[i]
         if guard.on_rate:
             v, vdot = self.slot_inputs(t, y, modes, mems)
-            return guard.surface(v[i], vdot[i], mems[i])
-        return guard.surface(self._slot_values(t, y)[i], 0.0, mems[i])
+            return guard.surface(v[i], vdot[i], mems[i], z)
+        return guard.surface(self._slot_values(t, y)[i], 0.0, mems[i], z)
 
     def rate_along_flow(self, fn, t, y, modes, mems) -> float:
         """d/dt of ``fn(t, y)`` along the flow of the discrete state, by central differences."""

@@ -33,8 +33,8 @@ class _Diverged(Exception):
 def _initial_discrete(loop: ClosedLoop, t, y):
     """Modes and memories at the start, from the elements' inputs and rates."""
     slots = loop.slots
-    modes = [s.element.modes[0] if s.element.slides is False else 1 for s in slots]
-    mems = [0.0] * len(slots)
+    modes = [s.element.provisional_mode() for s in slots]
+    mems = [s.element.memory_value(s.element.memory_array(0.0)) for s in slots]
     v, vdot = loop.slot_inputs(t, y, modes, mems)
     for i, s in enumerate(slots):
         modes[i], mems[i] = s.element.initial_state(v[i], 0.0)
@@ -222,8 +222,8 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
 def _switch(loop, t, y, modes, mems, i, target, guard, diag):
     """The discrete state after slot ``i``'s guard fires at (t, y).
 
-    If a guard of the entered mode would fire at once (the entered mode's field points back
-    across the same surface), the surface was reached from both sides: a sign switch slides on
+    If the entered mode's guard back to the old mode would fire at once (the entered mode's
+    field points back across the same surface), the surface was reached from both sides: a sign switch slides on
     it; for any other element (continuous across the surface) the trajectory only grazed it,
     and the old mode stays.
     """
@@ -231,9 +231,9 @@ def _switch(loop, t, y, modes, mems, i, target, guard, diag):
     new_modes, new_mems = list(modes), list(mems)
     if guard is not None and guard.latch is not None:
         v, vdot = loop.slot_inputs(t, y, modes, mems)
-        new_mems[i] = guard.latch(v[i], vdot[i], mems[i])
+        new_mems[i] = guard.latch(v[i], vdot[i], mems[i], loop.element_states(y)[i])
     new_modes[i] = target
-    if modes[i] == SLIDE or not _fires_at_once(loop, i, t, y, new_modes, new_mems):
+    if modes[i] == SLIDE or not _fires_at_once(loop, i, t, y, new_modes, new_mems, modes[i]):
         return new_modes, new_mems
     if el.slides:
         new_modes[i] = SLIDE
@@ -244,9 +244,13 @@ def _switch(loop, t, y, modes, mems, i, target, guard, diag):
     return list(modes), list(mems)
 
 
-def _fires_at_once(loop, i, t, y, modes, mems) -> bool:
-    """True when a guard of slot ``i``'s mode is on its surface at (t, y) and moving across it."""
+def _fires_at_once(loop, i, t, y, modes, mems, back_to) -> bool:
+    """True when slot ``i``'s guard back to mode ``back_to`` is on its surface at (t, y) and
+    moving across it (guards to other modes, e.g. of another play of a Prandtl-Ishlinskii
+    operator that turns at the same instant, fire on their own)."""
     for guard in loop.slots[i].element.guards(modes[i]):
+        if guard.target != back_to:
+            continue
         def g(tt, yy, guard=guard):
             return loop.guard_value(i, guard, tt, yy, modes, mems)
         value = g(t, y)

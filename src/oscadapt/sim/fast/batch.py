@@ -24,7 +24,7 @@ from ..trajectory import Trajectory
 from . import codes as C
 from .encode import Encoded, encode_schedule
 from .engine import allocate, build_trajectory
-from .kernel import run_batch
+from .integrator import run_batch
 
 #: Events kept per run in the first pass of a trajectory batch; runs with more are run again
 #: with room for all of theirs (same results: the runs are deterministic).
@@ -95,8 +95,8 @@ def _flat(enc: Encoded) -> np.ndarray:
 
 
 def _same_structure(a: Encoded, b: Encoded) -> bool:
-    return (np.array_equal(a.ip, b.ip) and np.array_equal(a.tseg, b.tseg)
-            and np.array_equal(a.ts, b.ts) and a.columns == b.columns)
+    return (a.code.source == b.code.source and np.array_equal(a.ip, b.ip)
+            and np.array_equal(a.tseg, b.tseg) and np.array_equal(a.ts, b.ts))
 
 
 def _encode_run(scenario: Scenario, arrays: dict[str, np.ndarray], i: int) -> Encoded:
@@ -201,7 +201,8 @@ def simulate_many(scenario: Scenario, overrides: Mapping[str, object],
     if not summary:
         return _trajectories(scenario.name, enc, fp, y0, opt)
     out, res, evlog, diag = allocate(n, enc, samples=False, event_capacity=0)
-    run_batch(enc.ip, fp, enc.tseg, enc.ts, y0, opt, out, res, evlog, diag)
+    run_batch(enc.code.functions, enc.code.slot, enc.ip, fp, enc.tseg, enc.ts, y0, opt, out, res,
+              evlog, diag)
     codes = res[:, C.RES_STATUS].astype(int)
     finished = codes == C.STATUS_OK
     diverged = (codes == C.STATUS_DIVERGED) | (codes == C.STATUS_FAILED)
@@ -220,13 +221,14 @@ def _trajectories(name: str, enc: Encoded, fp: np.ndarray, y0: np.ndarray,
     n = fp.shape[0]
     cap = int(min(EVENTS_PER_RUN, opt[:, C.OPT_MAX_EVENTS].max() + 1))
     out, res, evlog, diag = allocate(n, enc, samples=True, event_capacity=cap)
-    run_batch(enc.ip, fp, enc.tseg, enc.ts, y0, opt, out, res, evlog, diag)
+    run_batch(enc.code.functions, enc.code.slot, enc.ip, fp, enc.tseg, enc.ts, y0, opt, out, res,
+              evlog, diag)
     runs = {r: (out[r], res[r], evlog[r], diag[r]) for r in range(n)}
     again = np.flatnonzero(diag[:, C.D_EVENTS] > cap)
     if again.size:
         cap2 = int(diag[again, C.D_EVENTS].max())
         out2, res2, evlog2, diag2 = allocate(again.size, enc, samples=True, event_capacity=cap2)
-        run_batch(enc.ip, fp[again], enc.tseg, enc.ts, y0[again], opt[again], out2, res2, evlog2,
-                  diag2)
+        run_batch(enc.code.functions, enc.code.slot, enc.ip, fp[again], enc.tseg, enc.ts,
+                  y0[again], opt[again], out2, res2, evlog2, diag2)
         runs.update({int(r): (out2[k], res2[k], evlog2[k], diag2[k]) for k, r in enumerate(again)})
     return [build_trajectory(enc, *runs[r], opt[r], name, warn=False) for r in range(n)]

@@ -1,66 +1,17 @@
-"""The flat numeric layout the fast engine's compiled kernel reads.
+"""The array layouts of the compiled engine's inputs and outputs (not of the model parts).
 
-A closed loop becomes, per segment, one row of integer codes (``IP_*`` columns: which plant,
-damping, elements, controller and command, whether adaptation runs, whether the loop changed at
-the segment's start) and one row of float parameters (``FP_*`` columns). The kernel branches on
-the codes, so one compilation serves every scenario; batches only vary the float rows, the
-initial states and the solver options.
-
-The module-level integers are compile-time constants for numba. numba's on-disk cache checks
-only the source file of the compiled functions (kernel.py), so after changing a value here,
-clear the cache (``__pycache__/kernel.*.nbi``/``.nbc``) or touch kernel.py.
+The model parts' parameters and states are laid out by :mod:`oscadapt.sim.fast.codegen` from
+their declarations; what stays here is the engine's own bookkeeping: per-segment flags, per-run
+solver options, per-run results and diagnostics. The generated modules import these names, and
+their cache key includes this file's text, so a change here never runs stale compiled code.
 """
 
 from __future__ import annotations
 
-# -- integer codes per segment (columns of ``ip``) -------------------------------------------
-IP_PLANT = 0
-IP_DAMPING = 1
-IP_EL0 = 2          # element in slot 0 (stiffness / stick saturation)
-IP_EL1 = 3          # element in slot 1 (input map / slip sign)
-IP_CTRL = 4
-IP_CMD = 5
-IP_ADAPTING = 6
-IP_RECONCILE = 7    # 1 when the closed loop differs from the previous segment's
-N_IP = 8
-
-PLANT_OSCILLATOR = 0
-PLANT_STICKSLIP = 1
-
-DAMPING_LINEAR = 0
-DAMPING_VANDERPOL = 1
-
-CTRL_ADAPTIVE = 0
-CTRL_LINEAR = 1
-
-CMD_CONSTANT = 0
-CMD_SINE = 1
-
-# -- float parameters per segment (columns of ``fp``) ---------------------------------------
-# oscillator
-FP_MASS = 0
-FP_B = 1
-FP_DAMP = 2         # c (linear) or eps (Van der Pol)
-# stick-slip
-FP_SS_M = 3
-FP_SS_K = 4
-FP_SS_L = 5
-FP_SS_A0 = 6
-FP_SS_A1 = 7
-FP_SS_A2 = 8
-FP_SS_TAU_K = 9
-FP_SS_TAU_R = 10
-FP_SS_KS = 11
-FP_SS_DS = 12
-FP_SS_VS = 13
-# the two slots' element parameters (two each)
-FP_EL0 = 14
-FP_EL1 = 16
-# controller: adaptive m0, m1, G00, G01, G10, G11, lam; linear g0, g1
-FP_CTRL = 18
-# command: constant value; sine amplitude, omega, phase, offset
-FP_CMD = 25
-N_FP = 29
+# -- integer flags per segment (columns of ``ip``) -------------------------------------------
+IP_ADAPTING = 0     # 1 while the controller adapts
+IP_RECONCILE = 1    # 1 when the closed loop differs from the previous segment's
+N_IP = 2
 
 # -- per-run solver options (columns of ``opt``) ---------------------------------------------
 OPT_RTOL = 0
@@ -76,47 +27,20 @@ METHOD_RODAS4 = 1   # Rosenbrock (linearly implicit), for stiff loops
 #: The scenarios' ``solver.method`` values that select Rodas4 (the implicit scipy methods).
 IMPLICIT_METHODS = ("Radau", "BDF", "LSODA")
 
-# -- catalogue element codes -----------------------------------------------------------------
-EL_IDENTITY = 0
-EL_LINEAR = 1
-EL_CUBIC = 2
-EL_DEADZONE = 3
-EL_SATURATION = 4
-EL_ODD_QUADRATIC = 5
-EL_IDEAL_RELAY = 6
-EL_RATE_SIGN = 7
-EL_SIGN = 8
-EL_RELAY_HYSTERESIS = 9
-EL_LINEAR_RELAY = 10
-EL_PLAY = 11
-
-#: Code and parameter fields (in ``FP_EL*`` order) of each catalogue kind.
-ELEMENTS: dict[str, tuple[int, tuple[str, ...]]] = {
-    "identity": (EL_IDENTITY, ()),
-    "linear": (EL_LINEAR, ("k",)),
-    "cubic": (EL_CUBIC, ("k1", "k3")),
-    "deadzone": (EL_DEADZONE, ("e1", "e2")),
-    "saturation": (EL_SATURATION, ("limit",)),
-    "odd_quadratic": (EL_ODD_QUADRATIC, ()),
-    "ideal_relay": (EL_IDEAL_RELAY, ("M",)),
-    "rate_sign": (EL_RATE_SIGN, ("h",)),
-    "sign": (EL_SIGN, ()),
-    "relay_hysteresis": (EL_RELAY_HYSTERESIS, ("M", "delta")),
-    "linear_relay": (EL_LINEAR_RELAY, ("h", "delta")),
-    "play": (EL_PLAY, ("h",)),
-}
-
 # -- per-run results (columns of ``res``) ----------------------------------------------------
 RES_STATUS = 0      # STATUS_* below
 RES_T_STOP = 1
 RES_WORST = 2       # index of the offending state (diverged runs)
 RES_WORST_VALUE = 3
-RES_FINAL_X1 = 4    # |x1| at the last sample
-RES_FINAL_X2 = 5
-RES_ERR_FINAL = 6   # max over the final 10% of max(|x1|, |x2|)
+RES_FINAL_X1 = 4    # |first performance variable| at the last sample
+RES_FINAL_X2 = 5    # |second performance variable| (nan if there is one)
+RES_ERR_FINAL = 6   # max over the final 10% of max |performance variables|
 RES_MAX_U = 7       # max |u| over the samples
 RES_N_SAMPLES = 8
-N_RES = 9
+RES_LAST_ABOVE = 9  # the last sample time with max |performance variables| > 0.01 (-inf: none)
+RES_MAX_GAIN = 10   # max |K entries| over the samples
+RES_ERR_LAST = 11   # max |performance variables| at the last sample
+N_RES = 12
 
 STATUS_OK = 0
 STATUS_DIVERGED = 1        # beyond the divergence bound
@@ -137,3 +61,37 @@ D_SLIDING = 6
 D_GRAZINGS = 7
 D_REJECTED = 8
 N_DIAG = 9
+
+# -- the loop's layout as the integrator reads it (``slot``: row 0 sizes, row 1 + i slot i) --
+META_NSLOT = 0
+META_NMEM = 1
+META_NCOL = 2
+META_MAX_EV = 3
+META_GAIN_LO = 4    # the controller's gain states are y[GAIN_LO:GAIN_HI]
+META_GAIN_HI = 5
+META_WIDTH = 6      # the width of the work array s
+N_META = 7
+SL_SLIDES = 0       # 1 for a sign switch that can slide
+SL_RATE = 1         # 1 when a guard or the sliding surface depends on the input's rate
+SL_MEMORY = 2       # 1 for an element with memory
+SL_NGUARDS = 3      # guard indices j of slot_switch
+SL_PROVISIONAL = 4  # the mode evaluated before the initial state is known
+SL_MEM_LO = 5       # the slot's memory is mems[MEM_LO:MEM_HI]
+SL_MEM_HI = 6
+N_SLOTCOL = 7
+
+# -- rows of the loop functions' work array ``s`` --------------------------------------------
+R_V = 0             # the slots' inputs
+R_VD = 1            # their rates
+R_W = 2             # the slots' outputs
+R_AUX = 3           # the plant's sub-part values (damping force, ...)
+R_X = 4             # the error x = [r - r_des, r' - r_des'] (oscillators)
+R_XD = 5            # its rate
+R_U = 6             # the control input(s)
+R_RD = 7            # the command's derivatives
+R_Y = 8             # the measured output y (state-space loops)
+R_Z = 9             # the performance variable z (state-space loops)
+R_MS = 10           # memories with the sliding slots' equivalent values
+R_MO = 11           # a slot's memories before a switch
+R_ROW = 12          # one output row
+N_ROWS = 13

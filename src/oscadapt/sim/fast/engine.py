@@ -11,11 +11,11 @@ from ..schedule import Schedule
 from ..trajectory import Trajectory
 from . import codes as C
 from .encode import Encoded, encode_schedule
-from .kernel import run_serial
+from .integrator import run_serial
 
 
 def allocate(n_runs: int, enc: Encoded, samples: bool, event_capacity: int):
-    """Output arrays of :func:`~oscadapt.sim.fast.kernel.run_batch` for ``n_runs`` runs."""
+    """Output arrays of the compiled module's ``run_batch`` for ``n_runs`` runs."""
     ns = enc.ts.size if samples else 0
     out = np.empty((n_runs, ns, len(enc.columns)))
     res = np.empty((n_runs, C.N_RES))
@@ -112,6 +112,6 @@ def simulate_fast(schedule: Schedule, name: str = "") -> Trajectory:
     enc = encode_schedule(schedule)
     out, res, evlog, diag = allocate(1, enc, samples=True,
                                      event_capacity=schedule.options.max_events + 1)
-    run_serial(enc.ip, enc.fp[None], enc.tseg, enc.ts, enc.y0[None], enc.opt[None], out, res, evlog,
-              diag)
+    run_serial(enc.code.functions, enc.code.slot, enc.ip, enc.fp[None], enc.tseg, enc.ts,
+               enc.y0[None], enc.opt[None], out, res, evlog, diag)
     return build_trajectory(enc, out[0], res[0], evlog[0], diag[0], enc.opt, name)

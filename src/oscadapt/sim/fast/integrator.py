@@ -1,7 +1,12 @@
-"""The compiled kernel of the fast engine (numba, cached on disk).
+"""The integrator of the compiled engine, compiled once for every loop structure.
 
-One generic kernel serves every scenario: the closed loop arrives as integer codes and float
-parameters per segment (see :mod:`oscadapt.sim.fast.codes`) and the kernel branches on the codes.
+The loop a run integrates arrives as data: a tuple ``fns`` of eight compiled functions made for
+its structure by :mod:`oscadapt.sim.fast.codegen` from the parts' declarations (first-class
+function values of the signatures below, each call a few nanoseconds), an integer array
+``slot`` with its sizes and the flags of its slots (layout ``META_*`` / ``SL_*`` in
+:mod:`.codes`) and its parameter rows. So this module compiles once (cached on disk by numba),
+and a new loop structure only compiles its eight small functions.
+
 It mirrors the reference engine's hybrid loop:
 
 * Dormand-Prince 5(4) with scipy's step-size control and its quartic dense output (stages
@@ -15,43 +20,65 @@ It mirrors the reference engine's hybrid loop:
   (and latched memory) changes there and integration restarts from that point with the step
   size of the step that contained it;
 * as in the reference engine, a non-sliding guard fires a band of 1e-12 max(1, |y|) beyond its
-  surface (a trajectory creeping along a kink at rounding level would otherwise switch back and
-  forth), a root at the restart point itself is retried with a tiny first step, and a mode
-  entered whose own guard fires at once means the surface was reached from both sides: a sign
-  switch then slides with Filippov's equivalent value (central differences along the flow, as
-  :meth:`oscadapt.sim.closedloop.ClosedLoop.equivalent_unit`), any other element only grazed it
-  and keeps its mode;
+  surface, a root at the restart point itself is retried with a tiny first step, and a mode
+  entered whose guard back to the old mode fires at once means the surface was reached from
+  both sides: a sign switch then slides with Filippov's equivalent value (central differences
+  along the flow), any other element only grazed it and keeps its mode;
+* a state beyond the divergence bound (or not finite) at the start stops the run at once;
 * segment boundaries are exact (steps are clipped to them, and to ``max_step``); samples come
   from the dense output, whose coefficients are only formed for steps that hold a sample or a
   sign change.
 
-Every plant has exactly two slots, so modes and memories travel as scalars ``(m0, m1, e0, e1)``.
-:func:`run_batch` runs many closed loops in parallel, each with its own steps; runs share no
-state, so the results are bit-identical whatever the number of threads. :func:`run_serial` runs
-them on the calling thread (single runs: it saves the thread pool's start-up, ~0.3 ms).
+The discrete state is ``modes`` (one int per slot) and ``mems`` (the slots' memory values;
+for a sliding slot ``mems[MEM_LO]`` holds the equivalent value). ``wk`` (6 state-sized rows)
+is the integrator's scratch, ``s`` (rows ``R_*``) the loop functions'. :func:`run_batch` runs
+many closed loops in parallel, each with its own steps; runs share no state, so the results are
+bit-identical whatever the number of threads. :func:`run_serial` runs them on the calling thread.
 """
 
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
-from numba import njit, prange
+from numba import njit, prange, types
+from numba.core.errors import NumbaExperimentalFeatureWarning
 
 from .codes import (
-    CMD_SINE, CTRL_ADAPTIVE, CTRL_LINEAR, D_EVENTS, D_GRAZINGS, D_NFEV, D_NJEV, D_NLU, D_REJECTED,
-    D_RESTARTS, D_SLIDING, D_STEPS, DAMPING_LINEAR, EL_CUBIC, EL_DEADZONE, EL_IDEAL_RELAY,
-    EL_IDENTITY, EL_LINEAR, EL_LINEAR_RELAY, EL_ODD_QUADRATIC, EL_PLAY, EL_RATE_SIGN,
-    EL_RELAY_HYSTERESIS, EL_SATURATION, EL_SIGN, FP_B, FP_CMD, FP_CTRL, FP_DAMP, FP_EL0, FP_EL1,
-    FP_MASS, FP_SS_A0, FP_SS_A2, FP_SS_DS, FP_SS_K, FP_SS_KS, FP_SS_L, FP_SS_M, FP_SS_TAU_K,
-    FP_SS_TAU_R, FP_SS_VS, IP_ADAPTING, IP_CMD, IP_CTRL, IP_DAMPING, IP_EL0, IP_EL1, IP_PLANT,
-    IP_RECONCILE, METHOD_RODAS4, OPT_ATOL, OPT_BOUND, OPT_MAX_EVENTS, OPT_MAX_STEP, OPT_METHOD,
-    OPT_RTOL, PLANT_OSCILLATOR, PLANT_STICKSLIP, RES_ERR_FINAL, RES_FINAL_X1, RES_FINAL_X2,
-    RES_MAX_U, RES_N_SAMPLES, RES_STATUS, RES_T_STOP, RES_WORST, RES_WORST_VALUE, STATUS_DIVERGED,
-    STATUS_FAILED, STATUS_MAX_EVENTS, STATUS_OK, STATUS_ZENO,
+    D_EVENTS, D_GRAZINGS, D_NFEV, D_NJEV, D_NLU, D_REJECTED, D_RESTARTS, D_SLIDING, D_STEPS,
+    IP_ADAPTING, IP_RECONCILE, META_GAIN_HI, META_GAIN_LO, META_MAX_EV, META_NCOL, META_NMEM,
+    META_NSLOT, META_WIDTH, METHOD_RODAS4, N_ROWS, OPT_ATOL, OPT_BOUND, OPT_MAX_EVENTS, OPT_MAX_STEP,
+    OPT_METHOD, OPT_RTOL, R_MO, R_MS, R_ROW, R_V, R_VD, RES_ERR_FINAL, RES_ERR_LAST,
+    RES_FINAL_X1, RES_FINAL_X2, RES_LAST_ABOVE, RES_MAX_GAIN, RES_MAX_U, RES_N_SAMPLES,
+    RES_STATUS, RES_T_STOP, RES_WORST, RES_WORST_VALUE, SL_MEM_HI, SL_MEM_LO, SL_MEMORY,
+    SL_NGUARDS, SL_PROVISIONAL, SL_RATE, SL_SLIDES, STATUS_DIVERGED, STATUS_FAILED,
+    STATUS_MAX_EVENTS, STATUS_OK, STATUS_ZENO,
 )
 
-#: The sliding mode of sign switches (oscillator.nonlinear.SLIDE).
+# the loop functions are first-class function values; numba marks that feature experimental
+warnings.filterwarnings("ignore", category=NumbaExperimentalFeatureWarning)
+
+_f8, _i8, _b1 = types.float64, types.int64, types.boolean
+_vec, _ivec, _mat = types.float64[::1], types.int64[::1], types.float64[:, ::1]
+#: The signatures of the eight loop functions (see :mod:`oscadapt.sim.fast.codegen`).
+SIG_EVAL = types.void(_f8, _vec, _ivec, _vec, _vec, _i8, _vec, _mat)
+SIG_VALUES = _f8(_f8, _vec, _ivec, _vec, _vec, _mat)
+SIG_INPUTS = SIG_EVAL
+SIG_RECORD = types.UniTuple(_f8, 4)(_f8, _vec, _ivec, _vec, _vec, _i8, _vec, _mat, _vec)
+SIG_SWITCH = types.Tuple((_i8, _i8, _b1))(_i8, _i8, _i8, _vec)
+SIG_SURFACE = _f8(_i8, _i8, _i8, _vec, _vec, _f8, _f8, _vec)
+SIG_LATCH = types.void(_i8, _i8, _i8, _vec, _vec, _f8, _f8, _vec)
+SIG_START = _i8(_i8, _f8, _f8, _vec, _vec)
+SIGNATURES = (SIG_EVAL, SIG_VALUES, SIG_INPUTS, SIG_RECORD, SIG_SWITCH, SIG_SURFACE, SIG_LATCH,
+              SIG_START)
+FNS = types.Tuple(tuple(types.FunctionType(sig) for sig in SIGNATURES))
+
+#: The helpers allocate nothing, so they are compiled without numba's reference counting: with it,
+#: every call that passes arrays through a branch costs several atomic increments (10x slower).
+_hot = njit(cache=True, _nrt=False)
+
+#: The sliding mode of sign switches (oscadapt.nonlinear.SLIDE).
 SLIDE = 0
 #: Relative step of the central differences for equivalent values (as in closedloop._FD_STEP).
 FD_STEP = 1e-7
@@ -59,7 +86,6 @@ FD_STEP = 1e-7
 EV_GUARD = 0
 EV_ALPHA = 1
 EV_DIVERGE = 2
-MAX_EV = 5
 #: Sample-time tolerance (as the reference engine's).
 T_TOL = 1e-12
 #: Half-width of the band around a surface within which a non-sliding guard does not fire,
@@ -68,10 +94,8 @@ GUARD_BAND = 1e-12
 #: A guard within this (relative) distance of its surface counts as on it (reference._fires_at_once).
 ON_SURFACE = 1e-9
 EPS = np.finfo(np.float64).eps
-
-#: The helpers allocate nothing, so they are compiled without numba's reference counting: with it,
-#: every call that passes arrays through a branch costs several atomic increments (10x slower).
-_hot = njit(cache=True, _nrt=False)
+#: The error below which a run counts as settled (the claims' converged threshold).
+SETTLE_TOL = 0.01
 
 # Dormand-Prince 5(4), as scipy.integrate.RK45. The stage, solution and error weights are module
 # constants (numba folds them into the unrolled stages); RK_P is the quartic dense output.
@@ -124,326 +148,45 @@ MIN_FACTOR = 0.2
 MAX_FACTOR = 10.0
 
 
-# --------------------------------------------------------------------------------------------
-# catalogue elements (mirror oscadapt.nonlinear.catalogue)
-# --------------------------------------------------------------------------------------------
-@_hot
-def _sgn(x):
-    return 1 if x >= 0 else -1
 
-
-@_hot
-def slides(code):
-    """True for sign switches, which can slide."""
-    return code == EL_IDEAL_RELAY or code == EL_RATE_SIGN or code == EL_SIGN
-
-
-@_hot
-def _has_memory(code):
-    return code == EL_RELAY_HYSTERESIS or code == EL_LINEAR_RELAY or code == EL_PLAY
-
-
-@_hot
-def _el_output(code, mode, v, mem, p0, p1):
-    """The smooth map of ``mode`` at input ``v``."""
-    if code == EL_IDENTITY:
-        return v
-    if code == EL_LINEAR:
-        return p0 * v
-    if code == EL_CUBIC:
-        return p0 * v + p1 * v * v * v
-    if code == EL_DEADZONE:
-        if mode > 0:
-            return v - p1
-        if mode < 0:
-            return v - p0
-        return 0.0
-    if code == EL_SATURATION:
-        return v if mode == 0 else mode * p0
-    if code == EL_ODD_QUADRATIC:
-        return mode * v * v
-    if code == EL_IDEAL_RELAY or code == EL_RATE_SIGN or code == EL_SIGN:
-        unit = mem if mode == SLIDE else float(mode)
-        if code == EL_IDEAL_RELAY:
-            return p0 * unit
-        if code == EL_RATE_SIGN:
-            return v - p0 * unit
-        return unit
-    if code == EL_RELAY_HYSTERESIS:
-        return p0 * mode
-    if code == EL_LINEAR_RELAY:
-        return v + p0 * mode
-    # play
-    if mode > 0:
-        return v - p0
-    if mode < 0:
-        return v + p0
-    return mem
-
-
-@_hot
-def _el_first_mode(code):
-    """``element.modes[0]`` (+1 for sign switches): the provisional mode before initialisation."""
-    if slides(code):
-        return 1
-    if code == EL_IDENTITY or code == EL_LINEAR or code == EL_CUBIC:
-        return 0
-    return -1
-
-
-@_hot
-def _el_initial(code, v, vd, p0, p1):
-    """(mode, memory) at the start from input ``v`` and rate ``vd``."""
-    if code == EL_DEADZONE:
-        return (1 if v > p1 else (-1 if v < p0 else 0)), 0.0
-    if code == EL_SATURATION:
-        return (1 if v >= p0 else (-1 if v <= -p0 else 0)), 0.0
-    if code == EL_ODD_QUADRATIC:
-        return (1 if v >= 0 else -1), 0.0
-    if code == EL_IDEAL_RELAY or code == EL_SIGN:
-        return _sgn(v), 0.0
-    if code == EL_RATE_SIGN:
-        return _sgn(vd), 0.0
-    if code == EL_RELAY_HYSTERESIS or code == EL_LINEAR_RELAY:
-        if v > p1:
-            return 1, 0.0
-        if v < -p1:
-            return -1, 0.0
-        return _sgn(v), 0.0
-    if code == EL_PLAY:
-        w = min(max(0.0, v - p0), v + p0)
-        if w == v - p0 and vd > 0:
-            return 1, w
-        if w == v + p0 and vd < 0:
-            return -1, w
-        return 0, w
-    return 0, 0.0
-
-
-@_hot
-def _el_reconcile(code, mode, mem, v, vd, p0, p1):
-    """(mode, memory) after a scheduled parameter change: memory and sliding are kept."""
-    if _has_memory(code) or (slides(code) and mode == SLIDE):
-        return mode, mem
-    return _el_initial(code, v, vd, p0, p1)
-
-
-@_hot
-def _el_nguards(code, mode):
-    if code == EL_DEADZONE or code == EL_SATURATION or code == EL_PLAY:
-        return 2 if mode == 0 else 1
-    if code == EL_ODD_QUADRATIC or code == EL_RELAY_HYSTERESIS or code == EL_LINEAR_RELAY:
-        return 1
-    if slides(code):
-        return 0 if mode == SLIDE else 1
-    return 0
-
-
-@_hot
-def _el_guard_on_rate(code, mode):
-    return (code == EL_RATE_SIGN or code == EL_PLAY) and mode != 0
-
-
-@_hot
-def _el_guard(code, mode, j, v, vd, mem, p0, p1):
-    """Guard ``j`` of ``mode``: (surface value, direction, target mode)."""
-    if code == EL_DEADZONE or code == EL_SATURATION:
-        lo = p0 if code == EL_DEADZONE else -p0
-        hi = p1 if code == EL_DEADZONE else p0
-        if mode == 0:
-            if j == 0:
-                return v - hi, 1, 1
-            return v - lo, -1, -1
-        if mode > 0:
-            return v - hi, -1, 0
-        return v - lo, 1, 0
-    if code == EL_ODD_QUADRATIC:
-        return v, -mode, -mode
-    if slides(code):
-        return (vd if code == EL_RATE_SIGN else v), -mode, -mode
-    if code == EL_RELAY_HYSTERESIS or code == EL_LINEAR_RELAY:
-        if mode > 0:
-            return v + p1, -1, -1
-        return v - p1, 1, 1
-    # play
-    if mode > 0:
-        return vd, -1, 0
-    if mode < 0:
-        return vd, 1, 0
-    if j == 0:
-        return v - mem - p0, 1, 1
-    return v - mem + p0, -1, -1
-
-
-@_hot
-def _el_latch(code, mode, v, mem, p0):
-    """The memory latched when a guard of ``mode`` fires (the play operator's turning output)."""
-    if code == EL_PLAY and mode > 0:
-        return v - p0
-    if code == EL_PLAY and mode < 0:
-        return v + p0
-    return mem
 
 
 # --------------------------------------------------------------------------------------------
-# the closed loop (mirrors ClosedLoop, Oscillator, StickSlip, the controllers and commands)
+# the hybrid logic over the loop functions (ctx = (fns, slot, s))
 # --------------------------------------------------------------------------------------------
 @_hot
-def _command(t, ipk, fpk):
-    """(r_des, r_des', r_des'') at t."""
-    if ipk[IP_CMD] == CMD_SINE:
-        a = fpk[FP_CMD]
-        w = fpk[FP_CMD + 1]
-        arg = w * t + fpk[FP_CMD + 2]
-        s = math.sin(arg)
-        return fpk[FP_CMD + 3] + a * s, a * w * math.cos(arg), -a * w * w * s
-    return fpk[FP_CMD], 0.0, 0.0
-
-
-@_hot
-def n_plant_states(plant):
-    return 4 if plant == PLANT_STICKSLIP else 2
-
-
-@_hot
-def _eta_rate(y, fpk):
-    """eta' of eq. (40)."""
-    return (1.0 - y[3]) * y[1] - y[3] * y[2] / fpk[FP_SS_TAU_R]
-
-
-@_hot
-def _control(t, y, ipk, fpk):
-    """(u, x1, x2) at (t, y)."""
-    rd0, rd1, rd2 = _command(t, ipk, fpk)
-    x1 = y[0] - rd0
-    x2 = y[1] - rd1
-    if ipk[IP_CTRL] == CTRL_ADAPTIVE:
-        c = n_plant_states(ipk[IP_PLANT])
-        u = y[c + 2] + y[c] * x1 + y[c + 1] * x2
+def _guard_value(i, j, mode, on_rate, t, y, modes, mems, ctx, p, ad, dy):
+    """The value of guard ``j`` of slot ``i`` in ``mode`` at (t, y)."""
+    fns, slot, s = ctx
+    if on_rate:
+        fns[2](t, y, modes, mems, p, ad, dy, s)
     else:
-        u = fpk[FP_CTRL] * x1 + fpk[FP_CTRL + 1] * x2
-    return u, x1, x2
+        fns[1](t, y, modes, mems, p, s)
+        s[R_VD, i] = 0.0
+    return fns[5](i, j, mode, mems, y, s[R_V, i], s[R_VD, i], p)
 
 
 @_hot
-def _slot_values(y, u, ipk, fpk):
-    """The inputs (v0, v1) of the two slots."""
-    if ipk[IP_PLANT] == PLANT_OSCILLATOR:
-        return y[0], u
-    ed = _eta_rate(y, fpk)
-    return fpk[FP_SS_KS] * y[2] + fpk[FP_SS_DS] * ed, ed
-
-
-@_hot
-def _friction(y, w0, w1, fpk):
-    """F_f of eq. (36) from the slot outputs."""
-    kappa = y[3]
-    return (1.0 - kappa) * w0 + kappa * (fpk[FP_SS_A0] * w1 + fpk[FP_SS_A2] * _eta_rate(y, fpk))
-
-
-@_hot
-def evaluate(t, y, m0, m1, e0, e1, ipk, fpk, dy):
-    """dy/dt into ``dy``; returns (u, x1, x2, w0, w1)."""
-    u, x1, x2 = _control(t, y, ipk, fpk)
-    v0, v1 = _slot_values(y, u, ipk, fpk)
-    w0 = _el_output(ipk[IP_EL0], m0, v0, e0, fpk[FP_EL0], fpk[FP_EL0 + 1])
-    w1 = _el_output(ipk[IP_EL1], m1, v1, e1, fpk[FP_EL1], fpk[FP_EL1 + 1])
-    plant = ipk[IP_PLANT]
-    if plant == PLANT_OSCILLATOR:
-        r = y[0]
-        rdot = y[1]
-        if ipk[IP_DAMPING] == DAMPING_LINEAR:
-            fd = fpk[FP_DAMP] * rdot
-        else:
-            fd = -fpk[FP_DAMP] * (1.0 - r * r) * rdot
-        dy[0] = rdot
-        dy[1] = (fpk[FP_B] * w1 - fd - w0) / fpk[FP_MASS]
-    else:
-        ed = _eta_rate(y, fpk)
-        q = ed / fpk[FP_SS_VS]
-        dy[0] = y[1]
-        dy[1] = (u - _friction(y, w0, w1, fpk)) / fpk[FP_SS_M]
-        dy[2] = ed
-        dy[3] = (-y[3] + 1.0 - math.exp(-(q * q))) / fpk[FP_SS_TAU_K]
-    if ipk[IP_CTRL] == CTRL_ADAPTIVE:
-        c = n_plant_states(plant)
-        if ipk[IP_ADAPTING]:
-            s = fpk[FP_CTRL] * x1 + fpk[FP_CTRL + 1] * x2
-            dy[c] = -s * (fpk[FP_CTRL + 2] * x1 + fpk[FP_CTRL + 3] * x2)
-            dy[c + 1] = -s * (fpk[FP_CTRL + 4] * x1 + fpk[FP_CTRL + 5] * x2)
-            dy[c + 2] = -fpk[FP_CTRL + 6] * s
-        else:
-            dy[c] = 0.0
-            dy[c + 1] = 0.0
-            dy[c + 2] = 0.0
-    return u, x1, x2, w0, w1
-
-
-@_hot
-def _slot_inputs(t, y, m0, m1, e0, e1, ipk, fpk, dy):
-    """(v0, v1, v0', v1'): the slots' inputs and their rates along the flow."""
-    u, x1, x2, w0, w1 = evaluate(t, y, m0, m1, e0, e1, ipk, fpk, dy)
-    v0, v1 = _slot_values(y, u, ipk, fpk)
-    rd0, rd1, rd2 = _command(t, ipk, fpk)
-    xd1 = dy[0] - rd1
-    xd2 = dy[1] - rd2
-    if ipk[IP_CTRL] == CTRL_ADAPTIVE:
-        c = n_plant_states(ipk[IP_PLANT])
-        udot = dy[c + 2] + dy[c] * x1 + y[c] * xd1 + dy[c + 1] * x2 + y[c + 1] * xd2
-    else:
-        udot = fpk[FP_CTRL] * xd1 + fpk[FP_CTRL + 1] * xd2
-    if ipk[IP_PLANT] == PLANT_OSCILLATOR:
-        return v0, v1, y[1], udot
-    tau_r = fpk[FP_SS_TAU_R]
-    edd = (1.0 - y[3]) * dy[1] - dy[3] * y[1] - (dy[3] * y[2] + y[3] * dy[2]) / tau_r
-    return v0, v1, fpk[FP_SS_KS] * dy[2] + fpk[FP_SS_DS] * edd, edd
-
-
-@_hot
-def _switching_value(i, t, y, m0, m1, e0, e1, ipk, fpk, dy):
-    """The quantity whose sign slot ``i``'s sign switch switches on."""
-    code = ipk[IP_EL0] if i == 0 else ipk[IP_EL1]
-    if code == EL_RATE_SIGN:
-        v0, v1, vd0, vd1 = _slot_inputs(t, y, m0, m1, e0, e1, ipk, fpk, dy)
-        return vd0 if i == 0 else vd1
-    u, x1, x2 = _control(t, y, ipk, fpk)
-    v0, v1 = _slot_values(y, u, ipk, fpk)
-    return v0 if i == 0 else v1
-
-
-@_hot
-def _guard_value(i, j, t, y, m0, m1, e0, e1, ipk, fpk, dy):
-    """The value of guard ``j`` of slot ``i``'s current mode at (t, y)."""
-    code = ipk[IP_EL0] if i == 0 else ipk[IP_EL1]
-    mode = m0 if i == 0 else m1
-    if _el_guard_on_rate(code, mode):
-        v0, v1, vd0, vd1 = _slot_inputs(t, y, m0, m1, e0, e1, ipk, fpk, dy)
-    else:
-        u, x1, x2 = _control(t, y, ipk, fpk)
-        v0, v1 = _slot_values(y, u, ipk, fpk)
-        vd0 = 0.0
-        vd1 = 0.0
-    if i == 0:
-        g, d, tg = _el_guard(code, mode, j, v0, vd0, e0, fpk[FP_EL0], fpk[FP_EL0 + 1])
-    else:
-        g, d, tg = _el_guard(code, mode, j, v1, vd1, e1, fpk[FP_EL1], fpk[FP_EL1 + 1])
-    return g
-
-
-@_hot
-def _flow_value(i, j, t, y, m0, m1, e0, e1, ipk, fpk, dy):
-    """Slot ``i``'s switching value (``j < 0``) or the value of its guard ``j``."""
+def _flow_value(i, j, t, y, modes, mems, ctx, p, ad, dy):
+    """Slot ``i``'s switching value (``j < 0``: its input, or its rate) or guard ``j``'s value."""
+    fns, slot, s = ctx
     if j < 0:
-        return _switching_value(i, t, y, m0, m1, e0, e1, ipk, fpk, dy)
-    return _guard_value(i, j, t, y, m0, m1, e0, e1, ipk, fpk, dy)
+        if slot[1 + i, SL_RATE]:
+            fns[2](t, y, modes, mems, p, ad, dy, s)
+            return s[R_VD, i]
+        fns[1](t, y, modes, mems, p, s)
+        return s[R_V, i]
+    direction, target, on_rate = fns[4](i, j, modes[i], p)
+    return _guard_value(i, j, modes[i], on_rate, t, y, modes, mems, ctx, p, ad, dy)
 
 
 @_hot
-def _rate_along_flow(i, j, t, y, m0, m1, e0, e1, ipk, fpk, wk):
+def _rate_along_flow(i, j, t, y, modes, mems, ctx, p, ad, wk):
     """d/dt of :func:`_flow_value` along the flow, by central differences."""
+    fns, slot, s = ctx
     f = wk[0]
     yp = wk[1]
-    evaluate(t, y, m0, m1, e0, e1, ipk, fpk, f)
+    fns[0](t, y, modes, mems, p, ad, f, s)
     n = y.shape[0]
     scale = max(1.0, abs(t))
     fmax = 0.0
@@ -453,99 +196,112 @@ def _rate_along_flow(i, j, t, y, m0, m1, e0, e1, ipk, fpk, wk):
     eps = FD_STEP * scale / max(fmax, 1.0)
     for k in range(n):
         yp[k] = y[k] + eps * f[k]
-    up = _flow_value(i, j, t + eps, yp, m0, m1, e0, e1, ipk, fpk, wk[2])
+    up = _flow_value(i, j, t + eps, yp, modes, mems, ctx, p, ad, wk[2])
     for k in range(n):
         yp[k] = y[k] - eps * f[k]
-    down = _flow_value(i, j, t - eps, yp, m0, m1, e0, e1, ipk, fpk, wk[2])
+    down = _flow_value(i, j, t - eps, yp, modes, mems, ctx, p, ad, wk[2])
     return (up - down) / (2.0 * eps)
 
 
 @_hot
-def _equivalent_unit(i, t, y, m0, m1, e0, e1, ipk, fpk, wk):
+def _equivalent_unit(i, t, y, modes, mems, ctx, p, ad, wk):
     """Filippov's equivalent value of sliding slot ``i``."""
-    if i == 0:
-        a = _rate_along_flow(0, -1, t, y, -1, m1, e0, e1, ipk, fpk, wk)
-        b = _rate_along_flow(0, -1, t, y, 1, m1, e0, e1, ipk, fpk, wk)
-    else:
-        a = _rate_along_flow(1, -1, t, y, m0, -1, e0, e1, ipk, fpk, wk)
-        b = _rate_along_flow(1, -1, t, y, m0, 1, e0, e1, ipk, fpk, wk)
+    mode = modes[i]
+    modes[i] = -1
+    a = _rate_along_flow(i, -1, t, y, modes, mems, ctx, p, ad, wk)
+    modes[i] = 1
+    b = _rate_along_flow(i, -1, t, y, modes, mems, ctx, p, ad, wk)
+    modes[i] = mode
     if a == b:
         return 0.0
     return -1.0 + 2.0 * a / (a - b)
 
 
 @_hot
-def _is_sliding(m0, m1, ipk):
-    return (m0 == SLIDE and slides(ipk[IP_EL0])) or (m1 == SLIDE and slides(ipk[IP_EL1]))
+def _is_sliding(modes, slot):
+    for i in range(slot[0, META_NSLOT]):
+        if slot[1 + i, SL_SLIDES] and modes[i] == SLIDE:
+            return True
+    return False
 
 
 @_hot
-def _with_sliding(t, y, m0, m1, e0, e1, ipk, fpk, wk):
-    """(e0, e1) with every sliding slot's memory set to its current equivalent value."""
-    if m0 == SLIDE and slides(ipk[IP_EL0]):
-        e0 = _equivalent_unit(0, t, y, m0, m1, e0, e1, ipk, fpk, wk)
-    if m1 == SLIDE and slides(ipk[IP_EL1]):
-        e1 = _equivalent_unit(1, t, y, m0, m1, e0, e1, ipk, fpk, wk)
-    return e0, e1
+def _with_sliding(t, y, modes, mems, ctx, p, ad, wk, out):
+    """``mems`` into ``out``, with every sliding slot's equivalent value set."""
+    slot = ctx[1]
+    for k in range(slot[0, META_NMEM]):
+        out[k] = mems[k]
+    for i in range(slot[0, META_NSLOT]):
+        if slot[1 + i, SL_SLIDES] and modes[i] == SLIDE:
+            out[slot[1 + i, SL_MEM_LO]] = _equivalent_unit(i, t, y, modes, out, ctx, p, ad, wk)
 
 
 @_hot
-def _rhs(t, y, m0, m1, e0, e1, sliding, ipk, fpk, dy, wk):
+def _rhs(t, y, modes, mems, ctx, sliding, p, ad, dy, wk):
     """The vector field integrated in the discrete state (with equivalent values when sliding)."""
+    fns, slot, s = ctx
     if sliding:
-        e0, e1 = _with_sliding(t, y, m0, m1, e0, e1, ipk, fpk, wk)
-    evaluate(t, y, m0, m1, e0, e1, ipk, fpk, dy)
-
-
-# --------------------------------------------------------------------------------------------
-# the discrete state: initialisation, reconciliation, events and switches
-# --------------------------------------------------------------------------------------------
-@_hot
-def _initial_discrete(t, y, ipk, fpk, wk):
-    c0 = ipk[IP_EL0]
-    c1 = ipk[IP_EL1]
-    m0 = _el_first_mode(c0)
-    m1 = _el_first_mode(c1)
-    v0, v1, vd0, vd1 = _slot_inputs(t, y, m0, m1, 0.0, 0.0, ipk, fpk, wk[3])
-    m0, e0 = _el_initial(c0, v0, 0.0, fpk[FP_EL0], fpk[FP_EL0 + 1])
-    m1, e1 = _el_initial(c1, v1, 0.0, fpk[FP_EL1], fpk[FP_EL1 + 1])
-    v0, v1, vd0, vd1 = _slot_inputs(t, y, m0, m1, e0, e1, ipk, fpk, wk[3])
-    m0, e0 = _el_initial(c0, v0, vd0, fpk[FP_EL0], fpk[FP_EL0 + 1])
-    m1, e1 = _el_initial(c1, v1, vd1, fpk[FP_EL1], fpk[FP_EL1 + 1])
-    return m0, m1, e0, e1
+        ms = s[R_MS]
+        _with_sliding(t, y, modes, mems, ctx, p, ad, wk, ms)
+        fns[0](t, y, modes, ms, p, ad, dy, s)
+    else:
+        fns[0](t, y, modes, mems, p, ad, dy, s)
 
 
 @_hot
-def _reconcile(t, y, m0, m1, e0, e1, ipk, fpk, wk):
-    v0, v1, vd0, vd1 = _slot_inputs(t, y, m0, m1, e0, e1, ipk, fpk, wk[3])
-    m0n, e0n = _el_reconcile(ipk[IP_EL0], m0, e0, v0, vd0, fpk[FP_EL0], fpk[FP_EL0 + 1])
-    m1n, e1n = _el_reconcile(ipk[IP_EL1], m1, e1, v1, vd1, fpk[FP_EL1], fpk[FP_EL1 + 1])
-    return m0n, m1n, e0n, e1n
+def _initial_discrete(t, y, modes, mems, ctx, p, ad, wk):
+    """Modes and memories at the start, from the elements' inputs and rates (two passes)."""
+    fns, slot, s = ctx
+    nslot = slot[0, META_NSLOT]
+    for i in range(nslot):
+        modes[i] = slot[1 + i, SL_PROVISIONAL]
+    for k in range(slot[0, META_NMEM]):
+        mems[k] = 0.0
+    fns[2](t, y, modes, mems, p, ad, wk[3], s)
+    for i in range(nslot):
+        modes[i] = fns[7](i, s[R_V, i], 0.0, mems, p)
+    fns[2](t, y, modes, mems, p, ad, wk[3], s)
+    for i in range(nslot):
+        modes[i] = fns[7](i, s[R_V, i], s[R_VD, i], mems, p)
 
 
 @_hot
-def _build_events(m0, m1, ipk, evs):
-    """Fill ``evs`` (rows: slot, guard index, kind, direction, target); return their number."""
+def _reconcile(t, y, modes, mems, ctx, p, ad, wk):
+    """The discrete state after a scheduled change: memory and sliding are kept."""
+    fns, slot, s = ctx
+    fns[2](t, y, modes, mems, p, ad, wk[3], s)
+    for i in range(slot[0, META_NSLOT]):
+        if slot[1 + i, SL_MEMORY] or (slot[1 + i, SL_SLIDES] and modes[i] == SLIDE):
+            continue
+        modes[i] = fns[7](i, s[R_V, i], s[R_VD, i], mems, p)
+
+
+@_hot
+def _build_events(modes, ctx, p, evs):
+    """Fill ``evs`` (rows: slot, guard, kind, direction, target, on_rate); return their number."""
+    fns, slot, s = ctx
     ne = 0
-    for i in range(2):
-        code = ipk[IP_EL0] if i == 0 else ipk[IP_EL1]
-        mode = m0 if i == 0 else m1
-        if slides(code) and mode == SLIDE:
+    for i in range(slot[0, META_NSLOT]):
+        if slot[1 + i, SL_SLIDES] and modes[i] == SLIDE:
             for target in (1, -1):
                 evs[ne, 0] = i
                 evs[ne, 1] = 0
                 evs[ne, 2] = EV_ALPHA
                 evs[ne, 3] = target
                 evs[ne, 4] = target
+                evs[ne, 5] = 0
                 ne += 1
             continue
-        for j in range(_el_nguards(code, mode)):
-            g, direction, target = _el_guard(code, mode, j, 0.0, 0.0, 0.0, 0.0, 0.0)
+        for j in range(slot[1 + i, SL_NGUARDS]):
+            direction, target, on_rate = fns[4](i, j, modes[i], p)
+            if direction == 0:
+                continue
             evs[ne, 0] = i
             evs[ne, 1] = j
             evs[ne, 2] = EV_GUARD
             evs[ne, 3] = direction
             evs[ne, 4] = target
+            evs[ne, 5] = 1 if on_rate else 0
             ne += 1
     evs[ne, 2] = EV_DIVERGE
     evs[ne, 3] = -1
@@ -554,7 +310,7 @@ def _build_events(m0, m1, ipk, evs):
 
 
 @_hot
-def _event_value(e, evs, t, y, m0, m1, e0, e1, ipk, fpk, wk, bound, band):
+def _event_value(e, evs, t, y, modes, mems, ctx, p, ad, wk, bound, band):
     """Event function ``e``; a non-sliding guard fires ``band`` beyond its surface."""
     kind = evs[e, 2]
     if kind == EV_DIVERGE:
@@ -564,66 +320,60 @@ def _event_value(e, evs, t, y, m0, m1, e0, e1, ipk, fpk, wk, bound, band):
         return bound - big
     i = evs[e, 0]
     if kind == EV_ALPHA:
-        alpha = _equivalent_unit(i, t, y, m0, m1, e0, e1, ipk, fpk, wk)
+        alpha = _equivalent_unit(i, t, y, modes, mems, ctx, p, ad, wk)
         return alpha - 1.0 if evs[e, 4] == 1 else alpha + 1.0
-    g = _guard_value(i, evs[e, 1], t, y, m0, m1, e0, e1, ipk, fpk, wk[3])
-    code = ipk[IP_EL0] if i == 0 else ipk[IP_EL1]
-    if slides(code):
+    g = _guard_value(i, evs[e, 1], modes[i], evs[e, 5] != 0, t, y, modes, mems, ctx, p, ad, wk[3])
+    if ctx[1][1 + i, SL_SLIDES]:
         return g
     return g - evs[e, 3] * band
 
 
 @_hot
-def _fires_at_once(i, t, y, m0, m1, e0, e1, ipk, fpk, wk):
-    """True when a guard of slot ``i``'s mode is on its surface at (t, y) and moving across it."""
-    code = ipk[IP_EL0] if i == 0 else ipk[IP_EL1]
-    mode = m0 if i == 0 else m1
+def _fires_at_once(i, back_to, t, y, modes, mems, ctx, p, ad, wk):
+    """True when slot ``i``'s guard back to mode ``back_to`` is on its surface at (t, y) and
+    moving across it (as reference._fires_at_once)."""
+    fns, slot, s = ctx
     big = 1.0
     for k in range(y.shape[0]):
         big = max(big, abs(y[k]))
-    for j in range(_el_nguards(code, mode)):
-        value = _guard_value(i, j, t, y, m0, m1, e0, e1, ipk, fpk, wk[3])
+    for j in range(slot[1 + i, SL_NGUARDS]):
+        direction, target, on_rate = fns[4](i, j, modes[i], p)
+        if direction == 0 or target != back_to:
+            continue
+        value = _guard_value(i, j, modes[i], on_rate, t, y, modes, mems, ctx, p, ad, wk[3])
         if abs(value) > ON_SURFACE * big:
             continue
-        g, direction, target = _el_guard(code, mode, j, 0.0, 0.0, 0.0, 0.0, 0.0)
-        if _rate_along_flow(i, j, t, y, m0, m1, e0, e1, ipk, fpk, wk) * direction > 0:
+        if _rate_along_flow(i, j, t, y, modes, mems, ctx, p, ad, wk) * direction > 0:
             return True
     return False
 
 
 @_hot
-def _switch(i, target, is_guard, t, y, m0, m1, e0, e1, ipk, fpk, wk):
-    """The discrete state after slot ``i``'s event fires at (t, y), and whether sliding began
-    or the surface was only grazed (as reference._switch).
-
-    If a guard of the entered mode would fire at once, the surface was reached from both sides:
-    a sign switch slides on it; any other element (continuous there) only grazed it and keeps
-    its old mode.
-    """
-    code = ipk[IP_EL0] if i == 0 else ipk[IP_EL1]
-    old = m0 if i == 0 else m1
-    m0_old, m1_old, e0_old, e1_old = m0, m1, e0, e1
-    if is_guard and code == EL_PLAY and old != 0:
-        v0, v1, vd0, vd1 = _slot_inputs(t, y, m0, m1, e0, e1, ipk, fpk, wk[3])
-        if i == 0:
-            e0 = _el_latch(code, old, v0, e0, fpk[FP_EL0])
-        else:
-            e1 = _el_latch(code, old, v1, e1, fpk[FP_EL1])
-    if i == 0:
-        m0 = target
-    else:
-        m1 = target
-    if (slides(code) and old == SLIDE) or not _fires_at_once(i, t, y, m0, m1, e0, e1, ipk, fpk, wk):
-        return m0, m1, e0, e1, 0, 0
-    if not slides(code):
-        return m0_old, m1_old, e0_old, e1_old, 0, 1
-    if i == 0:
-        m0 = SLIDE
-        e0 = min(1.0, max(-1.0, _equivalent_unit(0, t, y, m0, m1, e0, e1, ipk, fpk, wk)))
-    else:
-        m1 = SLIDE
-        e1 = min(1.0, max(-1.0, _equivalent_unit(1, t, y, m0, m1, e0, e1, ipk, fpk, wk)))
-    return m0, m1, e0, e1, 1, 0
+def _switch(i, j, target, is_guard, t, y, modes, mems, ctx, p, ad, wk):
+    """Slot ``i``'s event fires at (t, y): the discrete state changes in place; returns
+    (sliding entered, surface only grazed), as reference._switch."""
+    fns, slot, s = ctx
+    old = modes[i]
+    lo = slot[1 + i, SL_MEM_LO]
+    hi = slot[1 + i, SL_MEM_HI]
+    saved = s[R_MO]
+    for k in range(lo, hi):
+        saved[k] = mems[k]
+    if is_guard and slot[1 + i, SL_MEMORY]:
+        fns[2](t, y, modes, mems, p, ad, wk[3], s)
+        fns[6](i, j, old, mems, y, s[R_V, i], s[R_VD, i], p)
+    modes[i] = target
+    if (slot[1 + i, SL_SLIDES] and old == SLIDE) or not _fires_at_once(i, old, t, y, modes, mems,
+                                                                       ctx, p, ad, wk):
+        return 0, 0
+    if not slot[1 + i, SL_SLIDES]:
+        modes[i] = old
+        for k in range(lo, hi):
+            mems[k] = saved[k]
+        return 0, 1
+    modes[i] = SLIDE
+    mems[lo] = min(1.0, max(-1.0, _equivalent_unit(i, t, y, modes, mems, ctx, p, ad, wk)))
+    return 1, 0
 
 
 # --------------------------------------------------------------------------------------------
@@ -632,10 +382,10 @@ def _switch(i, target, is_guard, t, y, m0, m1, e0, e1, ipk, fpk, wk):
 @_hot
 def _rms_scaled(a, y, rtol, atol):
     acc = 0.0
-    for k in range(a.shape[0]):
+    for k in range(y.shape[0]):
         q = a[k] / (atol + abs(y[k]) * rtol)
         acc += q * q
-    return math.sqrt(acc / a.shape[0])
+    return math.sqrt(acc / y.shape[0])
 
 
 @_hot
@@ -649,8 +399,8 @@ def _error_norm(err, y, y_new, rtol, atol):
 
 
 @_hot
-def _initial_step(t, y, f, t_bound, max_step, rtol, atol, order, m0, m1, e0, e1, sliding, ipk,
-                  fpk, wk):
+def _initial_step(t, y, f, t_bound, max_step, rtol, atol, order, modes, mems, ctx, sliding, p, ad,
+                  wk):
     """scipy's select_initial_step for a method whose error estimate has order ``order``."""
     n = y.shape[0]
     interval = t_bound - t
@@ -662,7 +412,7 @@ def _initial_step(t, y, f, t_bound, max_step, rtol, atol, order, m0, m1, e0, e1,
     f1 = wk[4]
     for k in range(n):
         y1[k] = y[k] + h0 * f[k]
-    _rhs(t + h0, y1, m0, m1, e0, e1, sliding, ipk, fpk, f1, wk)
+    _rhs(t + h0, y1, modes, mems, ctx, sliding, p, ad, f1, wk)
     for k in range(n):
         f1[k] = f1[k] - f[k]
     d2 = _rms_scaled(f1, y, rtol, atol) / h0
@@ -674,7 +424,7 @@ def _initial_step(t, y, f, t_bound, max_step, rtol, atol, order, m0, m1, e0, e1,
 
 
 @_hot
-def _dp5_step(t, y, h, K, y_new, ytmp, rtol, atol, m0, m1, e0, e1, sliding, ipk, fpk, wk):
+def _dp5_step(t, y, h, K, y_new, ytmp, rtol, atol, modes, mems, ctx, sliding, p, ad, wk):
     """One Dormand-Prince step from (t, y) with K[0] = f(t, y), the stages unrolled.
 
     Returns the error norm (nan for a non-finite solution); K[6] = f(t + h, y_new).
@@ -689,20 +439,20 @@ def _dp5_step(t, y, h, K, y_new, ytmp, rtol, atol, m0, m1, e0, e1, sliding, ipk,
     k6 = K[6]
     for k in range(n):
         ytmp[k] = y[k] + h * (DP_A21 * k0[k])
-    _rhs(t + DP_C2 * h, ytmp, m0, m1, e0, e1, sliding, ipk, fpk, k1, wk)
+    _rhs(t + DP_C2 * h, ytmp, modes, mems, ctx, sliding, p, ad, k1, wk)
     for k in range(n):
         ytmp[k] = y[k] + h * (DP_A31 * k0[k] + DP_A32 * k1[k])
-    _rhs(t + DP_C3 * h, ytmp, m0, m1, e0, e1, sliding, ipk, fpk, k2, wk)
+    _rhs(t + DP_C3 * h, ytmp, modes, mems, ctx, sliding, p, ad, k2, wk)
     for k in range(n):
         ytmp[k] = y[k] + h * (DP_A41 * k0[k] + DP_A42 * k1[k] + DP_A43 * k2[k])
-    _rhs(t + DP_C4 * h, ytmp, m0, m1, e0, e1, sliding, ipk, fpk, k3, wk)
+    _rhs(t + DP_C4 * h, ytmp, modes, mems, ctx, sliding, p, ad, k3, wk)
     for k in range(n):
         ytmp[k] = y[k] + h * (DP_A51 * k0[k] + DP_A52 * k1[k] + DP_A53 * k2[k] + DP_A54 * k3[k])
-    _rhs(t + DP_C5 * h, ytmp, m0, m1, e0, e1, sliding, ipk, fpk, k4, wk)
+    _rhs(t + DP_C5 * h, ytmp, modes, mems, ctx, sliding, p, ad, k4, wk)
     for k in range(n):
         ytmp[k] = y[k] + h * (DP_A61 * k0[k] + DP_A62 * k1[k] + DP_A63 * k2[k] + DP_A64 * k3[k]
                               + DP_A65 * k4[k])
-    _rhs(t + h, ytmp, m0, m1, e0, e1, sliding, ipk, fpk, k5, wk)
+    _rhs(t + h, ytmp, modes, mems, ctx, sliding, p, ad, k5, wk)
     finite = True
     for k in range(n):
         y_new[k] = y[k] + h * (DP_B1 * k0[k] + DP_B3 * k2[k] + DP_B4 * k3[k] + DP_B5 * k4[k]
@@ -710,7 +460,7 @@ def _dp5_step(t, y, h, K, y_new, ytmp, rtol, atol, m0, m1, e0, e1, sliding, ipk,
         finite = finite and math.isfinite(y_new[k])
     if not finite:
         return np.nan
-    _rhs(t + h, y_new, m0, m1, e0, e1, sliding, ipk, fpk, k6, wk)
+    _rhs(t + h, y_new, modes, mems, ctx, sliding, p, ad, k6, wk)
     acc = 0.0
     for k in range(n):
         err = h * (DP_E1 * k0[k] + DP_E3 * k2[k] + DP_E4 * k3[k] + DP_E5 * k4[k] + DP_E6 * k5[k]
@@ -772,7 +522,7 @@ def _lu_solve(a, piv, b):
 
 
 @_hot
-def _jacobian(t, y, K, J, ytmp, m0, m1, e0, e1, sliding, ipk, fpk, wk):
+def _jacobian(t, y, K, J, ytmp, modes, mems, ctx, sliding, p, ad, wk):
     """df/dy into ``J`` and df/dt into K[7] at (t, y) by forward differences from K[0] = f(t, y)
     (increments as Hairer's RODAS); K[1] is scratch."""
     n = y.shape[0]
@@ -783,20 +533,20 @@ def _jacobian(t, y, K, J, ytmp, m0, m1, e0, e1, sliding, ipk, fpk, wk):
     for j in range(n):
         ytmp[j] = y[j] + math.sqrt(EPS * max(1e-5, abs(y[j])))
         d = ytmp[j] - y[j]
-        _rhs(t, ytmp, m0, m1, e0, e1, sliding, ipk, fpk, fj, wk)
+        _rhs(t, ytmp, modes, mems, ctx, sliding, p, ad, fj, wk)
         for k in range(n):
             J[k, j] = (fj[k] - f0[k]) / d
         ytmp[j] = y[j]
     dt = math.sqrt(EPS) * max(1e-6, abs(t))
     dfdt = K[7]
-    _rhs(t + dt, y, m0, m1, e0, e1, sliding, ipk, fpk, dfdt, wk)
+    _rhs(t + dt, y, modes, mems, ctx, sliding, p, ad, dfdt, wk)
     for k in range(n):
         dfdt[k] = (dfdt[k] - f0[k]) / dt
 
 
 @_hot
-def _rodas_step(t, y, h, K, J, G, piv, y_new, ytmp, rtol, atol, m0, m1, e0, e1, sliding, ipk,
-                fpk, wk):
+def _rodas_step(t, y, h, K, J, G, piv, y_new, ytmp, rtol, atol, modes, mems, ctx, sliding, p, ad,
+                wk):
     """One Rodas4 step from (t, y) with K[0] = f(t, y), ``J`` = df/dy and K[7] = df/dt there.
 
     The stages go to K[1..6]. Returns the error norm (nan for a singular matrix or a non-finite
@@ -821,7 +571,7 @@ def _rodas_step(t, y, h, K, J, G, piv, y_new, ytmp, rtol, atol, m0, m1, e0, e1, 
                 for j in range(s):
                     acc += RO_A[s, j] * K[1 + j, k]
                 ytmp[k] = acc
-            _rhs(t + RO_ALPHA[s] * h, ytmp, m0, m1, e0, e1, sliding, ipk, fpk, ks, wk)
+            _rhs(t + RO_ALPHA[s] * h, ytmp, modes, mems, ctx, sliding, p, ad, ks, wk)
         hg = h * RO_GAMMA[s]
         for k in range(n):
             acc = ks[k] + hg * K[7, k]
@@ -839,7 +589,7 @@ def _rodas_step(t, y, h, K, J, G, piv, y_new, ytmp, rtol, atol, m0, m1, e0, e1, 
     if not finite:
         return np.nan
     errn = _error_norm(K[6], y, y_new, rtol, atol)
-    _rhs(t + h, y_new, m0, m1, e0, e1, sliding, ipk, fpk, K[6], wk)
+    _rhs(t + h, y_new, modes, mems, ctx, sliding, p, ad, K[6], wk)
     return errn
 
 
@@ -847,7 +597,7 @@ def _rodas_step(t, y, h, K, J, G, piv, y_new, ytmp, rtol, atol, m0, m1, e0, e1, 
 def _dense_coefficients(implicit, K, Q, y, y_new, h):
     """The step's interpolant in :func:`_dense`'s form: DP5's quartic, or for Rodas4 the cubic
     Hermite interpolant of y, f at both ends (K[0] and K[6])."""
-    n = Q.shape[0]
+    n = y.shape[0]
     if implicit:
         for k in range(n):
             d = (y_new[k] - y[k]) / h
@@ -876,21 +626,21 @@ def _dense(tt, t0, h, y0, Q, out):
         out[k] = y0[k] + h * x * (Q[k, 0] + x * (Q[k, 1] + x * (Q[k, 2] + x * Q[k, 3])))
 
 @_hot
-def _event_on_dense(e, tt, t0, h, y0, Q, evs, m0, m1, e0, e1, ipk, fpk, wk, bound, band):
+def _event_on_dense(e, tt, t0, h, y0, Q, evs, modes, mems, ctx, p, ad, wk, bound, band):
     yd = wk[4]
     _dense(tt, t0, h, y0, Q, yd)
-    return _event_value(e, evs, tt, yd, m0, m1, e0, e1, ipk, fpk, wk, bound, band)
+    return _event_value(e, evs, tt, yd, modes, mems, ctx, p, ad, wk, bound, band)
 
 
 @_hot
-def _brent(e, xa, xb, t0, h, y0, Q, evs, m0, m1, e0, e1, ipk, fpk, wk, bound, band):
+def _brent(e, xa, xb, t0, h, y0, Q, evs, modes, mems, ctx, p, ad, wk, bound, band):
     """Root of event ``e`` on the dense output in [xa, xb] (scipy's brentq, xtol = rtol = 4 eps)."""
     xtol = 4.0 * EPS
     rtol = 4.0 * EPS
     xpre = xa
     xcur = xb
-    fpre = _event_on_dense(e, xpre, t0, h, y0, Q, evs, m0, m1, e0, e1, ipk, fpk, wk, bound, band)
-    fcur = _event_on_dense(e, xcur, t0, h, y0, Q, evs, m0, m1, e0, e1, ipk, fpk, wk, bound, band)
+    fpre = _event_on_dense(e, xpre, t0, h, y0, Q, evs, modes, mems, ctx, p, ad, wk, bound, band)
+    fcur = _event_on_dense(e, xcur, t0, h, y0, Q, evs, modes, mems, ctx, p, ad, wk, bound, band)
     if fpre == 0.0:
         return xpre
     if fcur == 0.0 or fpre * fcur > 0.0:
@@ -938,57 +688,51 @@ def _brent(e, xa, xb, t0, h, y0, Q, evs, m0, m1, e0, e1, ipk, fpk, wk, bound, ba
             xcur += scur
         else:
             xcur += delta if sbis > 0 else -delta
-        fcur = _event_on_dense(e, xcur, t0, h, y0, Q, evs, m0, m1, e0, e1, ipk, fpk, wk, bound, band)
+        fcur = _event_on_dense(e, xcur, t0, h, y0, Q, evs, modes, mems, ctx, p, ad, wk, bound, band)
     return xcur
+
+
+
 
 
 # --------------------------------------------------------------------------------------------
 # output samples
 # --------------------------------------------------------------------------------------------
 @_hot
-def _record(r, ks, tb, include_end, t0, h, y0, Q, m0, m1, e0, e1, sliding, ipk, fpk, wk,
-            ts, out, res):
+def _record(r, ks, tb, include_end, t0, h, y0, Q, modes, mems, ctx, sliding, p, ad, wk, ts,
+            out, res):
     """Write the samples in [.., tb) (or [.., tb] with ``include_end``) of the step; return the
     index of the next sample. With ``out`` of zero length only the summary is updated."""
     ns = ts.shape[0]
-    n = y0.shape[0]
     store = out.shape[1] > 0
     t_final = ts[ns - 1]
+    fns, slot, s = ctx
+    ncol = slot[0, META_NCOL]
     yk = wk[4]
+    row = s[R_ROW]
     while ks < ns:
         tk = ts[ks]
         if not (tk < tb - T_TOL or (include_end and tk <= tb + T_TOL)):
             break
         _dense(tk, t0, h, y0, Q, yk)
-        s0, s1 = e0, e1
+        mm = mems
         if sliding:
-            s0, s1 = _with_sliding(tk, yk, m0, m1, e0, e1, ipk, fpk, wk)
-        u, x1, x2, w0, w1 = evaluate(tk, yk, m0, m1, s0, s1, ipk, fpk, wk[3])
+            mm = s[R_MS]
+            _with_sliding(tk, yk, modes, mems, ctx, p, ad, wk, mm)
+        err, perf0, perf1, uabs = fns[3](tk, yk, modes, mm, p, ad, wk[3], s, row)
         if store:
-            rd0, rd1, rd2 = _command(tk, ipk, fpk)
-            for k in range(n):
-                out[r, ks, k] = yk[k]
-            out[r, ks, n] = rd0
-            out[r, ks, n + 1] = rd1
-            out[r, ks, n + 2] = x1
-            out[r, ks, n + 3] = x2
-            out[r, ks, n + 4] = u
-            col = n + 5
-            if ipk[IP_CTRL] == CTRL_LINEAR:
-                out[r, ks, col] = fpk[FP_CTRL]
-                out[r, ks, col + 1] = fpk[FP_CTRL + 1]
-                out[r, ks, col + 2] = 0.0
-                col += 3
-            if ipk[IP_PLANT] == PLANT_OSCILLATOR:
-                out[r, ks, col] = w1
-            else:
-                out[r, ks, col] = yk[0] - fpk[FP_SS_L] + u / fpk[FP_SS_K]
-                out[r, ks, col + 1] = _friction(yk, w0, w1, fpk)
-        res[r, RES_FINAL_X1] = abs(x1)
-        res[r, RES_FINAL_X2] = abs(x2)
+            for k in range(ncol):
+                out[r, ks, k] = row[k]
+        res[r, RES_FINAL_X1] = perf0
+        res[r, RES_FINAL_X2] = perf1
+        res[r, RES_ERR_LAST] = err
+        if err > SETTLE_TOL:
+            res[r, RES_LAST_ABOVE] = tk
         if tk >= 0.9 * t_final - T_TOL:
-            res[r, RES_ERR_FINAL] = max(res[r, RES_ERR_FINAL], abs(x1), abs(x2))
-        res[r, RES_MAX_U] = max(res[r, RES_MAX_U], abs(u))
+            res[r, RES_ERR_FINAL] = max(res[r, RES_ERR_FINAL], err)
+        res[r, RES_MAX_U] = max(res[r, RES_MAX_U], uabs)
+        for k in range(slot[0, META_GAIN_LO], slot[0, META_GAIN_HI]):
+            res[r, RES_MAX_GAIN] = max(res[r, RES_MAX_GAIN], abs(yk[k]))
         ks += 1
     res[r, RES_N_SAMPLES] = ks
     return ks
@@ -1014,12 +758,14 @@ def _stop(r, res, status, t, y):
 
 
 @_hot
-def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, piv, evs, gbuf):
+def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, piv, evs,
+         gbuf, modes, mems, wk):
     """Integrate run ``r`` over all segments (see the module docstring).
 
-    ``vec`` (9, ny), ``K`` (8, ny), ``Q`` (ny, 4), ``mats`` (2, ny, ny), ``piv`` (ny,), ``evs``
-    (MAX_EV, 5) and ``gbuf`` (2, MAX_EV) are the run's work arrays, allocated by the caller so
-    that this loop runs without reference counting.
+    ``vec`` (3, n), ``K`` (8, n), ``Q`` (n, 4), ``mats`` (2, n, n), ``piv`` (n,), ``evs``
+    (MAX_EV, 6), ``gbuf`` (2, MAX_EV), ``modes`` (NSLOT + 1,), ``mems`` (NMEM + 1,), ``wk``
+    (6, n) and the loop functions' ``ctx[2]`` (N_ROWS, WIDTH) are the run's work arrays,
+    allocated by the caller so that this loop runs without reference counting.
     """
     n = y0.shape[1]
     nseg = ip.shape[0]
@@ -1036,13 +782,16 @@ def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, p
     y = vec[0]
     y_new = vec[1]
     ytmp = vec[2]
-    wk = vec[3:9]
     J = mats[0]
     G = mats[1]
     g_old = gbuf[0]
     g_new = gbuf[1]
+    finite0 = True
+    big0 = 0.0
     for k in range(n):
         y[k] = y0[r, k]
+        finite0 = finite0 and math.isfinite(y[k])
+        big0 = max(big0, abs(y[k]))
     res[r, RES_STATUS] = STATUS_OK
     res[r, RES_T_STOP] = tseg[nseg]
     res[r, RES_WORST] = -1
@@ -1052,6 +801,9 @@ def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, p
     res[r, RES_ERR_FINAL] = 0.0
     res[r, RES_MAX_U] = 0.0
     res[r, RES_N_SAMPLES] = 0
+    res[r, RES_LAST_ABOVE] = -np.inf
+    res[r, RES_MAX_GAIN] = 0.0
+    res[r, RES_ERR_LAST] = np.nan
     nfev = 0
     njev = 0
     nlu = 0
@@ -1062,13 +814,18 @@ def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, p
     grazings = 0
 
     t = tseg[0]
-    m0, m1, e0, e1 = _initial_discrete(t, y, ip[0], fp[r, 0], wk)
+    status = STATUS_OK
+    if not finite0 or big0 > bound:
+        status = STATUS_DIVERGED if finite0 else STATUS_FAILED
+        _stop(r, res, status, t, y)
+        nseg = 0
+    else:
+        _initial_discrete(t, y, modes, mems, ctx, fp[r, 0], ip[0, IP_ADAPTING], wk)
     h = -1.0
     ks = 0
     nev = 0
     last_event_t = -np.inf
     same_time = 0
-    status = STATUS_OK
     sliding = False
     ne = 0
     band = 0.0
@@ -1076,30 +833,30 @@ def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, p
     retry_small = False
     need_jac = True
     for seg in range(nseg):
-        ipk = ip[seg]
-        fpk = fp[r, seg]
-        if seg > 0 and ipk[IP_RECONCILE]:
-            m0, m1, e0, e1 = _reconcile(t, y, m0, m1, e0, e1, ipk, fpk, wk)
+        p = fp[r, seg]
+        ad = ip[seg, IP_ADAPTING]
+        if seg > 0 and ip[seg, IP_RECONCILE]:
+            _reconcile(t, y, modes, mems, ctx, p, ad, wk)
         tb = tseg[seg + 1]
         last = seg == nseg - 1
         restart = True
         retry_small = False
         while t < tb:
             if restart:
-                sliding = _is_sliding(m0, m1, ipk)
-                ne = _build_events(m0, m1, ipk, evs)
+                sliding = _is_sliding(modes, ctx[1])
+                ne = _build_events(modes, ctx, p, evs)
                 big = 1.0
                 for k in range(n):
                     big = max(big, abs(y[k]))
                 band = GUARD_BAND * big
                 t_piece = t
-                _rhs(t, y, m0, m1, e0, e1, sliding, ipk, fpk, K[0], wk)
+                _rhs(t, y, modes, mems, ctx, sliding, p, ad, K[0], wk)
                 nfev += 1
                 for e in range(ne):
-                    g_old[e] = _event_value(e, evs, t, y, m0, m1, e0, e1, ipk, fpk, wk, bound, band)
+                    g_old[e] = _event_value(e, evs, t, y, modes, mems, ctx, p, ad, wk, bound, band)
                 if h < 0.0:
-                    h = _initial_step(t, y, K[0], tb, max_step, rtol, atol, order, m0, m1, e0, e1,
-                                      sliding, ipk, fpk, wk)
+                    h = _initial_step(t, y, K[0], tb, max_step, rtol, atol, order, modes, mems,
+                                      ctx, sliding, p, ad, wk)
                     nfev += 1
                 if retry_small:
                     h = 1e-9 * max(1.0, abs(t))
@@ -1121,16 +878,16 @@ def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, p
                 hh = t_new - t
                 if implicit:
                     if need_jac:
-                        _jacobian(t, y, K, J, ytmp, m0, m1, e0, e1, sliding, ipk, fpk, wk)
+                        _jacobian(t, y, K, J, ytmp, modes, mems, ctx, sliding, p, ad, wk)
                         njev += 1
                         nfev += n + 1
                         need_jac = False
-                    errn = _rodas_step(t, y, hh, K, J, G, piv, y_new, ytmp, rtol, atol, m0, m1,
-                                       e0, e1, sliding, ipk, fpk, wk)
+                    errn = _rodas_step(t, y, hh, K, J, G, piv, y_new, ytmp, rtol, atol, modes,
+                                       mems, ctx, sliding, p, ad, wk)
                     nlu += 1
                 else:
-                    errn = _dp5_step(t, y, hh, K, y_new, ytmp, rtol, atol, m0, m1, e0, e1, sliding,
-                                     ipk, fpk, wk)
+                    errn = _dp5_step(t, y, hh, K, y_new, ytmp, rtol, atol, modes, mems, ctx, sliding,
+                                     p, ad, wk)
                 nfev += 6
                 if errn < 1.0:
                     factor = MAX_FACTOR if errn == 0.0 else min(MAX_FACTOR, SAFETY * errn ** err_exp)
@@ -1153,8 +910,7 @@ def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, p
             ie = -1
             te = t_new
             for e in range(ne):
-                g_new[e] = _event_value(e, evs, t_new, y_new, m0, m1, e0, e1, ipk, fpk, wk, bound,
-                                        band)
+                g_new[e] = _event_value(e, evs, t_new, y_new, modes, mems, ctx, p, ad, wk, bound, band)
                 d = evs[e, 3]
                 up = g_old[e] <= 0.0 and g_new[e] >= 0.0
                 down = g_old[e] >= 0.0 and g_new[e] <= 0.0
@@ -1162,8 +918,8 @@ def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, p
                     if not have_q:
                         _dense_coefficients(implicit, K, Q, y, y_new, hh)
                         have_q = True
-                    root = _brent(e, t, t_new, t, hh, y, Q, evs, m0, m1, e0, e1, ipk, fpk, wk,
-                                  bound, band)
+                    root = _brent(e, t, t_new, t, hh, y, Q, evs, modes, mems, ctx, p, ad, wk, bound,
+                                  band)
                     if ie < 0 or root < te:
                         ie = e
                         te = root
@@ -1171,8 +927,8 @@ def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, p
                 if ks < ns and ts[ks] <= t_new + T_TOL:
                     if not have_q:
                         _dense_coefficients(implicit, K, Q, y, y_new, hh)
-                    ks = _record(r, ks, t_new, last and t_new == tb, t, hh, y, Q, m0, m1, e0, e1,
-                                 sliding, ipk, fpk, wk, ts, out, res)
+                    ks = _record(r, ks, t_new, last and t_new == tb, t, hh, y, Q, modes, mems,
+                                 ctx, sliding, p, ad, wk, ts, out, res)
                 t = t_new
                 for k in range(n):
                     y[k] = y_new[k]
@@ -1181,8 +937,8 @@ def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, p
                     g_old[e] = g_new[e]
                 h = h_next
                 continue
-            ks = _record(r, ks, te, False, t, hh, y, Q, m0, m1, e0, e1, sliding, ipk, fpk, wk,
-                         ts, out, res)
+            ks = _record(r, ks, te, False, t, hh, y, Q, modes, mems, ctx, sliding, p, ad, wk, ts, out,
+                         res)
             _dense(te, t, hh, y, Q, ytmp)
             t = te
             finite = True
@@ -1203,16 +959,16 @@ def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, p
                 _stop(r, res, status, t, y)
                 break
             i = evs[ie, 0]
-            old = m0 if i == 0 else m1
-            m0, m1, e0, e1, entered, grazed = _switch(i, evs[ie, 4], kind == EV_GUARD, t, y, m0, m1,
-                                                      e0, e1, ipk, fpk, wk)
+            old = modes[i]
+            entered, grazed = _switch(i, evs[ie, 1], evs[ie, 4], kind == EV_GUARD, t, y, modes,
+                                      mems, ctx, p, ad, wk)
             entries += entered
             grazings += grazed
             if nev < cap:
                 evlog[r, nev, 0] = t
                 evlog[r, nev, 1] = i
                 evlog[r, nev, 2] = old
-                evlog[r, nev, 3] = m0 if i == 0 else m1
+                evlog[r, nev, 3] = modes[i]
             nev += 1
             if t - last_event_t < 1e-12 * max(1.0, abs(t)):
                 same_time += 1
@@ -1241,47 +997,63 @@ def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, p
 
 
 @njit(cache=True)
-def _run_with_work(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
+def _run_with_work(r, fns, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
     """:func:`_run` with freshly allocated work arrays."""
     n = y0.shape[1]
-    vec = np.empty((9, n))
+    max_ev = slot[0, META_MAX_EV]
+    vec = np.empty((3, n))
     K = np.empty((8, n))
     Q = np.empty((n, 4))
     mats = np.empty((2, n, n))
     piv = np.empty(n, dtype=np.int64)
-    evs = np.zeros((MAX_EV, 5), dtype=np.int64)
-    gbuf = np.empty((2, MAX_EV))
-    _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, piv, evs, gbuf)
+    evs = np.zeros((max_ev, 6), dtype=np.int64)
+    gbuf = np.empty((2, max_ev))
+    modes = np.zeros(slot[0, META_NSLOT] + 1, dtype=np.int64)
+    mems = np.zeros(slot[0, META_NMEM] + 1)
+    wk = np.zeros((6, n))
+    s = np.zeros((N_ROWS, slot[0, META_WIDTH]))
+    _run(r, (fns, slot, s), ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, piv,
+         evs, gbuf, modes, mems, wk)
 
 
-@njit(cache=True)
-def run_serial(ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
+#: The entry points' signature: fixed, so every loop structure runs the same compiled code.
+_ENTRY = types.void(FNS, types.int64[:, ::1], types.int64[:, ::1], types.float64[:, :, ::1],
+                    _vec, _vec, _mat, _mat, types.float64[:, :, ::1], _mat,
+                    types.float64[:, :, ::1], types.int64[:, ::1])
+
+
+@njit(_ENTRY, cache=True)
+def run_serial(fns, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
     """:func:`run_batch` on the calling thread (no thread-pool start-up: for single runs)."""
     for r in range(fp.shape[0]):
-        _run_with_work(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag)
+        _run_with_work(r, fns, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag)
 
 
-@njit(parallel=True, cache=True)
-def run_batch(ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
+@njit(_ENTRY, parallel=True, cache=True)
+def run_batch(fns, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
     """Integrate the runs ``r = 0 .. N-1`` in parallel.
 
     Parameters
     ----------
+    fns : tuple of 8 compiled functions
+        The loop functions of the loop's structure (:attr:`LoopCode.functions
+        <oscadapt.sim.fast.codegen.LoopCode.functions>`).
+    slot : int64 (1 + NSLOT, N_SLOTCOL)
+        The loop's sizes (row 0, ``META_*``) and per-slot flags (``SL_*``).
     ip : int64 (nseg, N_IP)
-        Codes per segment, shared by the runs.
-    fp : float64 (N, nseg, N_FP)
-        Parameters per run and segment.
+        Per segment: adaptation on, and whether the loop changed at its start.
+    fp : float64 (N, nseg, NP)
+        Parameters per run and segment (the parts' packed parameters).
     tseg : float64 (nseg + 1,)
         Segment boundaries.
     ts : float64 (ns,)
         Output sample times.
-    y0 : float64 (N, ny)
+    y0 : float64 (N, n)
         Initial states.
     opt : float64 (N, N_OPT)
         rtol, atol, divergence bound, max events, max step, method per run.
-    out : float64 (N, ns, ncols) or (N, 0, ncols)
-        Samples (states, r_des, rdot_des, x1, x2, u, for linear controllers K1, K2, phi, then
-        the plant outputs); zero length for summaries.
+    out : float64 (N, ns, NCOL) or (N, 0, NCOL)
+        Samples; zero length for summaries.
     res : float64 (N, N_RES)
         Per-run status and summary metrics (written).
     evlog : float64 (N, cap, 4)
@@ -1290,4 +1062,4 @@ def run_batch(ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
         Counters (written).
     """
     for r in prange(fp.shape[0]):
-        _run_with_work(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag)
+        _run_with_work(r, fns, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag)

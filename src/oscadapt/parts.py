@@ -1,0 +1,180 @@
+"""One declaration per model part: parameters by name with their checks, and their packing.
+
+Every model part (catalogue element, damping, plant, controller, command) is a frozen
+dataclass whose fields are its parameters, declared with :func:`param`, and whose maths is a
+set of static methods written in the subset of Python that numba compiles. Those static methods
+take the part's parameters *by name*, as arguments, in field order: a scalar as a float, a vector
+or matrix as a flat float array (a matrix row by row).
+
+Both engines derive from this one declaration:
+
+* the reference engine calls the static methods as plain Python with :meth:`Part.args`;
+* the compiled engine packs every part's parameters into one flat float vector per segment
+  (:meth:`Part.packed`, offsets from :meth:`Part.param_layout`) and generates a module that calls
+  the same static methods, compiled by numba, with the arguments sliced out of that vector
+  (:mod:`oscadapt.sim.fast.codegen`).
+
+So a formula, a parameter list and the place of a parameter in the compiled vector each live in
+one place; nothing is numbered by hand.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .errors import ParameterError, check_real
+
+#: The checks :func:`param` knows, with the keyword of :func:`~oscadapt.errors.check_real`
+#: that makes each (``negative`` is checked here).
+CHECKS = {"real": None, "positive": "positive", "nonnegative": "nonnegative",
+          "nonzero": "nonzero", "negative": None}
+
+
+def param(default: Any = dataclasses.MISSING, check: str = "real", shape: str = "scalar",
+          doc: str = "") -> Any:
+    """A dataclass field that is a parameter of a model part.
+
+    Parameters
+    ----------
+    default
+        The default value (none: the parameter is required).
+    check
+        ``"real"``, ``"positive"``, ``"nonnegative"``, ``"nonzero"`` or ``"negative"``, checked
+        on construction for scalars (and on every entry of a vector); ``"custom"`` leaves the
+        check to the part's ``__post_init__``.
+    shape
+        ``"scalar"``, ``"vector"`` or ``"matrix"`` (packed row by row).
+    doc
+        What the parameter means (shown in errors and docs).
+    """
+    if check not in CHECKS and check != "custom":
+        raise ValueError(f"unknown check {check!r}")
+    if shape not in ("scalar", "vector", "matrix"):
+        raise ValueError(f"unknown shape {shape!r}")
+    meta = {"check": check, "shape": shape, "doc": doc}
+    if isinstance(default, (list, tuple)):
+        value = tuple(default)
+        return field(default_factory=lambda: value, metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+def _checked_scalar(name: str, value: Any, check: str) -> float:
+    if check == "custom":
+        return value
+    kwargs = {CHECKS[check]: True} if CHECKS.get(check) else {}
+    out = check_real(name, value, **kwargs)
+    if check == "negative" and not out < 0:
+        raise ParameterError(name, value, "a number < 0")
+    return out
+
+
+def params_of(cls) -> tuple[dataclasses.Field, ...]:
+    """The parameter fields of a part class, in declaration order."""
+    return tuple(f for f in dataclasses.fields(cls) if f.init and "shape" in f.metadata)
+
+
+@dataclass(frozen=True)
+class Part:
+    """Base of every model part: checks its parameters and packs them for the engines.
+
+    Subclasses are frozen dataclasses with fields made by :func:`param`; a subclass that needs
+    more than the per-field checks (a matrix that must be positive definite, say) extends
+    ``__post_init__`` and calls ``super().__post_init__()`` first.
+    """
+
+    def __post_init__(self):
+        for f in params_of(type(self)):
+            value = getattr(self, f.name)
+            check, shape = f.metadata["check"], f.metadata["shape"]
+            if shape == "scalar":
+                object.__setattr__(self, f.name, _checked_scalar(f.name, value, check))
+            elif check != "custom":
+                arr = _as_array(f.name, value, shape)
+                for entry in arr.ravel():
+                    _checked_scalar(f.name, float(entry), check)
+                object.__setattr__(self, f.name, tuple(arr.ravel()) if shape == "vector"
+                                   else tuple(tuple(row) for row in arr))
+
+    # -- packing ----------------------------------------------------------------------------
+    def args(self) -> tuple:
+        """The parameters as the declared static methods take them (floats and flat arrays)."""
+        out = []
+        for f in params_of(type(self)):
+            value = getattr(self, f.name)
+            if f.metadata["shape"] == "scalar":
+                out.append(float(value))
+            else:
+                out.append(np.ascontiguousarray(np.asarray(value, dtype=float).ravel()))
+        return tuple(out)
+
+    def param_layout(self) -> tuple[tuple[str, int, str], ...]:
+        """(name, size, shape) of each parameter, in the order of :meth:`packed`."""
+        return tuple((f.name, 1 if f.metadata["shape"] == "scalar"
+                      else int(np.asarray(getattr(self, f.name), dtype=float).size),
+                      f.metadata["shape"]) for f in params_of(type(self)))
+
+    def packed(self) -> np.ndarray:
+        """Every parameter in one flat float vector (the compiled engine's layout)."""
+        parts = [np.atleast_1d(np.asarray(a, dtype=float)).ravel() for a in self.args()]
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    def call(self, name: str, *fixed):
+        """Call the declared static method ``name`` as plain Python (the reference engine).
+
+        A declared method takes its fixed arguments and then either every parameter of the part
+        by name, in field order, or none (see :func:`declared_arity`).
+        """
+        fn = getattr(type(self), name)
+        if declared_arity(type(self), name, len(fixed)) == len(fixed):
+            return fn(*fixed)
+        return fn(*fixed, *self.args())
+
+    def structure(self) -> tuple:
+        """What the compiled code of this part depends on besides parameter values: its class
+        and the sizes of its array parameters."""
+        return (type(self), tuple(size for _, size, shape in self.param_layout() if shape != "scalar"))
+
+
+def declared_arity(cls, name: str, n_fixed: int) -> int:
+    """How many arguments ``cls``'s declared static method ``name`` takes: ``n_fixed`` or
+    ``n_fixed`` plus the number of the part's parameters.
+
+    Raises
+    ------
+    TypeError
+        Naming the part and the method, when it takes any other number (a declaration whose
+        parameter list does not match its fields would read the wrong values).
+    """
+    fn = getattr(cls, name)
+    try:
+        n = len(inspect.signature(fn).parameters)
+    except (TypeError, ValueError):
+        raise TypeError(f"{cls.__qualname__}.{name} is not a plain function") from None
+    n_params = len(params_of(cls))
+    if n not in (n_fixed, n_fixed + n_params):
+        raise TypeError(f"{cls.__qualname__}.{name} takes {n} arguments: expected {n_fixed} "
+                        f"(without parameters) or {n_fixed + n_params} (then "
+                        + ", ".join(f.name for f in params_of(cls)) + ")")
+    return n
+
+
+def _as_array(name: str, value: Any, shape: str) -> np.ndarray:
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        raise ParameterError(name, value, f"a {shape} of real numbers") from None
+    if shape == "vector":
+        arr = arr.reshape(-1)
+        if arr.size == 0:
+            raise ParameterError(name, value, "a non-empty vector of real numbers")
+    elif arr.ndim != 2 or arr.size == 0:
+        raise ParameterError(name, value, "a non-empty matrix (a list of rows)")
+    if not np.all(np.isfinite(arr)):
+        raise ParameterError(name, value, f"a {shape} of finite numbers")
+    return arr
+

@@ -1,0 +1,509 @@
+"""Compile one module per closed-loop structure from the model parts' declarations.
+
+A loop's *structure* is which parts it is made of (their classes) and the sizes of their array
+parameters; its parameter *values* are data. For each structure this module writes the source
+of a Python module that
+
+1. imports every part class of the loop and wraps its declared static methods with numba;
+2. lays out the loop in one place: the offset of every part's parameters in the per-segment
+   parameter vector ``p`` (from :meth:`oscadapt.parts.Part.param_layout`), the offsets of the
+   plant, controller and element states in ``y``, of each slot's memory in ``mems``, the output
+   columns and the work rows;
+3. defines the loop functions the integrator calls (``loop_eval``, ``loop_values``,
+   ``loop_inputs``, ``loop_record``, ``slot_switch``, ``slot_surface``, ``slot_latch``,
+   ``slot_start``), which call the declared methods with their parameters sliced out of ``p``,
+   so the inner loop does not dispatch on codes;
+4. ends with the integrator's text (:mod:`oscadapt.sim.fast.integrator`).
+
+The file is written under a cache folder (``$OSCADAPT_CACHE_DIR``, else
+``$XDG_CACHE_HOME/oscadapt`` or ``~/.cache/oscadapt``) with a name that is a hash of
+everything the compiled code depends on: the generated text, the integrator and layout sources,
+the source files of every module that declares a part of the loop, and the numba, numpy and
+Python versions. numba caches the compiled functions beside it. An edited declaration therefore
+gives a new file and a fresh compilation, never stale code.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import importlib.util
+import inspect
+import os
+import platform
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType
+
+import numba
+import numpy as np
+
+from ...errors import SimulationError
+from ...parts import Part, declared_arity
+from ..closedloop import ClosedLoop
+from ..statespace import StateSpaceLoop
+from . import codes as C
+
+#: The integrator's source, appended to every generated module.
+INTEGRATOR = Path(__file__).with_name("integrator.py")
+#: The engine's own array layouts (imported by the generated modules).
+CODES = Path(__file__).with_name("codes.py")
+#: The work rows the generated functions use (:mod:`.codes`).
+_WORK_ROWS = ("R_V", "R_VD", "R_W", "R_AUX", "R_X", "R_XD", "R_U", "R_RD", "R_Y", "R_Z")
+#: Each loop function and the name of its signature in :mod:`.integrator`, in the order of
+#: the integrator's ``fns`` tuple.
+_DECORATORS = {"loop_eval": "SIG_EVAL", "loop_values": "SIG_VALUES", "loop_inputs": "SIG_INPUTS",
+               "loop_record": "SIG_RECORD", "slot_switch": "SIG_SWITCH",
+               "slot_surface": "SIG_SURFACE", "slot_latch": "SIG_LATCH", "slot_start": "SIG_START"}
+_SIGNATURE_NAMES = tuple(_DECORATORS.values())
+_LOADED: dict[str, ModuleType] = {}
+_GENERATED: dict[tuple, "LoopCode"] = {}
+
+
+@dataclass(frozen=True)
+class LoopCode:
+    """The generated module of one loop structure and how to read its arrays.
+
+    Attributes
+    ----------
+    source
+        The generated loop functions (without the integrator's text).
+    columns
+        The names of the output columns ``out[..., k]``.
+    n_params
+        The length of the per-segment parameter vector.
+    """
+
+    source: str
+    columns: tuple[str, ...]
+    n_params: int
+    slot: np.ndarray
+
+    @property
+    def functions(self) -> tuple:
+        """The eight compiled loop functions, in the order the integrator takes them."""
+        module = self.module()
+        return tuple(getattr(module, name) for name in _DECORATORS)
+
+    @property
+    def key(self) -> str:
+        """The hash naming the module (see the module docstring)."""
+        return _key(self.source)
+
+    def module(self) -> ModuleType:
+        """The compiled module (loaded once per process; compiled on first use, then cached)."""
+        key = self.key
+        if key not in _LOADED:
+            _LOADED[key] = _load(key, self.source)
+        return _LOADED[key]
+
+
+@functools.lru_cache(maxsize=256)
+def _key(source: str) -> str:
+    """The hash of ``source`` and of everything its compiled code depends on (read once per
+    process: an edit takes effect in a new process)."""
+    h = hashlib.sha256()
+    for text in (source, INTEGRATOR.read_text(encoding="utf-8"), CODES.read_text(encoding="utf-8"),
+                 numba.__version__, np.__version__, platform.python_version(),
+                 *_dependency_sources(source)):
+        h.update(text.encode("utf-8"))
+        h.update(b"\0")
+    return h.hexdigest()[:24]
+
+
+def cache_dir() -> Path:
+    """Where generated modules and numba's caches of them live."""
+    if os.environ.get("OSCADAPT_CACHE_DIR"):
+        return Path(os.environ["OSCADAPT_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "oscadapt"
+
+
+def _dependency_sources(source: str) -> list[str]:
+    """The text of every module the generated source imports parts or helpers from."""
+    out = []
+    for line in source.splitlines():
+        if line.startswith("from oscadapt") and " import " in line:
+            name = line.split()[1]
+            spec = importlib.util.find_spec(name)
+            if spec is not None and spec.origin:
+                out.append(Path(spec.origin).read_text(encoding="utf-8"))
+    out.append(inspect.getsource(sys.modules["oscadapt.parts"]))
+    return out
+
+
+def _load(key: str, text: str) -> ModuleType:
+    folder = cache_dir()
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"loop_{key}.py"
+    if not path.exists() or path.read_text(encoding="utf-8") != text:
+        tmp = folder / f".loop_{key}.{os.getpid()}.tmp"
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+    name = f"oscadapt_loop_{key}"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+# --------------------------------------------------------------------------------------------
+# writing the source
+# --------------------------------------------------------------------------------------------
+class _Writer:
+    """Collects imports, wrapped methods, the parameter layout and function bodies."""
+
+    def __init__(self):
+        self.imports: dict[str, tuple[str, str]] = {}
+        self.wrapped: list[str] = []
+        self.offset = 0
+        self.layout: list[str] = []
+        self.lines: list[str] = []
+
+    def part(self, part: Part, alias: str, where: str) -> list[str]:
+        """Import ``part``'s class as ``alias``; return its parameters as expressions on ``p``."""
+        cls = type(part)
+        if "<locals>" in cls.__qualname__ or cls.__module__ == "__main__":
+            raise SimulationError(f"the fast engine imports the parts it compiles: declare "
+                                  f"{cls.__qualname__} at the top level of an importable module")
+        self.imports[f"_{alias}"] = (cls.__module__, cls.__qualname__)
+        args = []
+        for name, size, shape in part.param_layout():
+            if shape == "scalar":
+                args.append(f"p[{self.offset}]")
+            else:
+                args.append(f"p[{self.offset}:{self.offset + size}]")
+            self.layout.append(f"#   p[{self.offset}:{self.offset + size}]  {where}.{name}")
+            self.offset += size
+        return args
+
+    def method(self, part: Part, alias: str, name: str, fixed: list[str], args: list[str]) -> str:
+        """A call of ``part``'s declared static method ``name`` (wrapped once with numba)."""
+        fn = f"{alias}_{name}"
+        if fn not in self.wrapped:
+            self.wrapped.append(fn)
+        n = declared_arity(type(part), name, len(fixed))
+        return f"{fn}({', '.join(fixed + (args if n > len(fixed) else []))})"
+
+    def emit(self, text: str) -> None:
+        self.lines.append(text)
+
+    def source(self, slot: np.ndarray, columns: tuple[str, ...]) -> str:
+        head = ['"""Generated by oscadapt.sim.fast.codegen for one loop structure: do not edit."""',
+                "import numpy as np", "from numba import njit", "",
+                "from oscadapt.sim.fast.codes import " + ", ".join(_WORK_ROWS),
+                "from oscadapt.sim.fast.integrator import " + ", ".join(_SIGNATURE_NAMES)]
+        for alias, (module, qualname) in self.imports.items():
+            head.append(f"from {module} import {qualname} as {alias}")
+        head += ["", "_wrap = njit(_nrt=False)", ""]
+        for fn in self.wrapped:
+            alias, _, name = fn.partition("_")  # aliases (P0, S0, C0, ...) have no underscore
+            head.append(f"{fn} = _wrap(_{alias}.{name})")
+        head += ["", "# parameter layout (per segment):", *self.layout, f"NP = {self.offset}",
+                 f"# output columns: {', '.join(columns)}",
+                 f"# loop layout (integrator's slot array): {slot.tolist()}"]
+        body = "\n".join(self.lines)
+        for name, sig in _DECORATORS.items():
+            body = body.replace(f"@_hot\ndef {name}(", f"@njit({sig}, cache=True, _nrt=False)\ndef {name}(")
+        return "\n".join(head + [""]) + "\n" + body.replace("wk", "s") + "\n"
+
+
+def _slot_functions(w: _Writer, slots, el_args, mem_lo, mem_hi, z_lo, z_hi) -> None:
+    """slot_switch, slot_surface, slot_latch, slot_start: per-slot dispatch on a small int."""
+    switch = ["@_hot", "def slot_switch(i, j, mode, p):"]
+    surface = ["@_hot", "def slot_surface(i, j, mode, mems, y, v, vd, p):"]
+    latch = ["@_hot", "def slot_latch(i, j, mode, mems, y, v, vd, p):"]
+    start = ["@_hot", "def slot_start(i, v, vd, mems, p):"]
+    for i, slot in enumerate(slots):
+        el, alias, args = slot.element, f"P{2 + i}", el_args[i]
+        mem = f"mems[{mem_lo[i]}:{mem_hi[i]}]"
+        z = f"y[{z_lo[i]}:{z_hi[i]}]"
+        if el.guard_count():
+            switch.append(f"    if i == {i}:\n        return "
+                          + w.method(el, alias, "switch", ["mode", "j"], args))
+            surface.append(f"    if i == {i}:\n        return "
+                           + w.method(el, alias, "surface", ["mode", "j", mem, z, "v", "vd"], args))
+        if el.has_memory and el.declares("latch"):
+            latch.append(f"    if i == {i}:\n        "
+                         + w.method(el, alias, "latch", ["mode", "j", mem, z, "v", "vd"], args))
+        start.append(f"    if i == {i}:")
+        start.append(f"        for k in range({mem_lo[i]}, {mem_hi[i]}):\n            mems[k] = 0.0")
+        if el.declares("start"):
+            start.append("        return " + w.method(el, alias, "start", ["v", "vd", mem], args))
+        else:
+            start.append("        return 0")
+    switch.append("    return 0, mode, False")
+    surface.append("    return 0.0")
+    latch.append("    return")
+    start.append("    return 0")
+    for block in (switch, surface, latch, start):
+        w.emit("\n".join(block) + "\n\n")
+
+
+def _generate_oscillator(loop: ClosedLoop) -> LoopCode:
+    """The loop functions of an oscillator-family loop (plant with slots, scalar u, x = [x1, x2])."""
+    w = _Writer()
+    plant, ctrl, cmd = loop.plant, loop.controller, loop.command
+    npl, nc = len(plant.state_names), len(ctrl.state_names)
+    slots = plant.slots
+    plant_args = w.part(plant, "P0", "plant")
+    subs = plant.subparts()
+    sub_args = [w.part(sp, f"S{k}", f"plant.sub{k}") for k, sp in enumerate(subs)]
+    el_args = [w.part(s.element, f"P{2 + i}", s.name) for i, s in enumerate(slots)]
+    ctrl_args = w.part(ctrl, "P1", "controller")
+    cmd_args = w.part(cmd, "C0", "command")
+    c0, c1 = npl, npl + nc
+    z_lo, z_hi, k = [], [], c1
+    for s in slots:
+        z_lo.append(k)
+        k += len(s.element.state_names())
+        z_hi.append(k)
+    ny = k
+    mem_lo, mem_hi, m = [], [], 0
+    for s in slots:
+        mem_lo.append(m)
+        m += s.element.memory_size()
+        mem_hi.append(m)
+    fixed_names = tuple(getattr(ctrl, "fixed_names", ()))
+    columns = (tuple(loop.state_names) + ("r_des", "rdot_des", "x1", "x2", "u") + fixed_names
+               + tuple(plant.extra_names))
+    yp, cs = f"y[0:{npl}]", f"y[{c0}:{c1}]"
+    x, xd = "wk[R_X, 0:2]", "wk[R_XD, 0:2]"
+    v, vd = f"wk[R_V, 0:{len(slots)}]", f"wk[R_VD, 0:{len(slots)}]"
+    lvl = lambda order: w.method(cmd, "C0", "level", ["t", str(order)], cmd_args)  # noqa: E731
+    w.emit(f"""@_hot
+def loop_values(t, y, modes, mems, p, wk):
+    \"\"\"Command, error, control and the slots' inputs (wk[R_RD], wk[R_X], wk[R_U], wk[R_V]).\"\"\"
+    rd = wk[R_RD]
+    rd[0] = {lvl(0)}
+    rd[1] = {lvl(1)}
+    rd[2] = {lvl(2)}
+    x = wk[R_X]
+    x[0] = y[0] - rd[0]
+    x[1] = y[1] - rd[1]
+    u = {w.method(ctrl, "P1", "feedback", [x, cs], ctrl_args)}
+    wk[R_U, 0] = u
+    {w.method(plant, "P0", "inputs", [yp, "u", v], plant_args)}
+    return u
+
+
+""")
+    outs = [f"    wk[R_W, {i}] = " + w.method(s.element, f"P{2 + i}", "map",
+                                             [f"modes[{i}]", f"mems[{mem_lo[i]}:{mem_hi[i]}]",
+                                              f"y[{z_lo[i]}:{z_hi[i]}]", f"wk[R_V, {i}]"], el_args[i])
+            for i, s in enumerate(slots)]
+    auxs = [f"    wk[R_AUX, {k}] = " + w.method(sp, f"S{k}", "law", [yp], sub_args[k])
+            for k, sp in enumerate(subs)]
+    adapt = (f"    if ad:\n        {w.method(ctrl, 'P1', 'adapt', [x, cs, f'dy[{c0}:{c1}]'], ctrl_args)}\n"
+             f"    else:\n        for k in range({c0}, {c1}):\n            dy[k] = 0.0"
+             if nc else "")
+    rates = [w.method(s.element, f"P{2 + i}", "rates",
+                      [f"modes[{i}]", f"mems[{mem_lo[i]}:{mem_hi[i]}]", f"y[{z_lo[i]}:{z_hi[i]}]",
+                       f"wk[R_V, {i}]", f"wk[R_VD, {i}]", f"dy[{z_lo[i]}:{z_hi[i]}]"], el_args[i])
+             for i, s in enumerate(slots) if s.element.state_names()]
+    input_rates = f"""    xd = wk[R_XD]
+    xd[0] = dy[0] - wk[R_RD, 1]
+    xd[1] = dy[1] - wk[R_RD, 2]
+    udot = {w.method(ctrl, "P1", "feedback_rate", [x, xd, cs, f"dy[{c0}:{c1}]"], ctrl_args)}
+    {w.method(plant, "P0", "input_rates", [yp, f"dy[0:{npl}]", "wk[R_U, 0]", "udot", vd], plant_args)}"""
+    w.emit(f"""@_hot
+def loop_eval(t, y, modes, mems, p, ad, dy, wk):
+    \"\"\"dy/dt at (t, y) in the discrete state (modes, mems).\"\"\"
+    u = loop_values(t, y, modes, mems, p, wk)
+{chr(10).join(outs) or "    pass"}
+{chr(10).join(auxs)}
+    {w.method(plant, "P0", "field", [yp, "u", f"wk[R_W, 0:{len(slots)}]", f"wk[R_AUX, 0:{len(subs)}]", f"dy[0:{npl}]"], plant_args)}
+{adapt}
+""" + ((input_rates + "\n" + "\n".join("    " + r for r in rates) + "\n") if rates else "") + """
+
+@_hot
+def loop_inputs(t, y, modes, mems, p, ad, dy, wk):
+    \"\"\"The slots' inputs (wk[R_V]) and their rates along the flow (wk[R_VD]); dy as loop_eval.\"\"\"
+    loop_eval(t, y, modes, mems, p, ad, dy, wk)
+""" + input_rates + "\n\n\n")
+    n_fixed = len(fixed_names)
+    fixed = (f"    {w.method(ctrl, 'P1', 'fixed', [f'row[{ny + 5}:{ny + 5 + n_fixed}]'], ctrl_args)}\n"
+             if n_fixed else "")
+    ex0 = ny + 5 + n_fixed
+    w.emit(f"""@_hot
+def loop_record(t, y, modes, mems, p, ad, dy, wk, row):
+    \"\"\"One output row; returns (max |x|, |x1|, |x2|, |u|).\"\"\"
+    loop_eval(t, y, modes, mems, p, ad, dy, wk)
+    for k in range({ny}):
+        row[k] = y[k]
+    row[{ny}] = wk[R_RD, 0]
+    row[{ny + 1}] = wk[R_RD, 1]
+    row[{ny + 2}] = wk[R_X, 0]
+    row[{ny + 3}] = wk[R_X, 1]
+    row[{ny + 4}] = wk[R_U, 0]
+{fixed}    {w.method(plant, "P0", "extras", [yp, "wk[R_U, 0]", f"wk[R_W, 0:{len(slots)}]", f"wk[R_AUX, 0:{len(subs)}]", f"row[{ex0}:{ex0 + len(plant.extra_names)}]"], plant_args)}
+    a = abs(wk[R_X, 0])
+    b = abs(wk[R_X, 1])
+    return max(a, b), a, b, abs(wk[R_U, 0])
+
+
+""")
+    _slot_functions(w, slots, el_args, mem_lo, mem_hi, z_lo, z_hi)
+    gain_hi = c0 + (ctrl.n if nc else 0)
+    slot = _slot_array(ny, slots, mem_hi[-1] if slots else 0, len(columns), [npl, len(subs), 3],
+                       c0, gain_hi)
+    return LoopCode(w.source(slot, columns), columns, w.offset, slot)
+
+
+def _generate_statespace(loop: StateSpaceLoop) -> LoopCode:
+    """The loop functions of a state-space plant under Theorem 1's law (no slots)."""
+    w = _Writer()
+    plant, ctrl, cmd = loop.plant, loop.controller, loop.command
+    if not (type(plant).__dict__.get("field") and type(plant).__dict__.get("measure")):
+        raise SimulationError(f"the fast engine cannot compile the plant {type(plant).__name__}: "
+                              "it runs declared plants (LinearPlant, CanonicalPlant); "
+                              "use engine='reference'")
+    npl, nc = len(plant.state_names), len(ctrl.state_names)
+    nu, ny_, nz = ctrl.nu, ctrl.ny, ctrl.nz
+    plant_args = w.part(plant, "P0", "plant")
+    ctrl_args = w.part(ctrl, "P1", "controller")
+    cmd_args = w.part(cmd, "C0", "command")
+    nrd = max(2, npl)
+    c0, c1 = npl, npl + nc
+    following = plant.state_names[0] == "r"
+    meas = tuple(f"x{i + 1}" for i in range(ny_)) if following else tuple(f"y{i + 1}" for i in range(ny_))
+    columns = (tuple(loop.state_names) + (("r_des", "rdot_des") if following else ()) + meas
+               + (("u",) if nu == 1 else tuple(f"u{i + 1}" for i in range(nu))))
+    yv, zv, uv = f"wk[R_Y, 0:{ny_}]", f"wk[R_Z, 0:{nz}]", f"wk[R_U, 0:{nu}]"
+    cs = f"y[{c0}:{c1}]"
+    levels = "\n".join(f"    rd[{k}] = " + w.method(cmd, "C0", "level", ["t", str(k)], cmd_args)
+                       for k in range(nrd))
+    w.emit(f"""@_hot
+def loop_values(t, y, modes, mems, p, wk):
+    \"\"\"Command derivatives, y, z and u (wk[R_RD], wk[R_Y], wk[R_Z], wk[R_U]).\"\"\"
+    rd = wk[R_RD]
+{levels}
+    {w.method(plant, "P0", "measure", ["t", f"y[0:{npl}]", f"rd[0:{npl}]", yv, zv], plant_args)}
+    {w.method(ctrl, "P1", "feedback", [yv, cs, uv], ctrl_args)}
+    return wk[R_U, 0]
+
+
+@_hot
+def loop_eval(t, y, modes, mems, p, ad, dy, wk):
+    \"\"\"dy/dt at (t, y).\"\"\"
+    loop_values(t, y, modes, mems, p, wk)
+    {w.method(plant, "P0", "field", ["t", f"y[0:{npl}]", uv, f"dy[0:{npl}]"], plant_args)}
+    if ad:
+        {w.method(ctrl, "P1", "adapt", [yv, zv, cs, f"dy[{c0}:{c1}]"], ctrl_args)}
+    else:
+        for k in range({c0}, {c1}):
+            dy[k] = 0.0
+
+
+@_hot
+def loop_inputs(t, y, modes, mems, p, ad, dy, wk):
+    loop_eval(t, y, modes, mems, p, ad, dy, wk)
+
+
+@_hot
+def loop_record(t, y, modes, mems, p, ad, dy, wk, row):
+    \"\"\"One output row; returns (max |z|, |z1|, |z2| (nan if none), max |u|).\"\"\"
+    loop_eval(t, y, modes, mems, p, ad, dy, wk)
+    for k in range({npl + nc}):
+        row[k] = y[k]
+    col = {npl + nc}
+""" + ("""    row[col] = wk[R_RD, 0]
+    row[col + 1] = wk[R_RD, 1]
+    col += 2
+""" if following else "") + f"""    for k in range({ny_}):
+        row[col + k] = wk[R_Y, k]
+    col += {ny_}
+    umax = 0.0
+    for k in range({nu}):
+        row[col + k] = wk[R_U, k]
+        umax = max(umax, abs(wk[R_U, k]))
+    err = 0.0
+    for k in range({nz}):
+        err = max(err, abs(wk[R_Z, k]))
+    return err, abs(wk[R_Z, 0]), {"abs(wk[R_Z, 1])" if nz > 1 else "np.nan"}, umax
+
+
+""")
+    _slot_functions(w, (), [], [], [], [], [])
+    slot = _slot_array(npl + nc, (), 0, len(columns), [npl, nu, ny_, nz, nrd], c0, c0 + nu * ny_)
+    return LoopCode(w.source(slot, columns), columns, w.offset, slot)
+
+
+def _slot_array(ny: int, slots, nmem: int, ncol: int, sizes: list[int], gain_lo: int,
+                gain_hi: int) -> np.ndarray:
+    """The integrator's ``slot`` array: the loop's sizes (row 0) and its slots' flags."""
+    out = np.zeros((1 + len(slots), C.N_SLOTCOL), dtype=np.int64)
+    meta = out[0]
+    meta[C.META_NSLOT] = len(slots)
+    meta[C.META_NMEM] = nmem
+    meta[C.META_NCOL] = ncol
+    meta[C.META_MAX_EV] = sum(max(s.element.guard_count(), 2) for s in slots) + 1
+    meta[C.META_GAIN_LO] = gain_lo
+    meta[C.META_GAIN_HI] = gain_hi
+    meta[C.META_WIDTH] = max([ny, ncol, nmem + 1, len(slots) + 1, *sizes]) + 1
+    lo = 0
+    for i, s in enumerate(slots):
+        el, row = s.element, out[1 + i]
+        row[C.SL_SLIDES] = el.slides
+        row[C.SL_RATE] = el.uses_rate
+        row[C.SL_MEMORY] = el.has_memory
+        row[C.SL_NGUARDS] = el.guard_count()
+        row[C.SL_PROVISIONAL] = el.provisional_mode()
+        row[C.SL_MEM_LO] = lo
+        lo += el.memory_size()
+        row[C.SL_MEM_HI] = lo
+    return out
+
+
+def structure_of(loop) -> tuple:
+    """What the generated code of ``loop`` depends on: its kind and its parts' structures."""
+    if isinstance(loop, ClosedLoop):
+        parts = [loop.plant, *loop.plant.subparts(), *(s.element for s in loop.plant.slots),
+                 loop.controller, loop.command]
+        extra = tuple((s.element.state_names(), s.element.memory_size(), s.element.guard_count(),
+                       s.element.provisional_mode()) for s in loop.plant.slots)
+    elif isinstance(loop, StateSpaceLoop):
+        parts = [loop.plant, loop.controller, loop.command]
+        extra = (tuple(loop.plant.state_names), loop.controller.nu, loop.controller.ny,
+                 loop.controller.nz)
+    else:
+        return (type(loop).__qualname__, id(loop))
+    return (type(loop).__qualname__, tuple(p.structure() for p in parts), extra)
+
+
+def generate(loop) -> LoopCode:
+    """The generated code of ``loop``'s structure (made once per structure and process).
+
+    Raises
+    ------
+    SimulationError
+        For a loop or part the compiled engine cannot build (naming it and pointing to
+        ``engine='reference'``).
+    TypeError
+        For a declaration whose methods do not match its parameters (naming the part).
+    """
+    key = structure_of(loop)
+    if key not in _GENERATED:
+        _GENERATED[key] = _generate(loop)
+    return _GENERATED[key]
+
+
+def _generate(loop) -> LoopCode:
+    if isinstance(loop, ClosedLoop):
+        return _generate_oscillator(loop)
+    if isinstance(loop, StateSpaceLoop):
+        return _generate_statespace(loop)
+    raise SimulationError(f"the fast engine cannot compile a {type(loop).__name__}; "
+                          "use engine='reference'")
+
+
+def packed_parameters(loop) -> np.ndarray:
+    """The per-segment parameter vector of ``loop``, in the order :func:`generate` lays out."""
+    if isinstance(loop, ClosedLoop):
+        parts = [loop.plant, *loop.plant.subparts(), *(s.element for s in loop.plant.slots),
+                 loop.controller, loop.command]
+    else:
+        parts = [loop.plant, loop.controller, loop.command]
+    return np.concatenate([part.packed() for part in parts])
