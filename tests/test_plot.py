@@ -73,11 +73,10 @@ def test_extra_variant_row_marks_divergence(tmp_path):
     assert height_extra > height  # the third row
 
 
-def test_unknown_layout_is_a_clear_error(tmp_path):
-    sc = oa.load_scenario("deadzone-stiffness").with_overrides({"plot.layout": "spiral"})
-    with pytest.raises(ValueError, match=r"unknown plot layout 'spiral'.*gains"):
-        plot_figure(sc, {"main": _tiny_run()}, tmp_path / "x.png")
-    assert not list(tmp_path.iterdir())
+def test_unknown_layout_is_a_clear_error():
+    # refused when the scenario is made (issue 8), not after the simulation
+    with pytest.raises(oa.ParameterError, match=r"plot\.layout = 'spiral'.*gains"):
+        oa.load_scenario("deadzone-stiffness").with_overrides({"plot.layout": "spiral"})
 
 
 def test_missing_run_is_named(tmp_path):

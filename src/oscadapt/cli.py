@@ -1,7 +1,9 @@
 """The ``oscadapt`` command line: list, show, run and reproduce the paper's experiments.
 
-Bad usage and bad input print one line on stderr and exit with status 2, without a traceback;
-a run that diverges keeps its CSV, says so on stderr and exits with status 1.
+Exit status: 0 ok; 1 a run diverged or failed (its CSV is kept, and stderr says where it
+stopped) or a claim of ``reproduce`` is not as expected; 2 bad usage or bad input, refused
+before anything runs, or an output file that cannot be written (one line on stderr, no
+traceback); 130 interrupted (Ctrl-C; no partial file is left).
 """
 
 from __future__ import annotations
@@ -14,9 +16,11 @@ import warnings
 from typing import Any, Sequence
 
 from . import ENGINES, __version__, load_scenario, paper_ids, simulate
-from .errors import DivergenceWarning, OscadaptError, ScenarioError
+from .errors import DivergenceWarning, OscadaptError, ScenarioError, shown
 
-EXIT_OK, EXIT_DIVERGED, EXIT_USAGE = 0, 1, 2
+EXIT_OK, EXIT_DIVERGED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+#: The longest message printed for an error.
+MAX_MESSAGE = 1000
 
 
 class _Parser(argparse.ArgumentParser):
@@ -31,6 +35,8 @@ def parse_value(text: str) -> Any:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
+    except ValueError as exc:  # an integer literal longer than Python converts
+        raise ScenarioError(f"--set value {shown(text)}: {exc}") from None
 
 
 def parse_sets(items: Sequence[str]) -> dict[str, Any]:
@@ -104,15 +110,15 @@ def _cmd_run(args) -> int:
     seconds = time.perf_counter() - t0
     from .plot import plot_run
 
-    stem = scenario.name.replace(":", "--")
-    csv_path = traj.to_csv(out / f"{stem}.csv")
-    png_path = plot_run(scenario, traj, out / f"{stem}.png")
+    stem = scenario.name.replace(":", "--")  # id and variant names are plain file names
+    csv_path = traj.to_csv(out.file(f"{stem}.csv"))
+    png_path = plot_run(scenario, traj, out.file(f"{stem}.png"))
     d = traj.diagnostics
     print(f"{scenario.name}: {traj.status} in {seconds:.2f} s ({d.get('steps', 0)} steps, "
           f"{d.get('nfev', 0)} evaluations, {d.get('events', 0)} switches); final "
           + ", ".join(f"{k} = {traj[k][-1]:.6g}" for k in traj.columns[1:4]))
     print(f"wrote {csv_path} and {png_path}")
-    if traj.diverged:
+    if traj.stopped:
         print(f"oscadapt: {traj.message}; the trajectory up to there is in {csv_path}", file=sys.stderr)
         return EXIT_DIVERGED
     return EXIT_OK
@@ -143,14 +149,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return COMMANDS[args.command](args)
     except OscadaptError as exc:
-        print(f"oscadapt: error: {exc}", file=sys.stderr)
+        _error(str(exc))
         return EXIT_USAGE
     except OSError as exc:
-        print(f"oscadapt: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "), file=sys.stderr)
+        _error(f"{exc.strerror or exc}: {exc.filename or ''}".rstrip(": "))
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("oscadapt: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
+
+
+def _error(message: str) -> None:
+    """Print an error on one line of stderr, cut at :data:`MAX_MESSAGE` characters."""
+    line = message.replace("\r", " ").replace("\n", " ")
+    if len(line) > MAX_MESSAGE:
+        line = line[:MAX_MESSAGE - 3] + "..."
+    print(f"oscadapt: error: {line}", file=sys.stderr)
 
 
 if __name__ == "__main__":

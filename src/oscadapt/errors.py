@@ -1,31 +1,59 @@
 """Exceptions and warnings of oscadapt.
 
 Every error a user can cause derives from :class:`OscadaptError`, so the CLI can print it as
-one line and exit with status 2, while programming errors still show a traceback.
+one line and exit with status 2, while programming errors still show a traceback. Values in
+messages are shown by :func:`shown`: on one line and cut short, whatever their size.
 """
 
 from __future__ import annotations
 
 import math
+import reprlib
+import sys
 from typing import Any
+
+import numpy as np
+
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxdict, _REPR.maxlist, _REPR.maxtuple = 3, 6, 4, 4
+_REPR.maxstring, _REPR.maxlong, _REPR.maxother = 60, 40, 80
+#: The largest magnitude a float holds; larger integers are refused, never overflow.
+FLOAT_MAX = sys.float_info.max
+
+
+def shown(value: Any) -> str:
+    """``value`` as an error message shows it: a repr on one line and at most about 100
+    characters (long lists, strings and integers are cut with ``...``), arrays as lists."""
+    if isinstance(value, np.ndarray):
+        if value.size > 36:
+            return f"<a {' x '.join(map(str, value.shape))} array>"
+        value = value.tolist()
+    return _REPR.repr(value)
 
 
 class OscadaptError(Exception):
     """Base class of the errors a user can cause (bad input, unknown scenario, ...)."""
 
+    def within(self, where: str) -> "OscadaptError":
+        """The same error (same class and attributes) with its message prefixed by ``where``."""
+        exc = type(self).__new__(type(self))
+        exc.__dict__.update(self.__dict__)
+        exc.args = (f"{where}: {self}",)
+        return exc
+
 
 class ParameterError(OscadaptError, ValueError):
     """A parameter has a value that is not allowed.
 
-    The message names the parameter, the value given and what is allowed, e.g.
-    ``delta = -0.1 is not allowed: expected a number > 0``.
+    The message names the parameter, the value given (see :func:`shown`) and what is allowed,
+    e.g. ``delta = -0.1 is not allowed: expected a number > 0``.
     """
 
     def __init__(self, name: str, value: Any, allowed: str):
         self.name = name
         self.value = value
         self.allowed = allowed
-        super().__init__(f"{name} = {value!r} is not allowed: expected {allowed}")
+        super().__init__(f"{name} = {shown(value)} is not allowed: expected {allowed}")
 
     def prefixed(self, prefix: str) -> "ParameterError":
         """The same error with the parameter's name qualified by ``prefix`` (a dotted key)."""
@@ -36,27 +64,34 @@ class ScenarioError(OscadaptError, ValueError):
     """A scenario file or scenario id cannot be used (unknown id, malformed TOML, unknown key)."""
 
 
+class BudgetError(OscadaptError, ValueError):
+    """A run would pass a size limit (samples, steps, memory); the message names the number
+    and the key that raises the limit. Raised before anything runs."""
+
+
+class OutputError(OscadaptError, OSError):
+    """An output file or folder cannot be written (the message names the file)."""
+
+
 class SimulationError(OscadaptError, RuntimeError):
-    """A simulation cannot go on for a reason other than divergence (e.g. Zeno switching)."""
+    """A simulation cannot be run as asked (an error of the engine's input, not a run that
+    stopped: those return their trajectory with the status "diverged" or "failed")."""
 
 
 class DivergenceWarning(UserWarning):
-    """A simulation diverged; the trajectory up to the divergence is kept."""
+    """A simulation diverged or stopped early; the trajectory up to there is kept."""
 
 
 def check_real(name: str, value: Any, *, positive: bool = False, nonnegative: bool = False,
                nonzero: bool = False) -> float:
-    """Return ``value`` as a finite float, or raise :class:`ParameterError` naming ``name``."""
+    """Return ``value`` (a Python or numpy real number) as a finite float, or raise
+    :class:`ParameterError` naming ``name``."""
+    if isinstance(value, np.generic) and isinstance(value, (np.integer, np.floating)):
+        value = value.item()
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        try:
-            import numpy as np
-
-            if isinstance(value, np.generic) and np.isrealobj(value):
-                value = value.item()
-            else:
-                raise TypeError
-        except TypeError:
-            raise ParameterError(name, value, "a real number") from None
+        raise ParameterError(name, value, "a real number")
+    if isinstance(value, int) and abs(value) > FLOAT_MAX:
+        raise ParameterError(name, value, f"a number of magnitude at most {FLOAT_MAX:.4g}")
     given, value = value, float(value)
     if not math.isfinite(value):
         raise ParameterError(name, given, "a finite number")
@@ -66,4 +101,17 @@ def check_real(name: str, value: Any, *, positive: bool = False, nonnegative: bo
         raise ParameterError(name, given, "a number >= 0")
     if nonzero and value == 0:
         raise ParameterError(name, given, "a non-zero number")
+    return value
+
+
+def check_integer(name: str, value: Any, minimum: int = 0) -> int:
+    """Return ``value`` as an int >= ``minimum``: a Python or numpy integer, or a float with an
+    integral value (``1000.0``, as an array of overrides gives it); else :class:`ParameterError`."""
+    allowed = f"an integer >= {minimum}"
+    if isinstance(value, np.generic) and isinstance(value, (np.integer, np.floating)):
+        value = value.item()
+    if isinstance(value, float) and math.isfinite(value) and value.is_integer():
+        value = int(value)
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ParameterError(name, value, allowed)
     return value

@@ -29,7 +29,6 @@ from matplotlib.figure import Figure
 
 from .output import atomic_file
 
-LAYOUTS = ("gains", "phase", "stick-slip", "comparison", "quadratic", "statespace")
 TIME = "t [s]"
 FIGSIZE, DPI = (10.0, 7.0), 110
 STYLE = {"font.size": 9, "axes.titlesize": 9, "legend.fontsize": 8, "axes.labelsize": 9,
@@ -247,10 +246,7 @@ def plot_figure(scenario, runs: dict, path) -> Path:
     """Draw ``scenario``'s figure in the paper's panel layout from ``runs`` (``"main"`` and each
     variant name -> :class:`~oscadapt.sim.trajectory.Trajectory`) and write it as a PNG at
     ``path``, whole or not at all. Returns the path."""
-    layout = scenario.data.get("plot", {}).get("layout", "gains")
-    if layout not in DRAW:
-        raise ValueError(f"unknown plot layout {layout!r} in scenario {scenario.id}: expected one of "
-                         + ", ".join(LAYOUTS))
+    layout = scenario.data.get("plot", {}).get("layout", "gains")  # one of DRAW: checked on load
     _require(runs, ["main"])
     path = Path(path)
     figure = scenario.data.get("figure")

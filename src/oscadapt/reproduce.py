@@ -65,16 +65,16 @@ def reproduce(out: str | Path, engine: str = "reference", ids: list[str] | None 
         results = check_claims(scenario, runs)
         rep.results.extend(results)
         for name, traj in runs.items():
-            rep.files.append(traj.to_csv(out_dir / csv_name(scenario, name)))
+            rep.files.append(traj.to_csv(out_dir.file(csv_name(scenario, name))))
         if figures:
-            rep.files.append(plot_figure(scenario, runs, out_dir / figure_name(scenario)))
+            rep.files.append(plot_figure(scenario, runs, out_dir.file(figure_name(scenario))))
         if progress:
             bad = sum(not r.as_expected for r in results)
             verdict = "all claims as expected" if not bad else f"{bad} claim(s) NOT as expected"
             progress(f"[{k:2d}/{len(ids)}] {sid:<22s} {len(runs)} run(s) in {rep.seconds[sid]:6.2f} s; "
                      f"{verdict}")
-    rep.files.append(write_text_atomic(out_dir / "claims.md", claims_markdown(rep.results)))
-    rep.files.append(write_text_atomic(out_dir / "claims.json",
+    rep.files.append(write_text_atomic(out_dir.file("claims.md"), claims_markdown(rep.results)))
+    rep.files.append(write_text_atomic(out_dir.file("claims.json"),
                                        json.dumps([r.to_dict() for r in rep.results], indent=2) + "\n"))
     return rep
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import OscadaptError
-from .theorem1 import as_matrix, as_vector, lyapunov_P
+from .theorem1 import as_matrix, as_vector, eigenvalues_text, lyapunov_P
 
 
 class DesignError(OscadaptError, ValueError):
@@ -63,13 +63,13 @@ def check_theorem1(A, B, C, E, M, K_s, R=None, d=None, tol: float = 1e-8) -> Des
     eig = np.linalg.eigvals(A_s)
     if np.max(eig.real) >= 0:
         raise DesignError("A_s = A + B K_s C is not Hurwitz: eigenvalues "
-                          + np.array2string(eig, precision=4, max_line_width=10**6))
+                          + eigenvalues_text(eig))
     check_controllable(A_s, R)
     P = lyapunov_P(A_s, R)
     p_eig = np.linalg.eigvalsh(P)
     if p_eig.min() <= 0:
         raise DesignError("P of 0 = A_s^T P + P A_s + R is not positive definite: eigenvalues "
-                          + np.array2string(p_eig, precision=4, max_line_width=10**6))
+                          + eigenvalues_text(p_eig))
     scale = float(np.linalg.norm(B.T @ P))
     residual = float(np.linalg.norm(B.T @ P - M @ E)) / (scale if scale > 0 else 1.0)
     if residual > tol:

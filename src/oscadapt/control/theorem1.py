@@ -20,42 +20,47 @@ from scipy.linalg import solve_continuous_lyapunov
 from ..errors import ParameterError, check_real
 
 
-def _shown(value):
-    """A value as an error message shows it: arrays as nested lists, on one line."""
-    return np.asarray(value).tolist() if isinstance(value, np.ndarray) else value
+def eigenvalues_text(eig: np.ndarray) -> str:
+    """Eigenvalues as an error message shows them: on one line, at most six of them."""
+    return np.array2string(np.asarray(eig), precision=4, max_line_width=10**6, threshold=6, edgeitems=3)
+
+
+def _real_array(name: str, value, what: str) -> np.ndarray:
+    """``value`` as a float array, refusing strings, booleans, complex and ragged nesting."""
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError):
+        raise ParameterError(name, value, what) from None
+    if arr.dtype.kind not in "iuf":
+        raise ParameterError(name, value, what)
+    return arr.astype(float)
 
 
 def as_matrix(name: str, value, shape: tuple[int | None, int | None] | None = None) -> np.ndarray:
     """``value`` as a finite 2-D float array (a scalar is 1 x 1, a list a row), checked."""
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ParameterError(name, _shown(value), "a matrix of real numbers (a list of rows)") from None
+    arr = _real_array(name, value, "a matrix of real numbers (a list of rows)")
     if arr.ndim == 0:
         arr = arr.reshape(1, 1)
     elif arr.ndim == 1:
         arr = arr.reshape(1, -1)
     if arr.ndim != 2 or arr.size == 0:
-        raise ParameterError(name, _shown(value), "a non-empty matrix (a list of rows)")
+        raise ParameterError(name, value, "a non-empty matrix (a list of rows)")
     if not np.all(np.isfinite(arr)):
-        raise ParameterError(name, _shown(value), "a matrix of finite numbers")
+        raise ParameterError(name, value, "a matrix of finite numbers")
     if shape is not None:
         want = tuple(arr.shape[i] if s is None else s for i, s in enumerate(shape))
         if arr.shape != want:
-            raise ParameterError(name, _shown(value), f"a {want[0]} x {want[1]} matrix (got {arr.shape[0]} x {arr.shape[1]})")
+            raise ParameterError(name, value, f"a {want[0]} x {want[1]} matrix (got {arr.shape[0]} x {arr.shape[1]})")
     return arr
 
 
 def as_vector(name: str, value, size: int | None = None) -> np.ndarray:
     """``value`` as a finite 1-D float array, checked."""
-    try:
-        arr = np.array(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise ParameterError(name, _shown(value), "a vector of real numbers") from None
+    arr = _real_array(name, value, "a vector of real numbers").reshape(-1)
     if arr.size == 0 or not np.all(np.isfinite(arr)):
-        raise ParameterError(name, _shown(value), "a non-empty vector of finite numbers")
+        raise ParameterError(name, value, "a non-empty vector of finite numbers")
     if size is not None and arr.size != size:
-        raise ParameterError(name, _shown(value), f"a vector of {size} numbers (got {arr.size})")
+        raise ParameterError(name, value, f"a vector of {size} numbers (got {arr.size})")
     return arr
 
 
@@ -63,12 +68,12 @@ def check_positive_definite(name: str, value) -> np.ndarray:
     """A symmetric positive-definite matrix, or an error listing its eigenvalues."""
     mat = as_matrix(name, value)
     if mat.shape[0] != mat.shape[1]:
-        raise ParameterError(name, _shown(value), "a square matrix")
+        raise ParameterError(name, value, "a square matrix")
     if not np.allclose(mat, mat.T, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(mat).max())):
-        raise ParameterError(name, _shown(value), "a symmetric matrix")
+        raise ParameterError(name, value, "a symmetric matrix")
     eig = np.linalg.eigvalsh(mat)
     if eig.min() <= 0:
-        raise ParameterError(name, _shown(value), f"a positive-definite matrix (eigenvalues {np.array2string(eig, precision=4, max_line_width=10**6)})")
+        raise ParameterError(name, value, f"a positive-definite matrix (eigenvalues {eigenvalues_text(eig)})")
     return mat
 
 
@@ -99,7 +104,7 @@ class OutputFeedbackAdaptive:
         Gamma = check_positive_definite("Gamma", self.Gamma)
         Lambda = check_positive_definite("Lambda", self.Lambda)
         if Gamma.shape[0] != M.shape[0]:
-            raise ParameterError("Gamma", _shown(self.Gamma), f"a {M.shape[0]} x {M.shape[0]} matrix (M has {M.shape[0]} rows)")
+            raise ParameterError("Gamma", self.Gamma, f"a {M.shape[0]} x {M.shape[0]} matrix (M has {M.shape[0]} rows)")
         object.__setattr__(self, "M", M)
         object.__setattr__(self, "Gamma", Gamma)
         object.__setattr__(self, "Lambda", Lambda)
@@ -168,7 +173,7 @@ def corollary1(B, P, Gamma, Lambda, lam: float) -> OutputFeedbackAdaptive:
     if B.shape[0] != P.shape[0] and B.shape == (1, P.shape[0]):  # a row given for a column
         B = B.T
     if P.shape[0] != B.shape[0]:
-        raise ParameterError("P", P.tolist(), f"a {B.shape[0]} x {B.shape[0]} matrix (B has {B.shape[0]} rows)")
+        raise ParameterError("P", P, f"a {B.shape[0]} x {B.shape[0]} matrix (B has {B.shape[0]} rows)")
     return OutputFeedbackAdaptive(M=B.T @ P, Gamma=Gamma, Lambda=Lambda, lam=lam)
 
 
@@ -182,14 +187,50 @@ def companion(a_s) -> np.ndarray:
     return A
 
 
+POLES_RULE = ("a list of poles, each a real number or an [re, im] pair, complex poles in "
+              "complex-conjugate pairs")
+
+
+def as_poles(poles) -> np.ndarray:
+    """Closed-loop poles as a complex array: a real number, or a list whose items are real
+    numbers, ``[re, im]`` pairs (how TOML writes a complex pole) or complex numbers; complex
+    poles must come in complex-conjugate pairs."""
+    if isinstance(poles, np.ndarray):
+        poles = poles.tolist()
+    items = poles if isinstance(poles, (list, tuple)) else [poles]
+    out = []
+    for item in items:
+        if isinstance(item, (list, tuple)) and len(item) == 2:
+            re, im = (_real_array("poles", part, POLES_RULE) for part in item)
+            if re.ndim or im.ndim:
+                raise ParameterError("poles", poles, POLES_RULE)
+            out.append(complex(float(re), float(im)))
+        elif isinstance(item, (complex, np.complexfloating)):
+            out.append(complex(item))
+        else:
+            value = _real_array("poles", item, POLES_RULE)
+            if value.ndim:
+                raise ParameterError("poles", poles, POLES_RULE)
+            out.append(complex(float(value)))
+    arr = np.array(out, dtype=complex)
+    if arr.size == 0 or not np.all(np.isfinite(arr)):
+        raise ParameterError("poles", poles, "a non-empty list of finite poles")
+    unmatched = list(arr[arr.imag != 0])
+    while unmatched:
+        p = unmatched.pop()
+        k = next((k for k, q in enumerate(unmatched)
+                  if abs(q - p.conjugate()) <= 1e-9 * max(1.0, abs(p))), None)
+        if k is None:
+            raise ParameterError("poles", poles, f"poles in complex-conjugate pairs ({p:g} has no "
+                                 "conjugate)")
+        unmatched.pop(k)
+    return arr
+
+
 def row_from_poles(poles) -> np.ndarray:
-    """The stable row a_s whose companion matrix has the given closed-loop poles."""
-    poles = np.atleast_1d(np.asarray(poles, dtype=complex))
-    if poles.size == 0 or not np.all(np.isfinite(poles)):
-        raise ParameterError("poles", poles.tolist(), "a non-empty list of finite poles")
-    coeffs = np.poly(poles)  # s^n + c1 s^(n-1) + ... + cn
-    if np.max(np.abs(coeffs.imag)) > 1e-9 * np.max(np.abs(coeffs)):
-        raise ParameterError("poles", poles.tolist(), "poles in complex-conjugate pairs")
+    """The stable row a_s whose companion matrix has the given closed-loop poles (see
+    :func:`as_poles` for the forms accepted)."""
+    coeffs = np.poly(as_poles(poles))  # s^n + c1 s^(n-1) + ... + cn
     return -coeffs.real[1:][::-1]
 
 
@@ -207,15 +248,15 @@ def corollary2(sign_b: int, Lambda, lam: float, *, a_s=None, poles=None, R=None,
     if (a_s is None) == (poles is None):
         raise ParameterError("a_s", a_s, "exactly one of a_s and poles")
     if a_s is None:
+        if np.max(as_poles(poles).real) >= 0:
+            raise ParameterError("poles", poles, "poles with negative real parts")
         a_s = row_from_poles(poles)
-        if np.max(np.real(poles)) >= 0:
-            raise ParameterError("poles", np.atleast_1d(poles).tolist(), "poles with negative real parts")
     a_s = as_vector("a_s", a_s)
     A_s = companion(a_s)
     eig = np.linalg.eigvals(A_s)
     if np.max(eig.real) >= 0:
-        raise ParameterError("a_s", a_s.tolist(), "a row that makes A_s Hurwitz (its eigenvalues are "
-                             f"{np.array2string(eig, precision=4, max_line_width=10**6)})")
+        raise ParameterError("a_s", a_s, "a row that makes A_s Hurwitz (its eigenvalues are "
+                             f"{eigenvalues_text(eig)})")
     n = a_s.size
     R = np.eye(n) if R is None else check_positive_semidefinite("R", R, n)
     from .design import check_controllable
@@ -231,8 +272,8 @@ def check_positive_semidefinite(name: str, value, n: int) -> np.ndarray:
     """A symmetric positive-semidefinite n x n matrix, or an error with its eigenvalues."""
     mat = as_matrix(name, value, (n, n))
     if not np.allclose(mat, mat.T):
-        raise ParameterError(name, _shown(value), "a symmetric matrix")
+        raise ParameterError(name, value, "a symmetric matrix")
     eig = np.linalg.eigvalsh(mat)
     if eig.min() < -1e-12 * max(1.0, abs(eig).max()):
-        raise ParameterError(name, _shown(value), f"a positive-semidefinite matrix (eigenvalues {np.array2string(eig, precision=4, max_line_width=10**6)})")
+        raise ParameterError(name, value, f"a positive-semidefinite matrix (eigenvalues {eigenvalues_text(eig)})")
     return mat

@@ -15,26 +15,21 @@ import numpy as np
 from ..control import COMMANDS, AdaptiveStateFeedback, LinearStateFeedback
 from ..control.design import DesignError, check_theorem1
 from ..control.theorem1 import corollary1, corollary2, lyapunov_P, theorem1
-from ..errors import ParameterError, ScenarioError
+from ..errors import ParameterError, ScenarioError, shown
 from ..nonlinear import CATALOGUE
 from ..plants import DAMPING, Oscillator, StickSlip
 from ..plants.statespace import CanonicalPlant, LinearPlant
 from ..sim.closedloop import ClosedLoop
 from ..sim.statespace import StateSpaceLoop
-
-
-def _table(data: Any, path: str) -> dict:
-    if not isinstance(data, dict):
-        raise ScenarioError(f"{path}: expected a table, got {data!r}")
-    return data
+from .schema import table as _table
 
 
 def _kind(table: dict, path: str, allowed) -> str:
     if "kind" not in table:
         raise ScenarioError(f"{path}.kind is missing: expected one of {', '.join(sorted(allowed))}")
     kind = table["kind"]
-    if kind not in allowed:
-        raise ScenarioError(f"{path}.kind = {kind!r} is not allowed: expected one of "
+    if not isinstance(kind, str) or kind not in allowed:
+        raise ScenarioError(f"{path}.kind = {shown(kind)} is not allowed: expected one of "
                             + ", ".join(sorted(allowed)))
     return kind
 
@@ -130,7 +125,7 @@ def build_general_controller(table: dict, path: str, plant):
         raise exc.prefixed(path) from None
     except DesignError as exc:
         raise ScenarioError(f"{path}: {exc}") from None
-    return ctrl, _adapt_from(table, path)
+    return ctrl, adapt_from(table, path)
 
 
 def _check_keys(table: dict, path: str, required: set, optional: set) -> None:
@@ -144,12 +139,12 @@ def _check_keys(table: dict, path: str, required: set, optional: set) -> None:
             raise ScenarioError(f"{path}.{key} is missing")
 
 
-def _adapt_from(table: dict, path: str) -> float:
-    adapt_from = table.get("adapt_from", 0.0)
-    if isinstance(adapt_from, bool) or not isinstance(adapt_from, (int, float)) or not adapt_from >= 0 \
-            or adapt_from != adapt_from or adapt_from == float("inf"):
-        raise ParameterError(f"{path}.adapt_from", adapt_from, "a finite time >= 0")
-    return float(adapt_from)
+def adapt_from(table: dict, path: str) -> float:
+    """The controller table's ``adapt_from`` (default 0), checked: a finite time >= 0."""
+    value = table.get("adapt_from", 0.0)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value < float("inf"):
+        raise ParameterError(f"{path}.adapt_from", value, "a finite time >= 0")
+    return float(value)
 
 
 def build_controller(table: Any, path: str = "controller"):
@@ -159,14 +154,14 @@ def build_controller(table: Any, path: str = "controller"):
     if kind == "linear":
         return construct(LinearStateFeedback, table, path), None
     _check_keys(table, path, {"p", "lambda1", "lambda2", "lambda3"}, {"lambda12", "sign_b"})
-    adapt_from = _adapt_from(table, path)
+    t_on = adapt_from(table, path)
     try:
         ctrl = AdaptiveStateFeedback.second_order(
             table["p"], table["lambda1"], table["lambda2"], table["lambda3"],
             lambda12=table.get("lambda12", 0.0), sign_b=table.get("sign_b", 1))
     except ParameterError as exc:
         raise exc.prefixed(path) from None
-    return ctrl, adapt_from
+    return ctrl, t_on
 
 
 def build_command(table: Any, path: str = "command"):
@@ -180,12 +175,15 @@ def build_loop(data: dict, t: float) -> ClosedLoop | StateSpaceLoop:
     command = build_command(data.get("command", {"kind": "constant", "value": 0.0}))
     ctable = _table(data.get("controller"), "controller")
     if isinstance(plant, (Oscillator, StickSlip)):
-        controller, adapt_from = build_controller(ctable, "controller")
-        adapting = adapt_from is not None and t >= adapt_from
+        if "model" in data:
+            raise ScenarioError("model: the design checks of Theorem 1 apply to state-space plants "
+                                "(plant.kind = \"linear\" or \"canonical\"), not to this plant; remove [model]")
+        controller, t_on = build_controller(ctable, "controller")
+        adapting = t_on is not None and t >= t_on
         return ClosedLoop(plant=plant, controller=controller, command=command, adapting=adapting)
-    controller, adapt_from = build_general_controller(ctable, "controller", plant)
+    controller, t_on = build_general_controller(ctable, "controller", plant)
     try:
-        loop = StateSpaceLoop(plant, controller, command=command, adapting=t >= adapt_from)
+        loop = StateSpaceLoop(plant, controller, command=command, adapting=t >= t_on)
     except ParameterError as exc:
         raise ScenarioError(f"the controller does not fit the plant: {exc}") from None
     if "model" in data:

@@ -3,49 +3,26 @@
 from __future__ import annotations
 
 import copy
-import math
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
-from ..errors import OscadaptError, ParameterError, ScenarioError
+from ..errors import OscadaptError, ScenarioError, shown
 from ..sim.schedule import Schedule, Segment, SolverOptions
-from .build import build_loop, construct
+from . import schema
+from .build import adapt_from, build_loop, construct
 
-TOP_KEYS = {"id", "title", "figure", "description", "t_end", "output_dt", "plant", "command",
-            "controller", "initial", "solver", "events", "variants", "claims", "plot", "model"}
-REQUIRED = ("id", "title", "t_end", "plant", "controller", "initial")
-EVENT_PREFIXES = ("plant.", "command.", "controller.")
-CLAIM_KEYS = {"id", "says", "run", "measure", "signal", "window", "open_start", "open_end", "t", "target", "op",
-              "threshold", "expect", "reason"}
-MEASURES = ("err", "max", "min", "max_abs", "abs_error_at", "phi_static_force_error",
-            "limit_cycle_drift", "peak_relative_error", "circle_deviation", "sign_disagreement",
-            "diverged_at")
-OPS = ("<", ">")
-
-
-def _number(value: Any, key: str, *, positive=False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ParameterError(key, value, "a number")
-    if not math.isfinite(value):
-        raise ParameterError(key, value, "a finite number")
-    if positive and not value > 0:
-        raise ParameterError(key, value, "a number > 0")
-    return float(value)
-
-
-def _string(value: Any, key: str) -> str:
-    if not isinstance(value, str) or not value:
-        raise ParameterError(key, value, "a non-empty string")
-    return value
+#: Scenario files larger than this are refused before they are read.
+MAX_FILE_BYTES = 16 * 2**20
 
 
 def set_dotted(data: dict, key: str, value: Any) -> None:
-    """Set ``data[a][b][c] = value`` for ``key = "a.b.c"``, creating tables on the way."""
+    """Set ``data[a][b][c] = value`` for ``key = "a.b.c"``, creating tables on the way
+    (``value = None`` removes the key)."""
     if not isinstance(key, str) or not key or any(not part for part in key.split(".")):
-        raise ScenarioError(f"{key!r} is not a dotted key such as controller.lambda3")
+        raise ScenarioError(f"{shown(key)} is not a dotted key such as controller.lambda3")
     parts = key.split(".")
     node = data
     for depth, part in enumerate(parts[:-1]):
@@ -55,7 +32,10 @@ def set_dotted(data: dict, key: str, value: Any) -> None:
         elif not isinstance(nxt, dict):
             raise ScenarioError(f"{'.'.join(parts[:depth + 1])} is a value, not a table: cannot set {key}")
         node = nxt
-    node[parts[-1]] = copy.deepcopy(value)
+    if value is None:
+        node.pop(parts[-1], None)
+    else:
+        node[parts[-1]] = copy.deepcopy(value)
 
 
 @dataclass(frozen=True)
@@ -88,7 +68,7 @@ class Scenario:
 
     def __init__(self, data: dict, source: str | None = None, path: Path | None = None,
                  variant_name: str = "main"):
-        self.data = data
+        self.data = schema.clean(schema.table(data, "the scenario"), "")
         self.source = source
         self.path = path
         self.variant_name = variant_name
@@ -122,18 +102,22 @@ class Scenario:
 
     @property
     def adapt_from(self) -> float | None:
+        """When adaptation starts (None for a linear controller)."""
         ctrl = self.data["controller"]
-        return None if ctrl.get("kind") == "linear" else float(ctrl.get("adapt_from", 0.0))
+        return None if ctrl.get("kind") == "linear" else adapt_from(ctrl, "controller")
 
     # -- derivation ---------------------------------------------------------------------------
     def with_overrides(self, overrides: Mapping[str, Any]) -> "Scenario":
-        """A copy with dotted keys set (``{"controller.lambda3": 10.0, "t_end": 20}``)."""
+        """A copy with dotted keys set (``{"controller.lambda3": 10.0, "t_end": 20}``; a value
+        ``None`` removes the key). The result is validated whole, as a file is."""
+        if not isinstance(overrides, Mapping):
+            raise ScenarioError(f"overrides: expected a mapping of dotted keys to values, got {shown(overrides)}")
         data = copy.deepcopy(self.data)
         for key, value in overrides.items():
-            if key.split(".")[0] not in TOP_KEYS:
-                raise ScenarioError(f"{key} is not a known key: its first part must be one of "
-                                    + ", ".join(sorted(TOP_KEYS)))
-            set_dotted(data, key, value)
+            if not isinstance(key, str) or key.split(".")[0] not in schema.TOP_KEYS:
+                raise ScenarioError(f"{shown(key)} is not a known key: its first part must be one of "
+                                    + ", ".join(sorted(schema.TOP_KEYS)))
+            set_dotted(data, key, None if value is None else schema.clean(value, key))
         return Scenario(data, source=None, path=self.path, variant_name=self.variant_name)
 
     def variant(self, name: str) -> "Scenario":
@@ -141,8 +125,8 @@ class Scenario:
         if name == "main":
             return self
         variants = self.data.get("variants", {})
-        if name not in variants:
-            raise ScenarioError(f"{self.id} has no variant {name!r}: expected one of "
+        if not isinstance(name, str) or name not in variants:
+            raise ScenarioError(f"{self.id} has no variant {shown(name)}: expected one of "
                                 + ", ".join(["main", *variants]))
         base = copy.deepcopy(self.data)
         base.pop("variants", None)
@@ -150,7 +134,10 @@ class Scenario:
         for key, value in variants[name].get("set", {}).items():
             set_dotted(base, key, value)
         base["title"] = variants[name].get("title", f"{self.title} ({name})")
-        return Scenario(base, path=self.path, variant_name=name)
+        try:
+            return Scenario(base, path=self.path, variant_name=name)
+        except OscadaptError as exc:
+            raise exc.within(f"variants.{name}") from None
 
     # -- what the engines run -----------------------------------------------------------------
     def schedule(self) -> Schedule:
@@ -158,8 +145,9 @@ class Scenario:
         t_end = self.t_end
         events = sorted(self.data.get("events", []), key=lambda e: e["t"])
         cuts = {0.0, t_end, *[float(e["t"]) for e in events]}
-        if self.adapt_from is not None and 0 < self.adapt_from < t_end:
-            cuts.add(self.adapt_from)
+        t_on = self.adapt_from
+        if t_on is not None and 0 < t_on < t_end:
+            cuts.add(t_on)
         cuts = sorted(cuts)
         segments, prev = [], None
         for ta, tb in zip(cuts[:-1], cuts[1:]):
@@ -183,93 +171,39 @@ class Scenario:
 
     # -- validation ---------------------------------------------------------------------------
     def _validate(self) -> None:
-        d = self.data
-        for key in d:
-            if key not in TOP_KEYS:
-                raise ScenarioError(f"{key} is not a known key: expected one of " + ", ".join(sorted(TOP_KEYS)))
-        for key in REQUIRED:
-            if key not in d:
-                raise ScenarioError(f"{key} is missing")
-        _string(d["id"], "id")
-        _string(d["title"], "title")
-        t_end = _number(d["t_end"], "t_end", positive=True)
-        dt = _number(d.get("output_dt", 0.01), "output_dt", positive=True)
-        if dt > t_end:
-            raise ParameterError("output_dt", dt, f"a step <= t_end = {t_end:g}")
-        if not isinstance(d["initial"], dict):
-            raise ScenarioError("initial: expected a table such as {r = 0.0, rdot = 0.0}")
-        self._validate_events(t_end)
-        for name, var in d.get("variants", {}).items():
-            if not isinstance(var, dict) or set(var) - {"title", "set"}:
-                raise ScenarioError(f"variants.{name}: expected a table with the keys title and set")
-        for k, claim in enumerate(d.get("claims", [])):
-            self._validate_claim(k, claim)
+        """The whole scenario, before anything runs: the schema (:mod:`.schema`), every closed
+        loop of the schedule and its budgets, the initial state and every variant."""
+        schema.check_document(self.data)
         sched = self.schedule()  # builds every closed loop: validates plant, controller, command
-        loop = sched.segments[0].loop
-        for key, value in d["initial"].items():
-            if key not in loop.initial_keys:
-                raise ScenarioError(f"initial.{key} is not a state of this closed loop: expected one of "
-                                    + ", ".join(loop.initial_keys))
-            if key in loop.state_names:
-                _number(value, f"initial.{key}")
-        for key in loop.required_initial:
-            if key not in d["initial"]:
-                raise ScenarioError(f"initial.{key} is missing")
+        schema.check_initial(self.data["initial"], sched.segments[0].loop)
         sched.y0()
         for name in self.variant_names:
             self.variant(name)
 
-    def _validate_events(self, t_end: float) -> None:
-        events = self.data.get("events", [])
-        if not isinstance(events, list):
-            raise ScenarioError("events: expected an array of tables [[events]] with t and set")
-        for k, ev in enumerate(events):
-            where = f"events[{k}]"
-            if not isinstance(ev, dict) or set(ev) != {"t", "set"}:
-                raise ScenarioError(f"{where}: expected exactly the keys t and set")
-            t = _number(ev["t"], f"{where}.t")
-            if not 0 < t < t_end:
-                raise ParameterError(f"{where}.t", t, f"a time in (0, t_end = {t_end:g})")
-            if not isinstance(ev["set"], dict):
-                raise ScenarioError(f"{where}.set: expected a table of dotted keys")
-            for key in ev["set"]:
-                if not key.startswith(EVENT_PREFIXES):
-                    raise ScenarioError(f"{where}.set.{key}: only plant.*, command.* and controller.* "
-                                        "keys can change during a run")
-
-    def _validate_claim(self, k: int, claim: Any) -> None:
-        where = f"claims[{k}]"
-        if not isinstance(claim, dict):
-            raise ScenarioError(f"{where}: expected a table")
-        for key in claim:
-            if key not in CLAIM_KEYS:
-                raise ScenarioError(f"{where}.{key} is not a known key: expected one of " + ", ".join(sorted(CLAIM_KEYS)))
-        for key in ("id", "says", "measure", "op", "threshold"):
-            if key not in claim:
-                raise ScenarioError(f"{where}.{key} is missing")
-        if claim["measure"] not in MEASURES:
-            raise ParameterError(f"{where}.measure", claim["measure"], "one of " + ", ".join(MEASURES))
-        if claim["op"] not in OPS:
-            raise ParameterError(f"{where}.op", claim["op"], "'<' or '>'")
-        _number(claim["threshold"], f"{where}.threshold")
-        run = claim.get("run", "main")
-        if run != "main" and run not in self.data.get("variants", {}):
-            raise ScenarioError(f"{where}.run = {run!r}: no such variant")
-        if not isinstance(claim.get("expect", True), bool):
-            raise ParameterError(f"{where}.expect", claim["expect"], "true or false")
-
 
 def _read(path: Path) -> tuple[dict, str]:
+    """The TOML data and text of a scenario file: at most :data:`MAX_FILE_BYTES`, UTF-8."""
     try:
-        text = path.read_text(encoding="utf-8")
+        size = path.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ScenarioError(f"{path}: the file has {size} bytes; a scenario file has at most "
+                                f"{MAX_FILE_BYTES} ({MAX_FILE_BYTES // 2**20} MiB)")
+        raw = path.read_bytes()
     except FileNotFoundError:
         raise ScenarioError(f"no scenario file {str(path)!r}") from None
     except OSError as exc:
-        raise ScenarioError(f"cannot read {str(path)!r}: {exc.strerror}") from None
+        raise ScenarioError(f"cannot read {str(path)!r}: {exc.strerror or exc}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start}); "
+                            "save the scenario file as UTF-8") from None
     try:
         return tomllib.loads(text), text
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: malformed TOML: {exc}") from None
+    except ValueError as exc:  # an integer literal longer than Python converts
+        raise ScenarioError(f"{path}: {exc}") from None
 
 
 def paper_ids() -> list[str]:
@@ -297,4 +231,4 @@ def load_scenario(id_or_path: str | Path) -> Scenario:
     try:
         return Scenario(data, source=text, path=path)
     except OscadaptError as exc:
-        raise type(exc)(f"{path.name}: {exc}") if isinstance(exc, ScenarioError) else exc
+        raise exc.within(path.name) if isinstance(exc, ScenarioError) else exc

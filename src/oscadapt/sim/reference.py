@@ -17,17 +17,60 @@ import warnings
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from ..errors import DivergenceWarning, SimulationError
+from ..errors import DivergenceWarning
 from ..nonlinear import SLIDE
 from .closedloop import ClosedLoop
 from .schedule import Schedule
 from .trajectory import Trajectory
 
 
-class _Diverged(Exception):
-    def __init__(self, t, message):
+class _Stop(Exception):
+    """The run ends before t_end at ``t``: ``status`` "diverged" or "failed", and why."""
+
+    def __init__(self, t: float, message: str, status: str = "diverged"):
         self.t = t
         self.message = message
+        self.status = status
+
+
+#: Steps in a row shorter than ``solver.min_step`` that stop a run.
+SHORT_STEPS = 10
+
+
+class _StepBudget:
+    """The step budget of a run (``solver.max_steps``, ``solver.min_step``).
+
+    :meth:`event` gives each integration piece a terminal event function that counts the
+    accepted steps (scipy calls it once per step end, and only at earlier times while it
+    locates a root) and turns negative once the budget is spent, so the piece stops there
+    with its dense output, and the trajectory up to that point is kept.
+    """
+
+    def __init__(self, max_steps: int, min_step: float):
+        self.max_steps, self.min_step = max_steps, min_step
+        self.steps, self.reason, self.t_stop = 0, "", math.inf
+
+    def event(self, t0: float):
+        last, short = [t0], [0]
+
+        def budget(t, y):
+            if t > last[0] and not self.reason:
+                short[0] = short[0] + 1 if t - last[0] < self.min_step else 0
+                last[0] = t
+                self.steps += 1
+                if self.steps > self.max_steps:
+                    self.reason = (f"stopped at t = {t:.6g} after solver.max_steps = {self.max_steps} "
+                                   "steps; raise solver.max_steps if this is expected")
+                elif short[0] >= SHORT_STEPS:
+                    self.reason = (f"stopped at t = {t:.6g}: {SHORT_STEPS} steps in a row shorter than "
+                                   f"solver.min_step = {self.min_step:g}")
+                if self.reason:
+                    self.t_stop = t
+            return 1.0 if t < self.t_stop else -1.0
+
+        budget.terminal = True
+        budget.direction = -1
+        return budget
 
 
 def _initial_discrete(loop: ClosedLoop, t, y):
@@ -117,6 +160,8 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
     diag = {"nfev": 0, "njev": 0, "nlu": 0, "steps": 0, "events": 0, "restarts": 0, "sliding_entries": 0, "grazings": 0}
     event_log: list[tuple[float, str, int, int]] = []
     status, message, t_stop = "ok", "", schedule.t_end
+    budget = _StepBudget(opts.max_steps, opts.min_step)
+    start = (t, y.copy(), loop, list(modes), list(mems))
     first_step = None
     retry_small = False
     last_event_t, same_time_events = -math.inf, 0
@@ -127,7 +172,7 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
         if hi <= lo:
             return
         ts = t_samples[lo:hi]
-        ys = np.atleast_2d(sol_fun(ts)).T if sol_fun is not None else np.tile(y, (len(ts), 1))
+        ys = np.atleast_2d(sol_fun(ts)).T
         for tk, yk in zip(ts, ys):
             m = loop.with_sliding(tk, yk, modes, mems)
             sample_rows.append(loop.outputs(tk, yk, modes, m))
@@ -135,6 +180,9 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
         sample_y.extend(ys)
 
     try:
+        if not np.all(np.isfinite(y)) or np.max(np.abs(y)) > opts.divergence_bound:
+            raise _Stop(t, f"diverged at t = {t:.6g}: the initial state {_worst_state(names, y)} "
+                           f"exceeds the divergence bound {opts.divergence_bound:g}")
         for k, seg in enumerate(schedule.segments):
             if seg.loop is not loop:
                 loop = seg.loop
@@ -157,8 +205,8 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                     kwargs["first_step"] = min(1e-9 * max(1.0, abs(t)), seg.t_end - t)
                 with np.errstate(over="ignore", invalid="ignore"):
                     sol = solve_ivp(fun, (t, seg.t_end), y, method=opts.method, rtol=opts.rtol,
-                                    atol=opts.atol, max_step=opts.max_step, events=events.funcs,
-                                    dense_output=True, **kwargs)
+                                    atol=opts.atol, max_step=opts.max_step,
+                                    events=[*events.funcs, budget.event(t)], dense_output=True, **kwargs)
                 diag["nfev"] += sol.nfev
                 diag["njev"] += sol.njev
                 diag["nlu"] += sol.nlu
@@ -173,9 +221,11 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                 y_new = sol.y[:, -1]
                 if sol.status == -1 or not np.all(np.isfinite(y_new)):
                     bad = _worst_state(names, y_new)
-                    raise _Diverged(t_new, f"integration failed at t = {t_new:.6g} ({sol.message.strip()}); "
-                                           f"largest state {bad}")
+                    raise _Stop(t_new, f"integration failed at t = {t_new:.6g} ({sol.message.strip()}); "
+                                       f"largest state {bad}")
                 t, y = t_new, y_new
+                if budget.reason:
+                    raise _Stop(t, budget.reason, "failed")
                 if sol.status == 1 and t_new <= t_piece + 1e-13 * max(1.0, abs(t)) and not retry_small:
                     # a root at the restart point itself: a guard sits on its surface there and a
                     # large first step crossed it again later; retry with a tiny first step
@@ -187,8 +237,8 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                     j = fired[0]
                     action = events.actions[j]
                     if action is None:
-                        raise _Diverged(t, f"diverged at t = {t:.6g}: {_worst_state(names, y)} exceeds "
-                                           f"the divergence bound {opts.divergence_bound:g}")
+                        raise _Stop(t, f"diverged at t = {t:.6g}: {_worst_state(names, y)} exceeds "
+                                       f"the divergence bound {opts.divergence_bound:g}")
                     i, target, guard = action
                     modes, mems = _switch(loop, t, y, cur_modes, cur_mems, i, target, guard, diag)
                     event_log.append((t, loop.slots[i].name, cur_modes[i], modes[i]))
@@ -196,16 +246,19 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                     if t - last_event_t < 1e-12 * max(1.0, abs(t)):
                         same_time_events += 1
                         if same_time_events > 50:
-                            raise SimulationError(f"Zeno switching at t = {t:.9g}: slot "
-                                                  f"{loop.slots[i].name!r} switches without time advancing")
+                            raise _Stop(t, f"Zeno switching at t = {t:.9g}: slot {loop.slots[i].name!r} "
+                                           "switches without time advancing", "failed")
                     else:
                         same_time_events = 0
                     last_event_t = t
                     if diag["events"] > opts.max_events:
-                        raise SimulationError(f"more than {opts.max_events} switching events by t = {t:.6g}; "
-                                              "raise solver.max_events if this is expected")
-    except _Diverged as exc:
-        status, message, t_stop = "diverged", exc.message, exc.t
+                        raise _Stop(t, f"more than solver.max_events = {opts.max_events} switching events "
+                                       f"by t = {t:.6g}; raise solver.max_events if this is expected", "failed")
+    except _Stop as exc:
+        status, message, t_stop = exc.status, exc.message, exc.t
+        if not sample_t:  # stopped before the first step: keep the initial sample
+            t0, y0, loop0, modes0, mems0 = start
+            record(lambda ts: np.tile(y0[:, None], len(ts)), t0, t0, True, loop0, modes0, mems0)
         warnings.warn(f"{name + ': ' if name else ''}{message}", DivergenceWarning, stacklevel=2)
 
     t_arr = np.asarray(sample_t, dtype=float)

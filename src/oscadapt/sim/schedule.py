@@ -7,12 +7,21 @@ segment separately, so those changes are exact segment boundaries, never stepped
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import ParameterError, check_real
+from ..errors import BudgetError, ParameterError, check_integer, check_real
 from .closedloop import ClosedLoop
+
+#: Bytes an engine keeps per logged switching event (time, slot, mode before, mode after).
+EVENT_BYTES = 32
+#: Bytes per output sample and signal.
+SAMPLE_BYTES = 8
+#: Signals per sample beyond the states (command, errors, inputs, element outputs): an upper
+#: estimate used by the memory budget.
+EXTRA_SIGNALS = 12
 
 
 @dataclass(frozen=True)
@@ -33,6 +42,17 @@ class SolverOptions:
     max_step
         The longest step. A guard is checked at step ends, so an excursion across a switching
         surface shorter than a step can be missed; no excursion longer than ``max_step`` is.
+    min_step
+        A run stops (status ``"failed"``, trajectory kept) when its steps stay shorter than
+        this (0: only when they reach the spacing of floating-point numbers).
+    max_steps
+        The step budget: a run stops (status ``"failed"``, trajectory kept) after this many
+        steps, and a run that needs more (``t_end / max_step``) is refused up front.
+    max_samples
+        The most output samples (``t_end / output_dt + 1``) a run may have.
+    max_memory_mb
+        The memory a run's output (samples, and the event log of ``max_events`` events) may
+        take, in MiB; a batch's trajectories together.
     """
 
     method: str = "DOP853"
@@ -41,6 +61,10 @@ class SolverOptions:
     divergence_bound: float = 1e6
     max_events: int = 200_000
     max_step: float = 0.05
+    min_step: float = 0.0
+    max_steps: int = 10_000_000
+    max_samples: int = 1_000_000
+    max_memory_mb: float = 4096.0
 
     METHODS = ("DOP853", "RK45", "RK23", "Radau", "BDF", "LSODA")
 
@@ -55,8 +79,18 @@ class SolverOptions:
         object.__setattr__(self, "divergence_bound",
                            check_real("divergence_bound", self.divergence_bound, positive=True))
         object.__setattr__(self, "max_step", check_real("max_step", self.max_step, positive=True))
-        if isinstance(self.max_events, bool) or not isinstance(self.max_events, int) or self.max_events < 1:
-            raise ParameterError("max_events", self.max_events, "an integer >= 1")
+        min_step = check_real("min_step", self.min_step, nonnegative=True)
+        if min_step > self.max_step:
+            raise ParameterError("min_step", min_step, f"a step <= max_step = {self.max_step:g}")
+        object.__setattr__(self, "min_step", min_step)
+        for name in ("max_events", "max_steps", "max_samples"):
+            object.__setattr__(self, name, check_integer(name, getattr(self, name), minimum=1))
+        object.__setattr__(self, "max_memory_mb", check_real("max_memory_mb", self.max_memory_mb,
+                                                             positive=True))
+
+    def event_log_bytes(self) -> int:
+        """The memory of an event log with room for ``max_events`` events."""
+        return (self.max_events + 1) * EVENT_BYTES
 
 
 @dataclass(frozen=True)
@@ -77,6 +111,49 @@ class Schedule:
     output_dt: float = 0.01
     options: SolverOptions = field(default_factory=SolverOptions)
 
+    def __post_init__(self):
+        self.check_budget()
+
+    def n_samples(self) -> int:
+        """The number of output samples, without building the grid."""
+        n = math.floor(self.t_end / self.output_dt + 1e-9) + 1
+        return n + (self.t_end - (n - 1) * self.output_dt > 1e-9 * self.output_dt)
+
+    def run_bytes(self) -> int:
+        """An upper estimate of one run's output memory: samples and event log."""
+        signals = len(self.state_names) + EXTRA_SIGNALS
+        return self.n_samples() * signals * SAMPLE_BYTES + self.options.event_log_bytes()
+
+    def check_budget(self, runs: int = 1) -> None:
+        """Refuse, before anything runs, a schedule whose sample grid, step count or memory
+        (for ``runs`` trajectories) would pass the limits of its :class:`SolverOptions`.
+
+        Raises
+        ------
+        BudgetError
+            Naming the number that passes the limit and the key that raises it.
+        """
+        opts = self.options
+        ratio = self.t_end / self.output_dt  # may overflow to inf: n_samples only once it is small
+        if ratio + 1 > opts.max_samples:
+            raise BudgetError(f"t_end / output_dt = {self.t_end:g} / {self.output_dt:g} gives {ratio + 1:.4g} "
+                              f"output samples, more than solver.max_samples = {opts.max_samples}; "
+                              "raise output_dt or solver.max_samples")
+        steps = (self.t_end - self.segments[0].t_start) / opts.max_step
+        if steps > opts.max_steps:
+            raise BudgetError(f"solver.max_step = {opts.max_step:g} needs at least {steps:.4g} steps to "
+                              f"reach t_end = {self.t_end:g}, more than solver.max_steps = "
+                              f"{opts.max_steps}; raise solver.max_step or solver.max_steps")
+        n = self.n_samples()
+        mib = runs * self.run_bytes() / 2**20
+        if mib > opts.max_memory_mb:
+            what = f"{runs} runs" if runs > 1 else "the run"
+            raise BudgetError(f"{what} would take about {mib:.4g} MiB ({n} samples of "
+                              f"{len(self.state_names) + EXTRA_SIGNALS} signals, an event log for "
+                              f"solver.max_events = {opts.max_events} events{' each' if runs > 1 else ''}), "
+                              f"more than solver.max_memory_mb = {opts.max_memory_mb:g}; lower "
+                              "solver.max_events or the number of samples, or raise solver.max_memory_mb")
+
     @property
     def t_end(self) -> float:
         return self.segments[-1].t_end
@@ -91,10 +168,6 @@ class Schedule:
 
     def sample_times(self) -> np.ndarray:
         """0, dt, 2 dt, ... and t_end."""
-        n = int(np.floor(self.t_end / self.output_dt + 1e-9))
-        t = np.arange(n + 1) * self.output_dt
-        if self.t_end - t[-1] > 1e-9 * self.output_dt:
-            t = np.append(t, self.t_end)
-        else:
-            t[-1] = self.t_end
+        t = np.arange(self.n_samples()) * self.output_dt
+        t[-1] = self.t_end
         return t

@@ -28,8 +28,10 @@ class Trajectory:
     """Signals sampled on a grid, with how the run ended.
 
     Index it by signal name (``traj["r"]``); ``traj.t`` is the time grid. ``status`` is
-    ``"ok"`` or ``"diverged"``; a diverged run keeps the samples up to its divergence and says
-    why in ``message``. ``diagnostics`` counts right-hand-side evaluations, steps and events;
+    ``"ok"``, ``"diverged"`` (beyond the divergence bound, non-finite, or the integrator
+    failed) or ``"failed"`` (a budget was spent: ``solver.max_steps``, ``solver.min_step``,
+    ``solver.max_events``, or Zeno switching); a run that stopped keeps the samples up to
+    there (at least the initial one), and says why and where in ``message``. ``diagnostics`` counts right-hand-side evaluations, steps and events;
     ``events`` lists the switching instants (time, slot, mode before, mode after).
     """
 
@@ -62,6 +64,11 @@ class Trajectory:
     @property
     def diverged(self) -> bool:
         return self.status == "diverged"
+
+    @property
+    def stopped(self) -> bool:
+        """True when the run ended before t_end (diverged or failed)."""
+        return self.status != "ok"
 
     def window(self, a: float, b: float) -> np.ndarray:
         """Boolean mask of the samples with a <= t <= b."""
