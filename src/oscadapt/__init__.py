@@ -8,22 +8,37 @@
 
 from __future__ import annotations
 
-from .errors import DivergenceWarning, OscadaptError, ParameterError, ScenarioError, SimulationError
+import os
+from typing import Mapping
+
+import numpy as np
+
+from .errors import (BudgetError, DivergenceWarning, OscadaptError, ParameterError, ScenarioError,
+                     SimulationError, shown)
 from .scenarios import Claim, Scenario, load_scenario, paper_ids
 from .sim import ClosedLoop, Schedule, Segment, SolverOptions, Trajectory, simulate_reference
 
 ENGINES = ("reference", "fast")
 
 
+def _scenario(scenario) -> Scenario:
+    """``scenario``, or the scenario its id or path names."""
+    if isinstance(scenario, Scenario):
+        return scenario
+    if not isinstance(scenario, (str, os.PathLike)):
+        raise ParameterError("scenario", scenario, "a Scenario, a scenario id or the path of a TOML file")
+    return load_scenario(scenario)
+
+
 def simulate(scenario: Scenario | str, engine: str = "reference") -> Trajectory:
     """Simulate a scenario (or a scenario id / TOML path) and return its :class:`Trajectory`.
 
-    A run that diverges returns the trajectory up to the divergence with
-    ``status == "diverged"`` and a message, and emits a :class:`DivergenceWarning`.
+    A run that stops early (``status`` ``"diverged"`` or ``"failed"``) returns the trajectory
+    up to there with a message, and emits a :class:`DivergenceWarning`. Bad input raises an
+    :class:`OscadaptError` naming the key, before anything runs.
     """
-    if not isinstance(scenario, Scenario):
-        scenario = load_scenario(scenario)
-    if engine not in ENGINES:
+    scenario = _scenario(scenario)
+    if not isinstance(engine, str) or engine not in ENGINES:
         raise ParameterError("engine", engine, "one of " + ", ".join(ENGINES))
     if engine == "fast":
         from .sim.fast import simulate_fast
@@ -32,17 +47,72 @@ def simulate(scenario: Scenario | str, engine: str = "reference") -> Trajectory:
     return simulate_reference(scenario.schedule(), name=scenario.name)
 
 
+def _check_batch(scenario: Scenario, overrides, summary: bool = False) -> dict[str, list[float]]:
+    """The override arrays of a batch, checked before anything runs.
+
+    ``overrides`` must map known dotted keys to non-empty one-dimensional arrays of real
+    numbers (lists, tuples or numpy arrays; numpy scalars are numbers), all of one length N.
+    For each key, its smallest, largest, smallest-magnitude and first non-integral values are
+    validated as full scenarios (the checks of a value are ranges, sometimes without 0, or
+    integrality); unless ``summary``, the memory of the N trajectories' samples is checked
+    against ``solver.max_memory_mb``.
+
+    Returns
+    -------
+    dict
+        The arrays as lists of Python numbers.
+    """
+    from .scenarios import schema
+
+    if not isinstance(overrides, Mapping) or not overrides:
+        raise ParameterError("overrides", overrides, "a non-empty mapping of dotted keys to arrays of values")
+    arrays, n = {}, None
+    for key, values in overrides.items():
+        if not isinstance(key, str) or key.split(".")[0] not in schema.TOP_KEYS:
+            raise ScenarioError(f"{shown(key)} is not a known key: its first part must be one of "
+                                + ", ".join(sorted(schema.TOP_KEYS)))
+        values = schema.clean(values, key) if isinstance(values, (list, tuple, np.ndarray)) else values
+        if not isinstance(values, list) or not values:
+            raise ParameterError(key, values, "a non-empty one-dimensional array of numbers")
+        for k, v in enumerate(values):
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ParameterError(f"{key}[{k}]", v, "a real number")
+        if n is not None and len(values) != n:
+            raise ParameterError(key, f"an array of length {len(values)}",
+                                 f"the length {n} of the other override arrays")
+        n = len(values)
+        arrays[key] = values
+    worst = 0
+    for key, values in arrays.items():
+        a = np.asarray(values, dtype=float)
+        picks = {int(np.argmin(a)), int(np.argmax(a)), int(np.argmin(np.abs(a)))}
+        picks |= {int(i) for i in np.flatnonzero(a != np.round(a))[:1]}
+        for i in sorted(picks):
+            try:
+                worst = max(worst, scenario.with_overrides({key: values[i]}).schedule().sample_bytes())
+            except OscadaptError as exc:
+                raise exc.within(f"overrides[{key!r}][{i}]") from None
+    limit = scenario.schedule().options.max_memory_mb
+    if not summary and n * worst / 2**20 > limit:
+        raise BudgetError(f"{n} trajectories would take about {n * worst / 2**20:.4g} MiB, more than "
+                          f"solver.max_memory_mb = {limit:g}; use summary=True, fewer runs or "
+                          "fewer samples, or raise solver.max_memory_mb")
+    return arrays
+
+
 def simulate_many(scenario: Scenario | str, overrides, summary: bool = False):
     """Run N variations of a scenario in parallel with the fast engine.
 
-    ``overrides`` maps dotted keys to arrays of equal length N; see
-    :func:`oscadapt.sim.fast.simulate_many`.
+    ``overrides`` maps dotted keys to arrays of equal length N (checked by
+    :func:`_check_batch` before anything runs); see :func:`oscadapt.sim.fast.simulate_many`.
     """
+    scenario = _scenario(scenario)
+    if not isinstance(summary, bool):
+        raise ParameterError("summary", summary, "True or False")
+    arrays = _check_batch(scenario, overrides, summary)
     from .sim.fast import simulate_many as _many
 
-    if not isinstance(scenario, Scenario):
-        scenario = load_scenario(scenario)
-    return _many(scenario, overrides, summary=summary)
+    return _many(scenario, arrays, summary=summary)
 
 
 __all__ = [

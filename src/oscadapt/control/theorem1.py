@@ -25,13 +25,20 @@ def eigenvalues_text(eig: np.ndarray) -> str:
     return np.array2string(np.asarray(eig), precision=4, max_line_width=10**6, threshold=6, edgeitems=3)
 
 
+def _has_bool(value) -> bool:
+    """True when nested lists hold a boolean (numpy would read True as 1)."""
+    if isinstance(value, (list, tuple)):
+        return any(_has_bool(v) for v in value)
+    return isinstance(value, (bool, np.bool_))
+
+
 def _real_array(name: str, value, what: str) -> np.ndarray:
     """``value`` as a float array, refusing strings, booleans, complex and ragged nesting."""
     try:
         arr = np.asarray(value)
     except (TypeError, ValueError):
         raise ParameterError(name, value, what) from None
-    if arr.dtype.kind not in "iuf":
+    if arr.dtype.kind not in "iuf" or _has_bool(value):
         raise ParameterError(name, value, what)
     return arr.astype(float)
 
@@ -200,21 +207,18 @@ def as_poles(poles) -> np.ndarray:
     items = poles if isinstance(poles, (list, tuple)) else [poles]
     out = []
     for item in items:
-        if isinstance(item, (list, tuple)) and len(item) == 2:
-            re, im = (_real_array("poles", part, POLES_RULE) for part in item)
-            if re.ndim or im.ndim:
-                raise ParameterError("poles", poles, POLES_RULE)
-            out.append(complex(float(re), float(im)))
-        elif isinstance(item, (complex, np.complexfloating)):
+        if isinstance(item, (complex, np.complexfloating)):
             out.append(complex(item))
-        else:
-            value = _real_array("poles", item, POLES_RULE)
-            if value.ndim:
-                raise ParameterError("poles", poles, POLES_RULE)
-            out.append(complex(float(value)))
+            continue
+        re, im = item if isinstance(item, (list, tuple)) and len(item) == 2 else (item, 0.0)
+        try:
+            out.append(complex(check_real("poles", re), check_real("poles", im)))
+        except ParameterError as exc:  # not a number: the rule; a bad number: what is wrong
+            raise ParameterError("poles", poles, POLES_RULE if exc.allowed == "a real number"
+                                 else exc.allowed) from None
     arr = np.array(out, dtype=complex)
-    if arr.size == 0 or not np.all(np.isfinite(arr)):
-        raise ParameterError("poles", poles, "a non-empty list of finite poles")
+    if arr.size == 0:
+        raise ParameterError("poles", poles, "a non-empty list of poles")
     unmatched = list(arr[arr.imag != 0])
     while unmatched:
         p = unmatched.pop()

@@ -119,14 +119,17 @@ class Schedule:
         n = math.floor(self.t_end / self.output_dt + 1e-9) + 1
         return n + (self.t_end - (n - 1) * self.output_dt > 1e-9 * self.output_dt)
 
+    def sample_bytes(self) -> int:
+        """An upper estimate of the memory of one run's output samples."""
+        return self.n_samples() * (len(self.state_names) + EXTRA_SIGNALS) * SAMPLE_BYTES
+
     def run_bytes(self) -> int:
         """An upper estimate of one run's output memory: samples and event log."""
-        signals = len(self.state_names) + EXTRA_SIGNALS
-        return self.n_samples() * signals * SAMPLE_BYTES + self.options.event_log_bytes()
+        return self.sample_bytes() + self.options.event_log_bytes()
 
-    def check_budget(self, runs: int = 1) -> None:
+    def check_budget(self) -> None:
         """Refuse, before anything runs, a schedule whose sample grid, step count or memory
-        (for ``runs`` trajectories) would pass the limits of its :class:`SolverOptions`.
+        would pass the limits of its :class:`SolverOptions`.
 
         Raises
         ------
@@ -144,15 +147,12 @@ class Schedule:
             raise BudgetError(f"solver.max_step = {opts.max_step:g} needs at least {steps:.4g} steps to "
                               f"reach t_end = {self.t_end:g}, more than solver.max_steps = "
                               f"{opts.max_steps}; raise solver.max_step or solver.max_steps")
-        n = self.n_samples()
-        mib = runs * self.run_bytes() / 2**20
+        mib = self.run_bytes() / 2**20
         if mib > opts.max_memory_mb:
-            what = f"{runs} runs" if runs > 1 else "the run"
-            raise BudgetError(f"{what} would take about {mib:.4g} MiB ({n} samples of "
-                              f"{len(self.state_names) + EXTRA_SIGNALS} signals, an event log for "
-                              f"solver.max_events = {opts.max_events} events{' each' if runs > 1 else ''}), "
-                              f"more than solver.max_memory_mb = {opts.max_memory_mb:g}; lower "
-                              "solver.max_events or the number of samples, or raise solver.max_memory_mb")
+            raise BudgetError(f"the run would take about {mib:.4g} MiB ({self.n_samples()} samples, an "
+                              f"event log for solver.max_events = {opts.max_events} events), more than "
+                              f"solver.max_memory_mb = {opts.max_memory_mb:g}; lower solver.max_events "
+                              "or the number of samples, or raise solver.max_memory_mb")
 
     @property
     def t_end(self) -> float:
