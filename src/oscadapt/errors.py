@@ -104,14 +104,19 @@ def check_real(name: str, value: Any, *, positive: bool = False, nonnegative: bo
     return value
 
 
+#: The largest integer option (the compiled engine holds them as 64-bit integers).
+INT_MAX = 2**63 - 1
+
+
 def check_integer(name: str, value: Any, minimum: int = 0) -> int:
-    """Return ``value`` as an int >= ``minimum``: a Python or numpy integer, or a float with an
-    integral value (``1000.0``, as an array of overrides gives it); else :class:`ParameterError`."""
-    allowed = f"an integer >= {minimum}"
+    """Return ``value`` as an int in [``minimum``, :data:`INT_MAX`]: a Python or numpy integer,
+    or a float with an integral value (``1000.0``, as an array of overrides gives it); else
+    :class:`ParameterError`."""
+    allowed = f"an integer in [{minimum}, {INT_MAX}]"
     if isinstance(value, np.generic) and isinstance(value, (np.integer, np.floating)):
         value = value.item()
     if isinstance(value, float) and math.isfinite(value) and value.is_integer():
         value = int(value)
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+    if isinstance(value, bool) or not isinstance(value, int) or not minimum <= value <= INT_MAX:
         raise ParameterError(name, value, allowed)
     return value
