@@ -28,6 +28,9 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from .output import atomic_file
+from .scenarios.schema import LAYOUTS  # the values of plot.layout, one per entry of DRAW
+
+__all__ = ["DRAW", "LAYOUTS", "SINGLE_RUN_LAYOUTS", "plot_figure", "plot_run"]
 
 TIME = "t [s]"
 FIGSIZE, DPI = (10.0, 7.0), 110
