@@ -6,6 +6,7 @@ the engines' errors, not the tolerances.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import warnings
 
@@ -15,7 +16,7 @@ import pytest
 
 import oscadapt as oa
 from oscadapt.claims import check_claims
-from oscadapt.nonlinear import CATALOGUE
+from oscadapt.nonlinear import CATALOGUE, Cubic
 from oscadapt.sim.fast import simulate_fast, simulate_many
 
 TIGHT = {"solver.rtol": 1e-10, "solver.atol": 1e-12}
@@ -191,9 +192,11 @@ def test_batch_rejects_bad_overrides():
         simulate_many(sc, {"t_end": [30.0, 40.0]})
 
 
-def test_batch_trajectories_carry_the_events_of_single_runs():
+def test_batch_trajectories_carry_the_events_of_single_runs(monkeypatch):
     """More events than a batch keeps in its first pass: those runs are run again."""
-    from oscadapt.sim.fast.batch import EVENTS_PER_RUN
+    from oscadapt.sim.fast import engine
+    monkeypatch.setattr(engine, "EVENTS_PER_RUN", 64)
+    EVENTS_PER_RUN = 64
     sc = oa.load_scenario("input-relay").with_overrides({"t_end": 5.0})
     values = [1.5, 2.0]
     trajs = simulate_many(sc, {"plant.input.M": values})
@@ -240,18 +243,21 @@ def test_rodas4_has_order_four_on_a_smooth_loop():
 
 
 # -- loops the compiled engine cannot build -------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class BadCubic(Cubic):
+    """A declaration whose map forgot a parameter (k3)."""
+
+    @staticmethod
+    def map(mode, mem, z, v, k1):
+        return k1 * v
+
+
 def test_a_declaration_that_does_not_match_its_parameters_is_refused_naming_the_part():
     """A declared method whose parameter list does not match the part's fields is an error at
     build time that names the part and the method."""
     import dataclasses
 
-    from oscadapt.nonlinear import Cubic
     from oscadapt.sim.fast.codegen import generate
-
-    class BadCubic(Cubic):
-        @staticmethod
-        def map(mode, mem, z, v, k1):      # k3 forgotten
-            return k1 * v
 
     loop = oa.load_scenario("hardening-spring").schedule().segments[0].loop
     bad = dataclasses.replace(loop, plant=dataclasses.replace(loop.plant, stiffness=BadCubic()))
@@ -266,5 +272,5 @@ def test_fast_engine_refuses_a_callable_plant_with_a_one_line_message():
 
     plant = CallablePlant(lambda t, x, u, params: [x[1], -x[0] + u[0]], n_states=2)
     loop = StateSpaceLoop(plant, corollary2(sign_b=1, poles=[-1.0, -2.0], Lambda=np.eye(2), lam=1.0))
-    with pytest.raises(oa.OscadaptError, match=r"cannot compile the plant CallablePlant.*use engine='reference'"):
+    with pytest.raises(oa.OscadaptError, match=r"runs a CallablePlant only when f .*numba.njit.*use engine='reference'"):
         simulate_fast(Schedule((Segment(0.0, 1.0, loop),), initial={"x": [1.0, 0.0]}))

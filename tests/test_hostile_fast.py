@@ -57,7 +57,7 @@ import oscadapt as oa
 from oscadapt.cli import main
 from oscadapt.output import MARKER
 
-pytestmark = pytest.mark.skip(reason="fast-engine side of issue 8: pending the new compiled engine")
+
 
 
 def _sc(**overrides):

@@ -71,9 +71,27 @@ class Tanh(HybridElement):
 # --------------------------------------------------------------------------------------------
 # memoryless, piecewise smooth
 # --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class _Band(HybridElement):
+    """Common declaration of the memoryless elements with a band [lower, upper] between modes
+    -1 (below), 0 (inside) and +1 (above): mode 0 has guard 0 up through the upper edge and
+    guard 1 down through the lower edge; the outer modes have guard 0 back into the band."""
+
+    modes = (-1, 0, 1)
+    n_guards = 2
+
+    @staticmethod
+    def switch(mode, j):
+        if mode == 0:
+            return (1, 1, False) if j == 0 else (-1, -1, False)
+        if j == 0:
+            return -mode, 0, False
+        return 0, mode, False
+
+
 @register("deadzone")
 @dataclass(frozen=True)
-class Deadzone(HybridElement):
+class Deadzone(_Band):
     """The deadzone of Fig. 2: v - e2 above e2, 0 on [e1, e2], v - e1 below e1 (e1 < 0 < e2).
 
     Modes: -1 below the zone, 0 inside, +1 above.
@@ -81,8 +99,6 @@ class Deadzone(HybridElement):
 
     e1: float = param(-0.5, "negative", doc="the zone's lower edge")
     e2: float = param(0.5, "positive", doc="the zone's upper edge")
-    modes = (-1, 0, 1)
-    n_guards = 2
 
     @staticmethod
     def map(mode, mem, z, v, e1, e2):
@@ -97,14 +113,6 @@ class Deadzone(HybridElement):
         return 1 if v > e2 else (-1 if v < e1 else 0)
 
     @staticmethod
-    def switch(mode, j):
-        if mode == 0:
-            return (1, 1, False) if j == 0 else (-1, -1, False)
-        if j == 0:
-            return -mode, 0, False
-        return 0, mode, False
-
-    @staticmethod
     def surface(mode, j, mem, z, v, vd, e1, e2):
         if mode > 0 or (mode == 0 and j == 0):
             return v - e2
@@ -113,12 +121,10 @@ class Deadzone(HybridElement):
 
 @register("saturation")
 @dataclass(frozen=True)
-class Saturation(HybridElement):
+class Saturation(_Band):
     """sat_limit(v) of eq. (41): v clipped to [-limit, limit]. Modes -1, 0 (linear), +1."""
 
     limit: float = param(1.0, "positive", doc="the output's magnitude limit")
-    modes = (-1, 0, 1)
-    n_guards = 2
 
     @staticmethod
     def map(mode, mem, z, v, limit):
@@ -127,14 +133,6 @@ class Saturation(HybridElement):
     @staticmethod
     def start(v, vd, mem, limit):
         return 1 if v >= limit else (-1 if v <= -limit else 0)
-
-    @staticmethod
-    def switch(mode, j):
-        if mode == 0:
-            return (1, 1, False) if j == 0 else (-1, -1, False)
-        if j == 0:
-            return -mode, 0, False
-        return 0, mode, False
 
     @staticmethod
     def surface(mode, j, mem, z, v, vd, limit):

@@ -164,6 +164,11 @@ class CallablePlant:
 
     ``output(t, x, params)`` gives y and ``performance(t, x, params)`` gives z; both default to
     the full state. Neither may depend on u (the loop u = K y + phi would be algebraic).
+
+    A plain Python ``f`` runs in the reference engine and gets ``params`` as the dict. A
+    ``numba.njit`` function (and ``output``, ``performance`` if given) also runs in the fast
+    engine: both engines then pass ``params`` as a float64 array of the dict's values, in its
+    order, so the same function gives the same result in both.
     """
 
     f: Callable
@@ -185,14 +190,35 @@ class CallablePlant:
         if len(names) != self.n_states:
             raise ParameterError("names", self.names, f"{self.n_states} state names")
         object.__setattr__(self, "state_names", tuple(names))
+        if self.compiled:
+            values = [check_real(f"params.{k}", v) for k, v in dict(self.params).items()]
+            object.__setattr__(self, "_values", np.array(values, dtype=float))
+
+    @property
+    def compiled(self) -> bool:
+        """True when f, output and performance are numba-compiled (the fast engine runs them)."""
+        return all(fn is None or hasattr(fn, "py_func")
+                   for fn in (self.f, self.output, self.performance))
+
+    def _params(self):
+        return self._values if self.compiled else self.params
+
+    def packed(self) -> np.ndarray:
+        """The parameter values as the fast engine passes them (compiled functions only)."""
+        return self._values if self.compiled else np.zeros(0)
+
+    def structure(self) -> tuple:
+        """What the fast engine's code for this plant depends on besides parameter values."""
+        return (type(self), self.f, self.output, self.performance, self.n_states, self.nu,
+                len(self.params))
 
     def derivative(self, t, x, u) -> np.ndarray:
-        dx = np.asarray(self.f(t, x, u, self.params), dtype=float).reshape(-1)
+        dx = np.asarray(self.f(t, x, u, self._params()), dtype=float).reshape(-1)
         if dx.size != self.n_states:
             raise ParameterError("f", self.f, f"a function returning {self.n_states} derivatives (got {dx.size})")
         return dx
 
     def measured(self, t, x, command=None) -> tuple[np.ndarray, np.ndarray]:
-        y = x if self.output is None else np.atleast_1d(np.asarray(self.output(t, x, self.params), dtype=float))
-        z = x if self.performance is None else np.atleast_1d(np.asarray(self.performance(t, x, self.params), dtype=float))
+        y = x if self.output is None else np.atleast_1d(np.asarray(self.output(t, x, self._params()), dtype=float))
+        z = x if self.performance is None else np.atleast_1d(np.asarray(self.performance(t, x, self._params()), dtype=float))
         return y, z

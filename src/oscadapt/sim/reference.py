@@ -16,6 +16,7 @@ import warnings
 
 import numpy as np
 from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
 
 from ..errors import DivergenceWarning
 from ..nonlinear import SLIDE
@@ -215,10 +216,13 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                 if len(sol.t) > 2:
                     first_step = sol.t[-1] - sol.t[-2]
                 t_new = float(sol.t[-1])
+                inside = _inside_crossing(events, sol, opts.guard_samples) if sol.status >= 0 else None
+                if inside is not None:  # an excursion within a step that scipy stepped over
+                    t_new, fired_inside = inside
                 t_piece = t
-                end_of_run = last_segment and sol.status == 0
+                end_of_run = last_segment and sol.status == 0 and inside is None
                 record(sol.sol, t, t_new, end_of_run, loop, cur_modes, cur_mems)
-                y_new = sol.y[:, -1]
+                y_new = sol.y[:, -1] if inside is None else sol.sol(t_new)
                 if sol.status == -1 or not np.all(np.isfinite(y_new)):
                     bad = _worst_state(names, y_new)
                     raise _Stop(t_new, f"integration failed at t = {t_new:.6g} ({sol.message.strip()}); "
@@ -226,15 +230,16 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                 t, y = t_new, y_new
                 if budget.reason:
                     raise _Stop(t, budget.reason, "failed")
-                if sol.status == 1 and t_new <= t_piece + 1e-13 * max(1.0, abs(t)) and not retry_small:
+                if sol.status == 1 and inside is None and t_new <= t_piece + 1e-13 * max(1.0, abs(t)) \
+                        and not retry_small:
                     # a root at the restart point itself: a guard sits on its surface there and a
                     # large first step crossed it again later; retry with a tiny first step
                     retry_small = True
                     continue
                 retry_small = False
-                if sol.status == 1:
-                    fired = [j for j, te in enumerate(sol.t_events) if len(te)]
-                    j = fired[0]
+                if sol.status == 1 or inside is not None:
+                    j = fired_inside if inside is not None else \
+                        [j for j, te in enumerate(sol.t_events) if len(te)][0]
                     action = events.actions[j]
                     if action is None:
                         raise _Stop(t, f"diverged at t = {t:.6g}: {_worst_state(names, y)} exceeds "
@@ -270,6 +275,47 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
         data[key] = np.array([row[key] for row in sample_rows])
     return Trajectory(t=t_arr, data=data, status=status, message=message, t_stop=t_stop,
                       diagnostics=diag, events=event_log, name=name)
+
+
+def _inside_crossing(events: _Events, sol, n_inside: int):
+    """The earliest crossing of a guard's surface in its direction at ``n_inside`` evenly spaced
+    points inside each step of ``sol`` (between the step ends scipy checks), located by Brent's
+    method on the dense output: ``(t, event index)``, or None.
+
+    scipy (like most solvers) looks for sign changes at step ends only, so an excursion across a
+    surface and back within one step would be missed whatever the tolerance; this finds those
+    longer than about a step / (n_inside + 1), as the compiled engine does.
+    """
+    if n_inside == 0 or len(sol.t) < 2:
+        return None
+    guards = [j for j, a in enumerate(events.actions) if a is not None and a[2] is not None]
+    best = None
+    for j in guards:
+        fn, d = events.funcs[j], events.funcs[j].direction
+
+        def g(tt, fn=fn):
+            return fn(tt, sol.sol(tt))
+
+        for ta, tb in zip(sol.t[:-1], sol.t[1:]):
+            if best is not None and ta >= best[0]:
+                break
+            xs = ta + (tb - ta) * np.arange(n_inside + 1) / (n_inside + 1)
+            gs = [g(x) for x in xs]
+            found = None
+            for k in range(1, len(xs)):
+                if (d > 0 and gs[k - 1] <= 0.0 <= gs[k]) or (d < 0 and gs[k - 1] >= 0.0 >= gs[k]):
+                    found = (xs[k - 1], xs[k], gs[k - 1], gs[k])
+                    break
+            if found is None:
+                continue
+            xa, xb, ga, gb = found
+            tc = xb if gb == 0.0 else (xa if ga == 0.0 else brentq(g, xa, xb, xtol=4 * np.finfo(float).eps))
+            if tc > sol.t[0] and (best is None or tc < best[0]):
+                best = (float(tc), j)
+            break
+    if best is not None and best[0] >= sol.t[-1]:
+        return None
+    return best
 
 
 def _switch(loop, t, y, modes, mems, i, target, guard, diag):

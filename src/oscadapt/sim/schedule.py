@@ -40,8 +40,13 @@ class SolverOptions:
     max_events
         A run stops with an error after this many switching events (Zeno protection).
     max_step
-        The longest step. A guard is checked at step ends, so an excursion across a switching
-        surface shorter than a step can be missed; no excursion longer than ``max_step`` is.
+        The longest step. Guards are checked at step ends (and at ``guard_samples`` points
+        inside), so an excursion across a switching surface and back shorter than the spacing
+        of those points can be missed; no excursion longer than ``max_step`` is.
+    guard_samples
+        Besides at each step's end, every guard is evaluated at this many evenly spaced points
+        inside each step on the dense output (0, the default: step ends only, as scipy's and
+        most solvers' event location), finding excursions longer than a step / (n + 1).
     min_step
         A run stops (status ``"failed"``, trajectory kept) when its steps stay shorter than
         this (0: only when they reach the spacing of floating-point numbers).
@@ -65,6 +70,7 @@ class SolverOptions:
     max_steps: int = 10_000_000
     max_samples: int = 1_000_000
     max_memory_mb: float = 4096.0
+    guard_samples: int = 0
 
     METHODS = ("DOP853", "RK45", "RK23", "Radau", "BDF", "LSODA")
 
@@ -85,6 +91,10 @@ class SolverOptions:
         object.__setattr__(self, "min_step", min_step)
         for name in ("max_events", "max_steps", "max_samples"):
             object.__setattr__(self, name, check_integer(name, getattr(self, name), minimum=1))
+        samples = check_integer("guard_samples", self.guard_samples, minimum=0)
+        if samples > 64:
+            raise ParameterError("guard_samples", samples, "an integer in [0, 64]")
+        object.__setattr__(self, "guard_samples", samples)
         object.__setattr__(self, "max_memory_mb", check_real("max_memory_mb", self.max_memory_mb,
                                                              positive=True))
 

@@ -23,15 +23,9 @@ from ...scenarios import Scenario
 from ..trajectory import Trajectory
 from . import codes as C
 from .encode import Encoded, encode_schedule
-from .engine import allocate, build_trajectory
+from .engine import TRAJECTORY_STATUS, build_trajectory, run_encoded
 from .integrator import run_batch
 
-#: Events kept per run in the first pass of a trajectory batch; runs with more are run again
-#: with room for all of theirs (same results: the runs are deterministic).
-EVENTS_PER_RUN = 256
-#: Status names of the kernel's status codes.
-STATUS_NAMES = {C.STATUS_OK: "ok", C.STATUS_DIVERGED: "diverged", C.STATUS_FAILED: "failed",
-                C.STATUS_ZENO: "zeno", C.STATUS_MAX_EVENTS: "max_events"}
 
 
 @dataclass(frozen=True)
@@ -52,10 +46,17 @@ class BatchSummary:
     t_diverged
         The time they stopped (``nan`` for the others).
     status
-        "ok", "diverged", "failed" (non-finite / step-size underflow, also ``diverged``),
-        "zeno" or "max_events".
+        As the runs' trajectories: "ok", "diverged" (the bound, a non-finite state, a step-size
+        underflow) or "failed" (a budget: solver.max_steps, solver.min_step, solver.max_events,
+        or switching without time advancing).
     steps, events
         Accepted steps and switching events per run.
+    settle_time
+        The last sample time at which max |performance variable| (x1, x2 of an oscillator, z
+        of a state-space loop) exceeded 0.01; 0 if it never did; ``nan`` if it still exceeds
+        it at the end or the run stopped early.
+    max_abs_gain
+        max over the samples of the largest |K entry| (phi excluded; 0 for a fixed law).
     """
 
     final_abs_x1: np.ndarray
@@ -67,6 +68,8 @@ class BatchSummary:
     status: np.ndarray
     steps: np.ndarray
     events: np.ndarray
+    settle_time: np.ndarray
+    max_abs_gain: np.ndarray
 
     def __len__(self) -> int:
         return self.final_abs_x1.size
@@ -193,42 +196,32 @@ def simulate_many(scenario: Scenario, overrides: Mapping[str, object],
     Runs are independent (each with its own step sizes) and spread over numba's threads
     (``numba.set_num_threads``); the results are bit-identical whatever the number of threads,
     and equal to :func:`~oscadapt.sim.fast.simulate_fast` on each run's scenario. Trajectory
-    batches keep up to :data:`EVENTS_PER_RUN` events per run in a first pass and run the runs
+    batches keep up to :data:`~oscadapt.sim.fast.engine.EVENTS_PER_RUN` events per run in a first pass and run the runs
     with more again, with room for all of their events.
     """
     enc, fp, y0, opt = batch_parameters(scenario, overrides)
     n = fp.shape[0]
     if not summary:
         return _trajectories(scenario.name, enc, fp, y0, opt)
-    out, res, evlog, diag = allocate(n, enc, samples=False, event_capacity=0)
-    run_batch(enc.code.functions, enc.code.slot, enc.ip, fp, enc.tseg, enc.ts, y0, opt, out, res,
-              evlog, diag)
+    out, res, evlog, diag = run_encoded(enc, fp, y0, opt, samples=False, entry=run_batch)
     codes = res[:, C.RES_STATUS].astype(int)
     finished = codes == C.STATUS_OK
-    diverged = (codes == C.STATUS_DIVERGED) | (codes == C.STATUS_FAILED)
+    status = np.array([TRAJECTORY_STATUS[c] for c in codes], dtype=object).astype(str)
+    diverged = status == "diverged"
+    settled = finished & (res[:, C.RES_ERR_LAST] <= 0.01)
+    settle = np.where(settled, np.maximum(res[:, C.RES_LAST_ABOVE], 0.0), np.nan)
     return BatchSummary(
         final_abs_x1=res[:, C.RES_FINAL_X1].copy(), final_abs_x2=res[:, C.RES_FINAL_X2].copy(),
         err_final=np.where(finished, res[:, C.RES_ERR_FINAL], np.inf),
         max_abs_u=res[:, C.RES_MAX_U].copy(), diverged=diverged,
         t_diverged=np.where(diverged, res[:, C.RES_T_STOP], np.nan),
-        status=np.array([STATUS_NAMES[c] for c in range(len(STATUS_NAMES))])[codes],
-        steps=diag[:, C.D_STEPS].copy(), events=diag[:, C.D_EVENTS].copy())
+        status=status, steps=diag[:, C.D_STEPS].copy(), events=diag[:, C.D_EVENTS].copy(),
+        settle_time=settle, max_abs_gain=res[:, C.RES_MAX_GAIN].copy())
 
 
 def _trajectories(name: str, enc: Encoded, fp: np.ndarray, y0: np.ndarray,
                   opt: np.ndarray) -> list[Trajectory]:
     """The trajectories of a batch, each with its whole event list."""
-    n = fp.shape[0]
-    cap = int(min(EVENTS_PER_RUN, opt[:, C.OPT_MAX_EVENTS].max() + 1))
-    out, res, evlog, diag = allocate(n, enc, samples=True, event_capacity=cap)
-    run_batch(enc.code.functions, enc.code.slot, enc.ip, fp, enc.tseg, enc.ts, y0, opt, out, res,
-              evlog, diag)
-    runs = {r: (out[r], res[r], evlog[r], diag[r]) for r in range(n)}
-    again = np.flatnonzero(diag[:, C.D_EVENTS] > cap)
-    if again.size:
-        cap2 = int(diag[again, C.D_EVENTS].max())
-        out2, res2, evlog2, diag2 = allocate(again.size, enc, samples=True, event_capacity=cap2)
-        run_batch(enc.code.functions, enc.code.slot, enc.ip, fp[again], enc.tseg, enc.ts,
-                  y0[again], opt[again], out2, res2, evlog2, diag2)
-        runs.update({int(r): (out2[k], res2[k], evlog2[k], diag2[k]) for k, r in enumerate(again)})
-    return [build_trajectory(enc, *runs[r], opt[r], name, warn=False) for r in range(n)]
+    out, res, evlog, diag = run_encoded(enc, fp, y0, opt, samples=True, entry=run_batch)
+    return [build_trajectory(enc, out[r], res[r], evlog[r], diag[r], opt[r], name, warn=False)
+            for r in range(fp.shape[0])]

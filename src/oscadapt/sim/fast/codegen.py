@@ -25,6 +25,7 @@ gives a new file and a fresh compilation, never stale code.
 
 from __future__ import annotations
 
+import ctypes
 import functools
 import hashlib
 import importlib.util
@@ -38,12 +39,15 @@ from types import ModuleType
 
 import numba
 import numpy as np
+from numba.experimental.function_type import _get_jit_address, _get_wrapper_address
 
 from ...errors import SimulationError
 from ...parts import Part, declared_arity
 from ..closedloop import ClosedLoop
+from ...plants.statespace import CallablePlant
 from ..statespace import StateSpaceLoop
 from . import codes as C
+from .integrator import SIGNATURES
 
 #: The integrator's source, appended to every generated module.
 INTEGRATOR = Path(__file__).with_name("integrator.py")
@@ -59,6 +63,7 @@ _DECORATORS = {"loop_eval": "SIG_EVAL", "loop_values": "SIG_VALUES", "loop_input
 _SIGNATURE_NAMES = tuple(_DECORATORS.values())
 _LOADED: dict[str, ModuleType] = {}
 _GENERATED: dict[tuple, "LoopCode"] = {}
+_ADDRESSES: dict[str, np.ndarray] = {}
 
 
 @dataclass(frozen=True)
@@ -81,10 +86,20 @@ class LoopCode:
     slot: np.ndarray
 
     @property
-    def functions(self) -> tuple:
-        """The eight compiled loop functions, in the order the integrator takes them."""
-        module = self.module()
-        return tuple(getattr(module, name) for name in _DECORATORS)
+    def addresses(self) -> np.ndarray:
+        """The addresses (numba's C wrapper, native function) of the eight compiled loop
+        functions, in the order the integrator takes them (the module stays loaded, so they
+        stay valid), then of Python's ``PyErr_CheckSignals`` and ``PyErr_Clear``."""
+        key = self.key
+        if key not in _ADDRESSES:
+            module = self.module()
+            rows = [(_get_wrapper_address(getattr(module, name), sig),
+                     _get_jit_address(getattr(module, name), sig))
+                    for name, sig in zip(_DECORATORS, SIGNATURES)]
+            rows += [(ctypes.cast(fn, ctypes.c_void_p).value, 0)
+                     for fn in (ctypes.pythonapi.PyErr_CheckSignals, ctypes.pythonapi.PyErr_Clear)]
+            _ADDRESSES[key] = np.array(rows, dtype=np.int64)
+        return _ADDRESSES[key]
 
     @property
     def key(self) -> str:
@@ -124,7 +139,7 @@ def _dependency_sources(source: str) -> list[str]:
     """The text of every module the generated source imports parts or helpers from."""
     out = []
     for line in source.splitlines():
-        if line.startswith("from oscadapt") and " import " in line:
+        if line.startswith("from ") and " import " in line and not line.startswith("from numba"):
             name = line.split()[1]
             spec = importlib.util.find_spec(name)
             if spec is not None and spec.origin:
@@ -161,6 +176,22 @@ class _Writer:
         self.offset = 0
         self.layout: list[str] = []
         self.lines: list[str] = []
+        self.nrt = False
+
+    def values(self, size: int, where: str) -> str:
+        """A slice of ``p`` of ``size`` values (a part without declared fields)."""
+        self.layout.append(f"#   p[{self.offset}:{self.offset + size}]  {where}")
+        self.offset += size
+        return f"p[{self.offset - size}:{self.offset}]"
+
+    def function(self, dispatcher, alias: str) -> str:
+        """Import a user's numba-compiled function; return its name in the generated module."""
+        fn = dispatcher.py_func
+        if "<locals>" in fn.__qualname__ or fn.__module__ == "__main__":
+            raise SimulationError(f"the fast engine imports the functions it compiles: define "
+                                  f"{fn.__qualname__} at the top level of an importable module")
+        self.imports[f"_{alias}"] = (fn.__module__, fn.__qualname__)
+        return f"_{alias}"
 
     def part(self, part: Part, alias: str, where: str) -> list[str]:
         """Import ``part``'s class as ``alias``; return its parameters as expressions on ``p``."""
@@ -197,7 +228,7 @@ class _Writer:
                 "from oscadapt.sim.fast.integrator import " + ", ".join(_SIGNATURE_NAMES)]
         for alias, (module, qualname) in self.imports.items():
             head.append(f"from {module} import {qualname} as {alias}")
-        head += ["", "_wrap = njit(_nrt=False)", ""]
+        head += ["", "_wrap = njit(_nrt=False, inline=\"always\", error_model=\"numpy\")", ""]
         for fn in self.wrapped:
             alias, _, name = fn.partition("_")  # aliases (P0, S0, C0, ...) have no underscore
             head.append(f"{fn} = _wrap(_{alias}.{name})")
@@ -205,8 +236,10 @@ class _Writer:
                  f"# output columns: {', '.join(columns)}",
                  f"# loop layout (integrator's slot array): {slot.tolist()}"]
         body = "\n".join(self.lines)
+        nrt = "" if self.nrt else ", _nrt=False"
         for name, sig in _DECORATORS.items():
-            body = body.replace(f"@_hot\ndef {name}(", f"@njit({sig}, cache=True, _nrt=False)\ndef {name}(")
+            body = body.replace(f"@_hot\ndef {name}(",
+                                f"@njit({sig}, cache=True, error_model=\"numpy\"{nrt})\ndef {name}(")
         return "\n".join(head + [""]) + "\n" + body.replace("wk", "s") + "\n"
 
 
@@ -356,13 +389,19 @@ def _generate_statespace(loop: StateSpaceLoop) -> LoopCode:
     """The loop functions of a state-space plant under Theorem 1's law (no slots)."""
     w = _Writer()
     plant, ctrl, cmd = loop.plant, loop.controller, loop.command
-    if not (type(plant).__dict__.get("field") and type(plant).__dict__.get("measure")):
-        raise SimulationError(f"the fast engine cannot compile the plant {type(plant).__name__}: "
-                              "it runs declared plants (LinearPlant, CanonicalPlant); "
-                              "use engine='reference'")
     npl, nc = len(plant.state_names), len(ctrl.state_names)
     nu, ny_, nz = ctrl.nu, ctrl.ny, ctrl.nz
-    plant_args = w.part(plant, "P0", "plant")
+    x, rd, yv, zv, uv = f"y[0:{npl}]", f"rd[0:{npl}]", f"wk[R_Y, 0:{ny_}]", f"wk[R_Z, 0:{nz}]", f"wk[R_U, 0:{nu}]"
+    if isinstance(plant, CallablePlant):
+        field_code, measure_code = _callable_plant(w, plant, x, uv, npl, ny_, nz)
+    elif type(plant).__dict__.get("field") and type(plant).__dict__.get("measure"):
+        plant_args = w.part(plant, "P0", "plant")
+        field_code = w.method(plant, "P0", "field", ["t", x, uv, f"dy[0:{npl}]"], plant_args)
+        measure_code = w.method(plant, "P0", "measure", ["t", x, rd, yv, zv], plant_args)
+    else:
+        raise SimulationError(f"the fast engine cannot compile the plant {type(plant).__name__}: "
+                              "it runs declared plants (see docs/extending.md) and CallablePlant "
+                              "with numba.njit functions; use engine='reference'")
     ctrl_args = w.part(ctrl, "P1", "controller")
     cmd_args = w.part(cmd, "C0", "command")
     nrd = max(2, npl)
@@ -371,7 +410,6 @@ def _generate_statespace(loop: StateSpaceLoop) -> LoopCode:
     meas = tuple(f"x{i + 1}" for i in range(ny_)) if following else tuple(f"y{i + 1}" for i in range(ny_))
     columns = (tuple(loop.state_names) + (("r_des", "rdot_des") if following else ()) + meas
                + (("u",) if nu == 1 else tuple(f"u{i + 1}" for i in range(nu))))
-    yv, zv, uv = f"wk[R_Y, 0:{ny_}]", f"wk[R_Z, 0:{nz}]", f"wk[R_U, 0:{nu}]"
     cs = f"y[{c0}:{c1}]"
     levels = "\n".join(f"    rd[{k}] = " + w.method(cmd, "C0", "level", ["t", str(k)], cmd_args)
                        for k in range(nrd))
@@ -380,7 +418,7 @@ def loop_values(t, y, modes, mems, p, wk):
     \"\"\"Command derivatives, y, z and u (wk[R_RD], wk[R_Y], wk[R_Z], wk[R_U]).\"\"\"
     rd = wk[R_RD]
 {levels}
-    {w.method(plant, "P0", "measure", ["t", f"y[0:{npl}]", f"rd[0:{npl}]", yv, zv], plant_args)}
+    {measure_code}
     {w.method(ctrl, "P1", "feedback", [yv, cs, uv], ctrl_args)}
     return wk[R_U, 0]
 
@@ -389,7 +427,7 @@ def loop_values(t, y, modes, mems, p, wk):
 def loop_eval(t, y, modes, mems, p, ad, dy, wk):
     \"\"\"dy/dt at (t, y).\"\"\"
     loop_values(t, y, modes, mems, p, wk)
-    {w.method(plant, "P0", "field", ["t", f"y[0:{npl}]", uv, f"dy[0:{npl}]"], plant_args)}
+    {field_code}
     if ad:
         {w.method(ctrl, "P1", "adapt", [yv, zv, cs, f"dy[{c0}:{c1}]"], ctrl_args)}
     else:
@@ -429,6 +467,28 @@ def loop_record(t, y, modes, mems, p, ad, dy, wk, row):
     _slot_functions(w, (), [], [], [], [], [])
     slot = _slot_array(npl + nc, (), 0, len(columns), [npl, nu, ny_, nz, nrd], c0, c0 + nu * ny_)
     return LoopCode(w.source(slot, columns), columns, w.offset, slot)
+
+
+def _callable_plant(w: "_Writer", plant: CallablePlant, x: str, uv: str, npl: int, ny: int,
+                    nz: int) -> tuple[str, str]:
+    """The field and measure code of a plant given as numba-compiled functions (python-control's
+    ``f(t, x, u, params)``, params as the array of the dict's values)."""
+    if not plant.compiled:
+        raise SimulationError("the fast engine runs a CallablePlant only when f (and output, "
+                              "performance) are numba.njit functions; use engine='reference'")
+    plant.derivative(0.0, np.zeros(npl), np.zeros(plant.nu))  # checks the size of f's result
+    params = w.values(plant.packed().size, "plant.params")
+    w.nrt = True  # the user's functions return new arrays
+    field = (f"dx = {w.function(plant.f, 'F0')}(t, {x}, {uv}, {params})\n"
+             f"    for k in range({npl}):\n        dy[k] = dx[k]")
+    measure = []
+    for fn, alias, row, size in ((plant.output, "F1", "R_Y", ny), (plant.performance, "F2", "R_Z", nz)):
+        if fn is None:
+            measure.append(f"for k in range({size}):\n        wk[{row}, k] = y[k]")
+        else:
+            measure.append(f"got = {w.function(fn, alias)}(t, {x}, {params})\n"
+                           f"    for k in range({size}):\n        wk[{row}, k] = got[k]")
+    return field, "\n    ".join(measure)
 
 
 def _slot_array(ny: int, slots, nmem: int, ncol: int, sizes: list[int], gain_lo: int,
@@ -506,4 +566,4 @@ def packed_parameters(loop) -> np.ndarray:
                  loop.controller, loop.command]
     else:
         parts = [loop.plant, loop.controller, loop.command]
-    return np.concatenate([part.packed() for part in parts])
+    return np.concatenate([part.packed() for part in parts])  # CallablePlant packs its values

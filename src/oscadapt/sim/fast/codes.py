@@ -20,10 +20,14 @@ OPT_BOUND = 2
 OPT_MAX_EVENTS = 3
 OPT_MAX_STEP = 4
 OPT_METHOD = 5      # METHOD_* below
-N_OPT = 6
+OPT_MIN_STEP = 6    # 10 accepted steps in a row shorter than this stop the run (0: off)
+OPT_MAX_STEPS = 7   # the accepted steps a run may take
+OPT_GUARD_SAMPLES = 8  # points inside each step where guards are evaluated besides its end
+N_OPT = 9
 
 METHOD_DP5 = 0      # explicit Dormand-Prince 5(4)
 METHOD_RODAS4 = 1   # Rosenbrock (linearly implicit), for stiff loops
+METHOD_DOP853 = 2   # explicit Dormand-Prince 8(5,3)
 #: The scenarios' ``solver.method`` values that select Rodas4 (the implicit scipy methods).
 IMPLICIT_METHODS = ("Radau", "BDF", "LSODA")
 
@@ -47,6 +51,13 @@ STATUS_DIVERGED = 1        # beyond the divergence bound
 STATUS_FAILED = 2          # step size underflow / non-finite state
 STATUS_ZENO = 3
 STATUS_MAX_EVENTS = 4
+STATUS_MAX_STEPS = 5
+STATUS_MIN_STEP = 6
+STATUS_INTERRUPTED = 7     # the caller set the interrupt flag (Ctrl-C)
+#: Accepted steps between two looks at the interrupt flag.
+INTERRUPT_EVERY = 1024
+#: Steps in a row shorter than solver.min_step that stop a run (as the reference engine).
+SHORT_STEPS = 10
 
 # -- diagnostics counters (columns of ``diag``) ----------------------------------------------
 DIAG_KEYS = ("nfev", "njev", "nlu", "steps", "events", "restarts", "sliding_entries", "grazings",

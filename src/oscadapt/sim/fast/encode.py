@@ -36,7 +36,7 @@ class Encoded:
     y0 : ndarray
         Initial state.
     opt : ndarray, shape (N_OPT,)
-        rtol, atol, divergence bound, max events, max step, method (``METHOD_*``).
+        The solver options in the layout ``OPT_*`` of :mod:`.codes`.
     state_names, columns, slot_names
         Names of the states, of the output columns, and of the slots.
     """
@@ -80,9 +80,13 @@ def encode_schedule(schedule: Schedule) -> Encoded:
         prev = seg.loop
     tseg = np.array([segs[0].t_start] + [s.t_end for s in segs], dtype=float)
     opts = schedule.options
-    method = C.METHOD_RODAS4 if opts.method in C.IMPLICIT_METHODS else C.METHOD_DP5
-    opt = np.array([opts.rtol, opts.atol, opts.divergence_bound, float(opts.max_events),
-                    opts.max_step, float(method)])
+    method = (C.METHOD_RODAS4 if opts.method in C.IMPLICIT_METHODS
+              else C.METHOD_DOP853 if opts.method == "DOP853" else C.METHOD_DP5)
+    opt = np.zeros(C.N_OPT)
+    opt[[C.OPT_RTOL, C.OPT_ATOL, C.OPT_BOUND, C.OPT_MAX_EVENTS, C.OPT_MAX_STEP, C.OPT_METHOD,
+         C.OPT_MIN_STEP, C.OPT_MAX_STEPS, C.OPT_GUARD_SAMPLES]] = (
+        opts.rtol, opts.atol, opts.divergence_bound, opts.max_events, opts.max_step, method,
+        opts.min_step, opts.max_steps, opts.guard_samples)
     return Encoded(code=code, ip=ip, fp=fp, tseg=tseg, ts=schedule.sample_times(), y0=schedule.y0(),
                    opt=opt, state_names=tuple(schedule.state_names),
                    slot_names=tuple(s.name for s in segs[0].loop.slots))

@@ -1,21 +1,37 @@
-"""The fast engine's single run: encode the schedule, run the kernel, build the Trajectory."""
+"""The fast engine's single run: encode the schedule, run the integrator, build the Trajectory."""
 
 from __future__ import annotations
 
+import time
 import warnings
 
+import numba
 import numpy as np
 
-from ...errors import DivergenceWarning, SimulationError
+from ...errors import DivergenceWarning
 from ..schedule import Schedule
 from ..trajectory import Trajectory
 from . import codes as C
 from .encode import Encoded, encode_schedule
 from .integrator import run_serial
 
+#: The most runs per call of the batch entry, and the time a call should take: Ctrl-C is
+#: handled between calls (results do not depend on the chunking: runs are independent).
+BATCH_CHUNK = 4096
+CHUNK_SECONDS = 0.25
+#: Events kept per run in a first pass; a run with more is run again with room for all of
+#: them (same results: runs are deterministic), so the log is never sized from max_events.
+EVENTS_PER_RUN = 4096
+#: The trajectory status of each integrator status ("failed": stopped by a budget or by
+#: switching without time advancing; "diverged": the bound, a non-finite state or a step-size
+#: underflow).
+TRAJECTORY_STATUS = {C.STATUS_OK: "ok", C.STATUS_DIVERGED: "diverged", C.STATUS_FAILED: "diverged",
+                     C.STATUS_ZENO: "failed", C.STATUS_MAX_EVENTS: "failed",
+                     C.STATUS_MAX_STEPS: "failed", C.STATUS_MIN_STEP: "failed"}
+
 
 def allocate(n_runs: int, enc: Encoded, samples: bool, event_capacity: int):
-    """Output arrays of the compiled module's ``run_batch`` for ``n_runs`` runs."""
+    """Output arrays of the integrator for ``n_runs`` runs."""
     ns = enc.ts.size if samples else 0
     out = np.empty((n_runs, ns, len(enc.columns)))
     res = np.empty((n_runs, C.N_RES))
@@ -24,22 +40,51 @@ def allocate(n_runs: int, enc: Encoded, samples: bool, event_capacity: int):
     return out, res, evlog, diag
 
 
+def call_entry(entry, enc: Encoded, fp, y0, opt, out, res, evlog, diag) -> None:
+    """Run the integrator's ``entry`` on every run; a batch goes in chunks sized to take about
+    :data:`CHUNK_SECONDS` each, so Python handles Ctrl-C between them (the single-run entry
+    lets it through every ``INTERRUPT_EVERY`` steps). Raises :class:`KeyboardInterrupt` when a
+    run was interrupted."""
+    n = fp.shape[0]
+    threads = numba.get_num_threads()
+    step = n if entry is run_serial else threads
+    lo = 0
+    while lo < n:
+        hi = min(n, lo + step)
+        start = time.perf_counter()
+        entry(enc.code.addresses, enc.code.slot, enc.ip, fp[lo:hi], enc.tseg, enc.ts, y0[lo:hi],
+              opt[lo:hi], out[lo:hi], res[lo:hi], evlog[lo:hi], diag[lo:hi])
+        if np.any(res[lo:hi, C.RES_STATUS] == C.STATUS_INTERRUPTED):
+            raise KeyboardInterrupt
+        per_run = max(time.perf_counter() - start, 1e-6) / (hi - lo)
+        step = max(threads, min(BATCH_CHUNK, int(CHUNK_SECONDS / per_run) // threads * threads))
+        lo = hi
+
+
 def stop_message(enc: Encoded, res_row: np.ndarray, opt_row: np.ndarray) -> str:
-    """The message of a run that did not reach t_end ("" for one that did)."""
+    """The message of a run that did not reach t_end ("" for one that did), in the reference
+    engine's words."""
     status = int(res_row[C.RES_STATUS])
     t = res_row[C.RES_T_STOP]
     worst = int(res_row[C.RES_WORST])
     if status == C.STATUS_OK:
         return ""
-    if status in (C.STATUS_ZENO, C.STATUS_MAX_EVENTS):
-        if status == C.STATUS_ZENO:
-            return (f"Zeno switching at t = {t:.9g}: slot {enc.slot_names[worst]!r} switches "
-                    "without time advancing")
-        return (f"more than {int(opt_row[C.OPT_MAX_EVENTS])} switching events by t = {t:.6g}; "
-                "raise solver.max_events if this is expected")
+    if status == C.STATUS_ZENO:
+        return (f"Zeno switching at t = {t:.9g}: slot {enc.slot_names[worst]!r} switches "
+                "without time advancing")
+    if status == C.STATUS_MAX_EVENTS:
+        return (f"more than solver.max_events = {int(opt_row[C.OPT_MAX_EVENTS])} switching events "
+                f"by t = {t:.6g}; raise solver.max_events if this is expected")
+    if status == C.STATUS_MAX_STEPS:
+        return (f"stopped at t = {t:.6g} after solver.max_steps = {int(opt_row[C.OPT_MAX_STEPS])} "
+                "steps; raise solver.max_steps if this is expected")
+    if status == C.STATUS_MIN_STEP:
+        return (f"stopped at t = {t:.6g}: {C.SHORT_STEPS} steps in a row shorter than "
+                f"solver.min_step = {opt_row[C.OPT_MIN_STEP]:g}")
     state = f"{enc.state_names[worst]} = {res_row[C.RES_WORST_VALUE]:.4g}"
     if status == C.STATUS_DIVERGED:
-        return (f"diverged at t = {t:.6g}: {state} exceeds the divergence bound "
+        initial = "the initial state " if t == enc.tseg[0] else ""
+        return (f"diverged at t = {t:.6g}: {initial}{state} exceeds the divergence bound "
                 f"{opt_row[C.OPT_BOUND]:g}")
     return (f"integration failed at t = {t:.6g} (the step size fell below the spacing of "
             f"floating-point numbers); largest state {state}")
@@ -48,34 +93,46 @@ def stop_message(enc: Encoded, res_row: np.ndarray, opt_row: np.ndarray) -> str:
 def build_trajectory(enc: Encoded, out: np.ndarray, res_row: np.ndarray, evlog: np.ndarray,
                      diag_row: np.ndarray, opt_row: np.ndarray, name: str,
                      warn: bool = True) -> Trajectory:
-    """The :class:`Trajectory` of one run from the kernel's output.
+    """The :class:`Trajectory` of one run from the integrator's output.
 
-    ``warn`` emits a :class:`DivergenceWarning` for a diverged run (single runs do, batches
-    report divergence in the trajectories' status instead).
-
-    Raises
-    ------
-    SimulationError
-        For Zeno switching or too many events (as the reference engine does); a diverged run
-        returns its samples up to the divergence.
+    A run that stopped early (diverged, or failed a budget) keeps its samples up to there and
+    says why in its message; ``warn`` emits a :class:`DivergenceWarning` for it (single runs
+    do, batches report it in the trajectories' status instead).
     """
     status = int(res_row[C.RES_STATUS])
     message = stop_message(enc, res_row, opt_row)
-    if status in (C.STATUS_ZENO, C.STATUS_MAX_EVENTS):
-        raise SimulationError(f"{name + ': ' if name else ''}{message}")
     ns = int(res_row[C.RES_N_SAMPLES])
     data = {col: out[:ns, j].copy() for j, col in enumerate(enc.columns)}
     n_events = int(diag_row[C.D_EVENTS])
     events = [(float(t), enc.slot_names[int(i)], int(a), int(b))
               for t, i, a, b in evlog[:min(n_events, evlog.shape[0])]]
     diagnostics = {key: int(v) for key, v in zip(C.DIAG_KEYS, diag_row)}
-    traj = Trajectory(t=enc.ts[:ns].copy(), data=data,
-                      status="ok" if status == C.STATUS_OK else "diverged", message=message,
-                      t_stop=float(res_row[C.RES_T_STOP]), diagnostics=diagnostics, events=events,
-                      name=name)
-    if traj.diverged and warn:
+    traj = Trajectory(t=enc.ts[:ns].copy(), data=data, status=TRAJECTORY_STATUS[status],
+                      message=message, t_stop=float(res_row[C.RES_T_STOP]),
+                      diagnostics=diagnostics, events=events, name=name)
+    if status != C.STATUS_OK and warn:
         warnings.warn(f"{name + ': ' if name else ''}{message}", DivergenceWarning, stacklevel=3)
     return traj
+
+
+def run_encoded(enc: Encoded, fp: np.ndarray, y0: np.ndarray, opt: np.ndarray, samples: bool,
+                entry=run_serial):
+    """Run ``fp.shape[0]`` runs of ``enc``'s loop; every run's whole event log is kept.
+
+    Returns the integrator's (out, res, evlog, diag) with one row per run.
+    """
+    n = fp.shape[0]
+    cap = int(min(EVENTS_PER_RUN, opt[:, C.OPT_MAX_EVENTS].max() + 1))
+    out, res, evlog, diag = allocate(n, enc, samples=samples, event_capacity=cap if samples else 0)
+    call_entry(entry, enc, fp, y0, opt, out, res, evlog, diag)
+    again = np.flatnonzero(diag[:, C.D_EVENTS] > cap) if samples else np.zeros(0, dtype=int)
+    if again.size:
+        cap2 = int(diag[again, C.D_EVENTS].max())
+        out2, res2, evlog2, diag2 = allocate(again.size, enc, samples=True, event_capacity=cap2)
+        call_entry(entry, enc, fp[again], y0[again], opt[again], out2, res2, evlog2, diag2)
+        evlog = np.concatenate([evlog, np.zeros((n, cap2 - cap, 4))], axis=1)
+        out[again], res[again], evlog[again], diag[again] = out2, res2, evlog2, diag2
+    return out, res, evlog, diag
 
 
 def simulate_fast(schedule: Schedule, name: str = "") -> Trajectory:
@@ -83,9 +140,10 @@ def simulate_fast(schedule: Schedule, name: str = "") -> Trajectory:
 
     Dormand-Prince 5(4) (or Rodas4, see Notes) with scipy's step control at the schedule's
     rtol/atol, switching instants located inside steps on the dense output, sliding with
-    Filippov's equivalent value, segment boundaries exact (see :mod:`oscadapt.sim.fast.kernel`).
-    The first call in a process loads the compiled kernel from numba's on-disk cache, or
-    compiles it (tens of seconds) when the cache is missing or stale.
+    Filippov's equivalent value, segment boundaries exact (see :mod:`oscadapt.sim.fast.integrator`).
+    The first call in a process loads the integrator and the loop's functions from numba's
+    on-disk cache, or compiles them (the integrator once per installation, tens of seconds;
+    each new loop structure a few seconds).
 
     Parameters
     ----------
@@ -97,21 +155,21 @@ def simulate_fast(schedule: Schedule, name: str = "") -> Trajectory:
     Returns
     -------
     Trajectory
-        The same columns, sample grid, events and diagnostics keys as the reference engine
-        (``njev`` and ``nlu`` count Jacobians and LU factorisations, 0 for Dormand-Prince;
-        ``rejected_steps`` is added).
+        The same columns, sample grid, events, statuses, messages and diagnostics keys as the
+        reference engine (``njev`` and ``nlu`` count Jacobians and LU factorisations, 0 for
+        Dormand-Prince; ``rejected_steps`` is added).
+
+    Raises
+    ------
+    KeyboardInterrupt
+        On Ctrl-C, within ``INTERRUPT_EVERY`` steps.
 
     Notes
     -----
     ``schedule.options.method`` chooses the method: Radau, BDF and LSODA (the implicit scipy
     methods; the stick-slip scenario asks for Radau) select the Rosenbrock method Rodas4, every
-    other value Dormand-Prince 5(4). On the stick-slip loop at rtol 1e-8 both agree with the
-    reference to about 1e-9 in r; there accuracy, not stability, bounds the steps (about 4 200
-    with Rodas4, 4 700 with DP5), so Rodas4 pays off only on stiffer variants.
+    other value Dormand-Prince 5(4).
     """
     enc = encode_schedule(schedule)
-    out, res, evlog, diag = allocate(1, enc, samples=True,
-                                     event_capacity=schedule.options.max_events + 1)
-    run_serial(enc.code.functions, enc.code.slot, enc.ip, enc.fp[None], enc.tseg, enc.ts,
-               enc.y0[None], enc.opt[None], out, res, evlog, diag)
+    out, res, evlog, diag = run_encoded(enc, enc.fp[None], enc.y0[None], enc.opt[None], True)
     return build_trajectory(enc, out[0], res[0], evlog[0], diag[0], enc.opt, name)

@@ -9,14 +9,17 @@ and a new loop structure only compiles its eight small functions.
 
 It mirrors the reference engine's hybrid loop:
 
-* Dormand-Prince 5(4) with scipy's step-size control and its quartic dense output (stages
-  unrolled with literal coefficients), or, for scenarios that ask for an implicit method
+* DOP853 (the scenario's default ``solver.method``, as the reference engine) or
+  Dormand-Prince 5(4) (``RK45``, ``RK23``) with scipy's step-size control and dense output
+  (degree 7 for DOP853, quartic for DP5), or, for scenarios that ask for an implicit method
   (``solver.method`` Radau, BDF or LSODA: the stiff stick-slip loop), the Rosenbrock method
   Rodas4 with a forward-difference Jacobian per step, the same step control (exponent 1/4 of
   its order-3 error estimate) and a cubic Hermite dense output;
 * every guard of the current discrete state (and, while sliding, the equivalent value reaching
-  -1 or +1, and the divergence bound) is evaluated at each step end; a sign change in the
-  guard's direction is located inside the step by Brent's method on the dense output, the mode
+  -1 or +1, and the divergence bound) is evaluated at each step end, and each guard also at
+  ``solver.guard_samples`` points inside the step on the dense output (so an excursion across
+  its surface and back within one step is not missed); the earliest sign change in the
+  guard's direction is located by Brent's method on the dense output, the mode
   (and latched memory) changes there and integration restarts from that point with the step
   size of the step that contained it;
 * as in the reference engine, a non-sliding guard fires a band of 1e-12 max(1, |y|) beyond its
@@ -43,17 +46,21 @@ import warnings
 
 import numpy as np
 from numba import njit, prange, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 from numba.core.errors import NumbaExperimentalFeatureWarning
+from scipy.integrate._ivp import dop853_coefficients as _dop853
 
 from .codes import (
     D_EVENTS, D_GRAZINGS, D_NFEV, D_NJEV, D_NLU, D_REJECTED, D_RESTARTS, D_SLIDING, D_STEPS,
     IP_ADAPTING, IP_RECONCILE, META_GAIN_HI, META_GAIN_LO, META_MAX_EV, META_NCOL, META_NMEM,
-    META_NSLOT, META_WIDTH, METHOD_RODAS4, N_ROWS, OPT_ATOL, OPT_BOUND, OPT_MAX_EVENTS, OPT_MAX_STEP,
+    META_NSLOT, META_WIDTH, METHOD_DOP853, METHOD_RODAS4, N_ROWS, OPT_ATOL, OPT_BOUND, OPT_MAX_EVENTS, OPT_MAX_STEP,
     OPT_METHOD, OPT_RTOL, R_MO, R_MS, R_ROW, R_V, R_VD, RES_ERR_FINAL, RES_ERR_LAST,
     RES_FINAL_X1, RES_FINAL_X2, RES_LAST_ABOVE, RES_MAX_GAIN, RES_MAX_U, RES_N_SAMPLES,
     RES_STATUS, RES_T_STOP, RES_WORST, RES_WORST_VALUE, SL_MEM_HI, SL_MEM_LO, SL_MEMORY,
     SL_NGUARDS, SL_PROVISIONAL, SL_RATE, SL_SLIDES, STATUS_DIVERGED, STATUS_FAILED,
-    STATUS_MAX_EVENTS, STATUS_OK, STATUS_ZENO,
+    STATUS_MAX_EVENTS, STATUS_OK, STATUS_ZENO, OPT_MIN_STEP, OPT_MAX_STEPS, STATUS_MAX_STEPS,
+    STATUS_MIN_STEP, STATUS_INTERRUPTED, INTERRUPT_EVERY, SHORT_STEPS, OPT_GUARD_SAMPLES,
 )
 
 # the loop functions are first-class function values; numba marks that feature experimental
@@ -72,11 +79,49 @@ SIG_LATCH = types.void(_i8, _i8, _i8, _vec, _vec, _f8, _f8, _vec)
 SIG_START = _i8(_i8, _f8, _f8, _vec, _vec)
 SIGNATURES = (SIG_EVAL, SIG_VALUES, SIG_INPUTS, SIG_RECORD, SIG_SWITCH, SIG_SURFACE, SIG_LATCH,
               SIG_START)
-FNS = types.Tuple(tuple(types.FunctionType(sig) for sig in SIGNATURES))
+
+
+def _function_at(sig):
+    """An intrinsic making a first-class function of signature ``sig`` from its two addresses
+    (numba's C wrapper and native function), so the loop functions travel as an int64 array:
+    passing function objects from Python costs tens of microseconds a call to unbox."""
+    fnty = types.FunctionType(sig)
+
+    @intrinsic
+    def at(typingctx, c_addr, jit_addr):
+        def codegen(context, builder, signature, args):
+            sfunc = cgutils.create_struct_proxy(fnty)(context, builder)
+            voidptr = context.get_value_type(types.voidptr)
+            sfunc.c_addr = builder.inttoptr(args[0], voidptr)
+            sfunc.py_addr = voidptr(None)
+            sfunc.jit_addr = builder.inttoptr(args[1], voidptr)
+            return sfunc._getvalue()
+
+        return fnty(types.int64, types.int64), codegen
+
+    return at
+
+
+(_eval_at, _values_at, _inputs_at, _record_at, _switch_at, _surface_at, _latch_at,
+ _start_at) = (_function_at(sig) for sig in SIGNATURES)
+#: Python's C API functions the single-run entry calls to let Ctrl-C through.
+_check_signals_at = _function_at(types.int32())
+_clear_error_at = _function_at(types.void())
+
+
+@njit(cache=True, error_model="numpy")
+def _functions(addresses):
+    """The loop functions from their addresses (rows: C wrapper, native function)."""
+    a = addresses
+    return (_eval_at(a[0, 0], a[0, 1]), _values_at(a[1, 0], a[1, 1]), _inputs_at(a[2, 0], a[2, 1]),
+            _record_at(a[3, 0], a[3, 1]), _switch_at(a[4, 0], a[4, 1]),
+            _surface_at(a[5, 0], a[5, 1]), _latch_at(a[6, 0], a[6, 1]), _start_at(a[7, 0], a[7, 1]))
 
 #: The helpers allocate nothing, so they are compiled without numba's reference counting: with it,
 #: every call that passes arrays through a branch costs several atomic increments (10x slower).
-_hot = njit(cache=True, _nrt=False)
+#: Arithmetic follows IEEE (error_model "numpy"): a division by zero gives inf or nan, which the
+#: step control and the divergence check handle, instead of raising inside the kernel.
+_hot = njit(cache=True, _nrt=False, error_model="numpy")
 
 #: The sliding mode of sign switches (oscadapt.nonlinear.SLIDE).
 SLIDE = 0
@@ -118,6 +163,15 @@ RK_P = np.array([  # row 1 (the second stage) is zero, and skipped
     [0.0, -282668133 / 205662961, 2019193451 / 616988883, -1453857185 / 822651844],
     [0.0, 40617522 / 29380423, -110615467 / 29380423, 69997945 / 29380423],
 ])
+# DOP853 (Hairer, Norsett & Wanner, Solving ODEs I, sec. II.10), as scipy.integrate.DOP853:
+# 12 stages, 3 more for the dense output of degree 7.
+DOP_A = _dop853.A
+DOP_B = _dop853.B
+DOP_C = _dop853.C
+DOP_E3 = _dop853.E3
+DOP_E5 = _dop853.E5
+DOP_D = _dop853.D
+DOP_POWER = _dop853.INTERPOLATOR_POWER
 # Rodas4 (Hairer & Wanner, Solving ODEs II, sec. IV.7), in the form
 #   (1/(h g) - J) k_i = f(t + alpha_i h, y + sum_j A_ij k_j) + sum_j C_ij / h k_j + gamma_i h df/dt,
 #   y_new = y + sum_i M_i k_i, error estimate k_6 (embedded order 3).
@@ -471,6 +525,55 @@ def _dp5_step(t, y, h, K, y_new, ytmp, rtol, atol, modes, mems, ctx, sliding, p,
 
 
 @_hot
+def _dop853_stages(first, stop, t, y, h, K, ytmp, modes, mems, ctx, sliding, p, ad, wk):
+    """DOP853's stages ``first`` .. ``stop - 1`` into K (K[0] = f(t, y) and the earlier stages
+    given): the step's (1 .. 11) or the dense output's (13 .. 15)."""
+    n = y.shape[0]
+    for s in range(first, stop):
+        for k in range(n):
+            acc = 0.0
+            for j in range(s):
+                acc += DOP_A[s, j] * K[j, k]
+            ytmp[k] = y[k] + h * acc
+        _rhs(t + DOP_C[s] * h, ytmp, modes, mems, ctx, sliding, p, ad, K[s], wk)
+
+
+@_hot
+def _dop853_step(t, y, h, K, y_new, ytmp, rtol, atol, modes, mems, ctx, sliding, p, ad, wk):
+    """One DOP853 step (Hairer's 8(5,3) pair, scipy's coefficients and error norm) from (t, y)
+    with K[0] = f(t, y); the stages go to K[1:12], K[12] = f(t + h, y_new).
+
+    Returns the error norm (nan for a non-finite solution).
+    """
+    n = y.shape[0]
+    _dop853_stages(1, 12, t, y, h, K, ytmp, modes, mems, ctx, sliding, p, ad, wk)
+    finite = True
+    for k in range(n):
+        acc = 0.0
+        for j in range(12):
+            acc += DOP_B[j] * K[j, k]
+        y_new[k] = y[k] + h * acc
+        finite = finite and math.isfinite(y_new[k])
+    if not finite:
+        return np.nan
+    _rhs(t + h, y_new, modes, mems, ctx, sliding, p, ad, K[12], wk)
+    e5 = 0.0
+    e3 = 0.0
+    for k in range(n):
+        a5 = 0.0
+        a3 = 0.0
+        for j in range(13):
+            a5 += DOP_E5[j] * K[j, k]
+            a3 += DOP_E3[j] * K[j, k]
+        scale = atol + max(abs(y[k]), abs(y_new[k])) * rtol
+        e5 += (a5 / scale) ** 2
+        e3 += (a3 / scale) ** 2
+    if e5 == 0.0 and e3 == 0.0:
+        return 0.0
+    return abs(h) * e5 / math.sqrt((e5 + 0.01 * e3) * n)
+
+
+@_hot
 def _lu(a, piv):
     """LU factorisation of ``a`` in place with partial pivoting; False when singular."""
     n = a.shape[0]
@@ -594,10 +697,24 @@ def _rodas_step(t, y, h, K, J, G, piv, y_new, ytmp, rtol, atol, modes, mems, ctx
 
 
 @_hot
-def _dense_coefficients(implicit, K, Q, y, y_new, h):
-    """The step's interpolant in :func:`_dense`'s form: DP5's quartic, or for Rodas4 the cubic
-    Hermite interpolant of y, f at both ends (K[0] and K[6])."""
+def _dense_coefficients(implicit, dop, K, Q, t, y, y_new, h, modes, mems, ctx, sliding, p, ad, wk):
+    """The step's interpolant in :func:`_dense`'s form: DP5's quartic, DOP853's of degree 7
+    (three more stages, into K[13:16]), or for Rodas4 the cubic Hermite interpolant of y, f at
+    both ends (K[0] and K[6]). Returns the right-hand-side evaluations it made."""
     n = y.shape[0]
+    if dop:
+        _dop853_stages(13, 16, t, y, h, K, wk[5], modes, mems, ctx, sliding, p, ad, wk)
+        for k in range(n):
+            dy = y_new[k] - y[k]
+            Q[k, 0] = dy
+            Q[k, 1] = h * K[0, k] - dy
+            Q[k, 2] = 2.0 * dy - h * (K[12, k] + K[0, k])
+            for i in range(4):
+                acc = 0.0
+                for j in range(16):
+                    acc += DOP_D[i, j] * K[j, k]
+                Q[k, 3 + i] = h * acc
+        return 3
     if implicit:
         for k in range(n):
             d = (y_new[k] - y[k]) / h
@@ -605,7 +722,7 @@ def _dense_coefficients(implicit, K, Q, y, y_new, h):
             Q[k, 1] = 3.0 * d - 2.0 * K[0, k] - K[6, k]
             Q[k, 2] = K[0, k] + K[6, k] - 2.0 * d
             Q[k, 3] = 0.0
-        return
+        return 0
     for c in range(4):
         p0 = RK_P[0, c]
         p2 = RK_P[2, c]
@@ -616,31 +733,41 @@ def _dense_coefficients(implicit, K, Q, y, y_new, h):
         for k in range(n):
             Q[k, c] = (K[0, k] * p0 + K[2, k] * p2 + K[3, k] * p3 + K[4, k] * p4 + K[5, k] * p5
                        + K[6, k] * p6)
+    return 0
 
 
 @_hot
-def _dense(tt, t0, h, y0, Q, out):
-    """The interpolant of the step [t0, t0 + h] at tt, into ``out``."""
+def _dense(dop, tt, t0, h, y0, Q, out):
+    """The interpolant of the step [t0, t0 + h] at tt, into ``out``: DOP853's of degree 7
+    (``dop``, in scipy's form), else the polynomial y0 + h x (Q0 + x (Q1 + x (Q2 + x Q3)))."""
     x = (tt - t0) / h
+    if dop:
+        for k in range(y0.shape[0]):
+            acc = 0.0
+            for i in range(DOP_POWER):
+                acc += Q[k, DOP_POWER - 1 - i]
+                acc *= x if i % 2 == 0 else 1.0 - x
+            out[k] = y0[k] + acc
+        return
     for k in range(y0.shape[0]):
         out[k] = y0[k] + h * x * (Q[k, 0] + x * (Q[k, 1] + x * (Q[k, 2] + x * Q[k, 3])))
 
 @_hot
-def _event_on_dense(e, tt, t0, h, y0, Q, evs, modes, mems, ctx, p, ad, wk, bound, band):
+def _event_on_dense(e, tt, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound, band):
     yd = wk[4]
-    _dense(tt, t0, h, y0, Q, yd)
+    _dense(dop, tt, t0, h, y0, Q, yd)
     return _event_value(e, evs, tt, yd, modes, mems, ctx, p, ad, wk, bound, band)
 
 
 @_hot
-def _brent(e, xa, xb, t0, h, y0, Q, evs, modes, mems, ctx, p, ad, wk, bound, band):
+def _brent(e, xa, xb, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound, band):
     """Root of event ``e`` on the dense output in [xa, xb] (scipy's brentq, xtol = rtol = 4 eps)."""
     xtol = 4.0 * EPS
     rtol = 4.0 * EPS
     xpre = xa
     xcur = xb
-    fpre = _event_on_dense(e, xpre, t0, h, y0, Q, evs, modes, mems, ctx, p, ad, wk, bound, band)
-    fcur = _event_on_dense(e, xcur, t0, h, y0, Q, evs, modes, mems, ctx, p, ad, wk, bound, band)
+    fpre = _event_on_dense(e, xpre, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound, band)
+    fcur = _event_on_dense(e, xcur, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound, band)
     if fpre == 0.0:
         return xpre
     if fcur == 0.0 or fpre * fcur > 0.0:
@@ -688,7 +815,7 @@ def _brent(e, xa, xb, t0, h, y0, Q, evs, modes, mems, ctx, p, ad, wk, bound, ban
             xcur += scur
         else:
             xcur += delta if sbis > 0 else -delta
-        fcur = _event_on_dense(e, xcur, t0, h, y0, Q, evs, modes, mems, ctx, p, ad, wk, bound, band)
+        fcur = _event_on_dense(e, xcur, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound, band)
     return xcur
 
 
@@ -699,42 +826,46 @@ def _brent(e, xa, xb, t0, h, y0, Q, evs, modes, mems, ctx, p, ad, wk, bound, ban
 # output samples
 # --------------------------------------------------------------------------------------------
 @_hot
-def _record(r, ks, tb, include_end, t0, h, y0, Q, modes, mems, ctx, sliding, p, ad, wk, ts,
+def _store(r, ks, tk, yk, modes, mems, ctx, p, ad, wk, t_final, out, res):
+    """Sample ``ks`` at (tk, yk) (mems with the equivalent values of sliding slots): its row
+    in ``out`` (if kept) and the run's summary."""
+    fns, slot, s = ctx
+    row = s[R_ROW]
+    err, perf0, perf1, uabs = fns[3](tk, yk, modes, mems, p, ad, wk[3], s, row)
+    if out.shape[1] > 0:
+        for k in range(slot[0, META_NCOL]):
+            out[r, ks, k] = row[k]
+    res[r, RES_FINAL_X1] = perf0
+    res[r, RES_FINAL_X2] = perf1
+    res[r, RES_ERR_LAST] = err
+    if err > SETTLE_TOL:
+        res[r, RES_LAST_ABOVE] = tk
+    if tk >= 0.9 * t_final - T_TOL:
+        res[r, RES_ERR_FINAL] = max(res[r, RES_ERR_FINAL], err)
+    res[r, RES_MAX_U] = max(res[r, RES_MAX_U], uabs)
+    for k in range(slot[0, META_GAIN_LO], slot[0, META_GAIN_HI]):
+        res[r, RES_MAX_GAIN] = max(res[r, RES_MAX_GAIN], abs(yk[k]))
+    res[r, RES_N_SAMPLES] = ks + 1
+
+
+@_hot
+def _record(r, ks, tb, include_end, t0, h, y0, Q, dop, modes, mems, ctx, sliding, p, ad, wk, ts,
             out, res):
     """Write the samples in [.., tb) (or [.., tb] with ``include_end``) of the step; return the
     index of the next sample. With ``out`` of zero length only the summary is updated."""
     ns = ts.shape[0]
-    store = out.shape[1] > 0
-    t_final = ts[ns - 1]
-    fns, slot, s = ctx
-    ncol = slot[0, META_NCOL]
     yk = wk[4]
-    row = s[R_ROW]
     while ks < ns:
         tk = ts[ks]
         if not (tk < tb - T_TOL or (include_end and tk <= tb + T_TOL)):
             break
-        _dense(tk, t0, h, y0, Q, yk)
+        _dense(dop, tk, t0, h, y0, Q, yk)
         mm = mems
         if sliding:
-            mm = s[R_MS]
+            mm = ctx[2][R_MS]
             _with_sliding(tk, yk, modes, mems, ctx, p, ad, wk, mm)
-        err, perf0, perf1, uabs = fns[3](tk, yk, modes, mm, p, ad, wk[3], s, row)
-        if store:
-            for k in range(ncol):
-                out[r, ks, k] = row[k]
-        res[r, RES_FINAL_X1] = perf0
-        res[r, RES_FINAL_X2] = perf1
-        res[r, RES_ERR_LAST] = err
-        if err > SETTLE_TOL:
-            res[r, RES_LAST_ABOVE] = tk
-        if tk >= 0.9 * t_final - T_TOL:
-            res[r, RES_ERR_FINAL] = max(res[r, RES_ERR_FINAL], err)
-        res[r, RES_MAX_U] = max(res[r, RES_MAX_U], uabs)
-        for k in range(slot[0, META_GAIN_LO], slot[0, META_GAIN_HI]):
-            res[r, RES_MAX_GAIN] = max(res[r, RES_MAX_GAIN], abs(yk[k]))
+        _store(r, ks, tk, yk, modes, mm, ctx, p, ad, wk, ts[ns - 1], out, res)
         ks += 1
-    res[r, RES_N_SAMPLES] = ks
     return ks
 
 
@@ -759,7 +890,7 @@ def _stop(r, res, status, t, y):
 
 @_hot
 def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, piv, evs,
-         gbuf, modes, mems, wk):
+         gbuf, modes, mems, wk, signals):
     """Integrate run ``r`` over all segments (see the module docstring).
 
     ``vec`` (3, n), ``K`` (8, n), ``Q`` (n, 4), ``mats`` (2, n, n), ``piv`` (n,), ``evs``
@@ -774,8 +905,14 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
     bound = opt[r, OPT_BOUND]
     max_events = opt[r, OPT_MAX_EVENTS]
     max_step = opt[r, OPT_MAX_STEP]
+    min_step = opt[r, OPT_MIN_STEP]
+    max_steps = opt[r, OPT_MAX_STEPS]
+    n_inside = int(opt[r, OPT_GUARD_SAMPLES])
+    short = 0
     implicit = opt[r, OPT_METHOD] == METHOD_RODAS4
-    order = 3 if implicit else 4
+    dop = opt[r, OPT_METHOD] == METHOD_DOP853
+    order = 3 if implicit else (7 if dop else 4)
+    fsal = 12 if dop else 6
     err_exp = -1.0 / (order + 1)
     cap = evlog.shape[1]
     ns = ts.shape[0]
@@ -815,12 +952,11 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
 
     t = tseg[0]
     status = STATUS_OK
+    _initial_discrete(t, y, modes, mems, ctx, fp[r, 0], ip[0, IP_ADAPTING], wk)
     if not finite0 or big0 > bound:
-        status = STATUS_DIVERGED if finite0 else STATUS_FAILED
+        status = STATUS_DIVERGED
         _stop(r, res, status, t, y)
         nseg = 0
-    else:
-        _initial_discrete(t, y, modes, mems, ctx, fp[r, 0], ip[0, IP_ADAPTING], wk)
     h = -1.0
     ks = 0
     nev = 0
@@ -885,6 +1021,10 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                     errn = _rodas_step(t, y, hh, K, J, G, piv, y_new, ytmp, rtol, atol, modes,
                                        mems, ctx, sliding, p, ad, wk)
                     nlu += 1
+                elif dop:
+                    errn = _dop853_step(t, y, hh, K, y_new, ytmp, rtol, atol, modes, mems, ctx,
+                                        sliding, p, ad, wk)
+                    nfev += 6
                 else:
                     errn = _dp5_step(t, y, hh, K, y_new, ytmp, rtol, atol, modes, mems, ctx, sliding,
                                      p, ad, wk)
@@ -905,6 +1045,16 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                 break
             steps += 1
             need_jac = True
+            short = short + 1 if hh < min_step else 0
+            if steps > max_steps or short >= SHORT_STEPS:
+                status = STATUS_MAX_STEPS if steps > max_steps else STATUS_MIN_STEP
+                _stop(r, res, status, t, y)
+                break
+            if signals[0] and steps % INTERRUPT_EVERY == 0 and signals[1]() != 0:
+                signals[2]()  # the KeyboardInterrupt is raised again by the caller
+                status = STATUS_INTERRUPTED
+                _stop(r, res, status, t, y)
+                break
             # -- events: the earliest sign change in its direction, located on the dense output --
             have_q = False
             ie = -1
@@ -914,11 +1064,35 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                 d = evs[e, 3]
                 up = g_old[e] <= 0.0 and g_new[e] >= 0.0
                 down = g_old[e] >= 0.0 and g_new[e] <= 0.0
-                if (d > 0 and up) or (d < 0 and down):
+                xa = t
+                xb = t_new
+                crossed = (d > 0 and up) or (d < 0 and down)
+                if not crossed and n_inside > 0 and evs[e, 2] == EV_GUARD:
+                    # an excursion across the surface and back within the step
                     if not have_q:
-                        _dense_coefficients(implicit, K, Q, y, y_new, hh)
+                        nfev += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, hh, modes,
+                                                    mems, ctx, sliding, p, ad, wk)
                         have_q = True
-                    root = _brent(e, t, t_new, t, hh, y, Q, evs, modes, mems, ctx, p, ad, wk, bound,
+                    g_prev = g_old[e]
+                    for q in range(1, n_inside + 1):
+                        xq = t + hh * q / (n_inside + 1)
+                        if xq >= te:
+                            break
+                        gq = _event_on_dense(e, xq, t, hh, y, Q, dop, evs, modes, mems, ctx, p, ad,
+                                             wk, bound, band)
+                        if (d > 0 and g_prev <= 0.0 and gq >= 0.0) or (d < 0 and g_prev >= 0.0
+                                                                       and gq <= 0.0):
+                            xb = xq
+                            crossed = True
+                            break
+                        xa = xq
+                        g_prev = gq
+                if crossed:
+                    if not have_q:
+                        nfev += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, hh, modes,
+                                                    mems, ctx, sliding, p, ad, wk)
+                        have_q = True
+                    root = _brent(e, xa, xb, t, hh, y, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound,
                                   band)
                     if ie < 0 or root < te:
                         ie = e
@@ -926,20 +1100,21 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
             if ie < 0:
                 if ks < ns and ts[ks] <= t_new + T_TOL:
                     if not have_q:
-                        _dense_coefficients(implicit, K, Q, y, y_new, hh)
-                    ks = _record(r, ks, t_new, last and t_new == tb, t, hh, y, Q, modes, mems,
+                        nfev += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, hh, modes,
+                                                    mems, ctx, sliding, p, ad, wk)
+                    ks = _record(r, ks, t_new, last and t_new == tb, t, hh, y, Q, dop, modes, mems,
                                  ctx, sliding, p, ad, wk, ts, out, res)
                 t = t_new
                 for k in range(n):
                     y[k] = y_new[k]
-                    K[0, k] = K[6, k]
+                    K[0, k] = K[fsal, k]
                 for e in range(ne):
                     g_old[e] = g_new[e]
                 h = h_next
                 continue
-            ks = _record(r, ks, te, False, t, hh, y, Q, modes, mems, ctx, sliding, p, ad, wk, ts, out,
+            ks = _record(r, ks, te, False, t, hh, y, Q, dop, modes, mems, ctx, sliding, p, ad, wk, ts, out,
                          res)
-            _dense(te, t, hh, y, Q, ytmp)
+            _dense(dop, te, t, hh, y, Q, ytmp)
             t = te
             finite = True
             for k in range(n):
@@ -985,6 +1160,12 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                 break
         if status != STATUS_OK:
             break
+    if ks == 0 and ts.shape[0] > 0 and ts[0] <= tseg[0] + T_TOL:
+        # stopped before the first step: keep the initial state as the one sample
+        for k in range(n):
+            y[k] = y0[r, k]
+        _store(r, 0, ts[0], y, modes, mems, ctx, fp[r, 0], ip[0, IP_ADAPTING], wk, ts[ts.shape[0] - 1],
+               out, res)
     diag[r, D_NFEV] = nfev
     diag[r, D_NJEV] = njev
     diag[r, D_NLU] = nlu
@@ -996,14 +1177,14 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
     diag[r, D_REJECTED] = rejected
 
 
-@njit(cache=True)
-def _run_with_work(r, fns, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
+@njit(cache=True, error_model="numpy")
+def _run_with_work(r, fns, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, signals):
     """:func:`_run` with freshly allocated work arrays."""
     n = y0.shape[1]
     max_ev = slot[0, META_MAX_EV]
     vec = np.empty((3, n))
-    K = np.empty((8, n))
-    Q = np.empty((n, 4))
+    K = np.empty((16, n))
+    Q = np.empty((n, DOP_POWER))
     mats = np.empty((2, n, n))
     piv = np.empty(n, dtype=np.int64)
     evs = np.zeros((max_ev, 6), dtype=np.int64)
@@ -1013,31 +1194,37 @@ def _run_with_work(r, fns, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, dia
     wk = np.zeros((6, n))
     s = np.zeros((N_ROWS, slot[0, META_WIDTH]))
     _run(r, (fns, slot, s), ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, piv,
-         evs, gbuf, modes, mems, wk)
+         evs, gbuf, modes, mems, wk, signals)
 
 
 #: The entry points' signature: fixed, so every loop structure runs the same compiled code.
-_ENTRY = types.void(FNS, types.int64[:, ::1], types.int64[:, ::1], types.float64[:, :, ::1],
+_ENTRY = types.void(types.int64[:, ::1], types.int64[:, ::1], types.int64[:, ::1], types.float64[:, :, ::1],
                     _vec, _vec, _mat, _mat, types.float64[:, :, ::1], _mat,
                     types.float64[:, :, ::1], types.int64[:, ::1])
 
 
-@njit(_ENTRY, cache=True)
-def run_serial(fns, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
-    """:func:`run_batch` on the calling thread (no thread-pool start-up: for single runs)."""
+@njit(_ENTRY, cache=True, error_model="numpy")
+def run_serial(addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
+    """:func:`run_batch` on the calling thread, without the thread pool (no start-up cost: for
+    single runs). It holds the GIL and, every ``INTERRUPT_EVERY`` steps, lets Python handle
+    pending signals (``PyErr_CheckSignals``): Ctrl-C stops the run with ``STATUS_INTERRUPTED``.
+    """
+    fns = _functions(addresses)
+    signals = (True, _check_signals_at(addresses[8, 0], 0), _clear_error_at(addresses[9, 0], 0))
     for r in range(fp.shape[0]):
-        _run_with_work(r, fns, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag)
+        _run_with_work(r, fns, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, signals)
 
 
-@njit(_ENTRY, parallel=True, cache=True)
-def run_batch(fns, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
+@njit(_ENTRY, parallel=True, cache=True, nogil=True, error_model="numpy")
+def run_batch(addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
     """Integrate the runs ``r = 0 .. N-1`` in parallel.
 
     Parameters
     ----------
-    fns : tuple of 8 compiled functions
-        The loop functions of the loop's structure (:attr:`LoopCode.functions
-        <oscadapt.sim.fast.codegen.LoopCode.functions>`).
+    addresses : int64 (10, 2)
+        The addresses (C wrapper, native function) of the eight loop functions of the loop's
+        structure, in the order of :data:`SIGNATURES`, then of ``PyErr_CheckSignals`` and
+        ``PyErr_Clear`` (:attr:`LoopCode.addresses <oscadapt.sim.fast.codegen.LoopCode.addresses>`).
     slot : int64 (1 + NSLOT, N_SLOTCOL)
         The loop's sizes (row 0, ``META_*``) and per-slot flags (``SL_*``).
     ip : int64 (nseg, N_IP)
@@ -1060,6 +1247,11 @@ def run_batch(fns, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
         Switching events (t, slot, mode before, mode after), the first ``cap`` of them.
     diag : int64 (N, N_DIAG)
         Counters (written).
+
+    The threads run without the GIL, so they cannot look at signals: callers run big batches
+    in chunks and let Python handle Ctrl-C between them.
     """
+    fns = _functions(addresses)
+    signals = (False, _check_signals_at(addresses[8, 0], 0), _clear_error_at(addresses[9, 0], 0))
     for r in prange(fp.shape[0]):
-        _run_with_work(r, fns, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag)
+        _run_with_work(r, fns, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, signals)
