@@ -47,6 +47,11 @@ class BatchSummary:
         that stopped early), the ``err`` of the paper's *converged* check.
     max_abs_u
         max |u| over the samples.
+    settle_time
+        The last sample time at which max(|x1|, |x2|) exceeded 0.01 (0.0 if it never did;
+        ``nan`` if the last sample still exceeds it or the run stopped early).
+    max_abs_gain
+        max over the samples of max |K_i| over the controller's gains (phi excluded).
     diverged
         True for runs that left the divergence bound or turned non-finite.
     t_diverged
@@ -62,6 +67,8 @@ class BatchSummary:
     final_abs_x2: np.ndarray
     err_final: np.ndarray
     max_abs_u: np.ndarray
+    settle_time: np.ndarray
+    max_abs_gain: np.ndarray
     diverged: np.ndarray
     t_diverged: np.ndarray
     status: np.ndarray
@@ -78,14 +85,14 @@ def _override_arrays(overrides: Mapping[str, object]) -> dict[str, np.ndarray]:
     arrays, n = {}, None
     for key, values in overrides.items():
         a = np.asarray(values, dtype=float)
-        if a.ndim != 1 or a.size == 0:
-            raise ParameterError(key, values, "a non-empty one-dimensional array of numbers")
+        if a.ndim < 1 or a.size == 0:
+            raise ParameterError(key, values, "a non-empty array of numbers (one row per run)")
         if not np.all(np.isfinite(a)):
             raise ParameterError(key, a[~np.isfinite(a)][0], "finite numbers")
-        if n is not None and a.size != n:
-            raise ParameterError(key, f"an array of length {a.size}",
+        if n is not None and a.shape[0] != n:
+            raise ParameterError(key, f"an array of length {a.shape[0]}",
                                  f"the length {n} of the other override arrays")
-        n = a.size
+        n = a.shape[0]
         arrays[key] = a
     return arrays
 
@@ -100,12 +107,14 @@ def _same_structure(a: Encoded, b: Encoded) -> bool:
 
 
 def _encode_run(scenario: Scenario, arrays: dict[str, np.ndarray], i: int) -> Encoded:
-    return encode_schedule(scenario.with_overrides({k: float(a[i]) for k, a in arrays.items()})
+    return encode_schedule(scenario.with_overrides({k: a[i].tolist() for k, a in arrays.items()})
                            .schedule())
 
 
 def _direct_map(scenario: Scenario, arrays: dict[str, np.ndarray], base: Encoded):
     """[(flat index, key, sign)] when every key sets kernel parameters directly, else None."""
+    if any(a.ndim > 1 for a in arrays.values()):
+        return None
     first = {k: float(a[0]) for k, a in arrays.items()}
     flat_base = _flat(base)
     mapping, seen = [], set()
@@ -139,10 +148,11 @@ def batch_parameters(scenario: Scenario, overrides: Mapping[str, object]):
         Per-run parameters (N, nseg, N_FP), initial states (N, ny) and options (N, N_OPT).
     """
     arrays = _override_arrays(overrides)
-    n = next(iter(arrays.values())).size
+    n = next(iter(arrays.values())).shape[0]
     base = _encode_run(scenario, arrays, 0)
-    representatives = sorted({0, n - 1, *(int(np.argmin(a)) for a in arrays.values()),
-                              *(int(np.argmax(a)) for a in arrays.values())})
+    flat_rows = [a.reshape(n, -1) for a in arrays.values()]
+    representatives = sorted({0, n - 1, *(int(i) for a in flat_rows for i in np.argmin(a, axis=0)),
+                              *(int(i) for a in flat_rows for i in np.argmax(a, axis=0))})
     checks = {i: _encode_run(scenario, arrays, i) for i in representatives}
     for i, enc in checks.items():
         if not _same_structure(base, enc):
@@ -204,11 +214,14 @@ def simulate_many(scenario: Scenario, overrides: Mapping[str, object],
     run_batch(enc.ip, fp, enc.tseg, enc.ts, y0, opt, out, res, evlog, diag)
     codes = res[:, C.RES_STATUS].astype(int)
     finished = codes == C.STATUS_OK
+    settle = res[:, C.RES_SETTLE]
+    settled = finished & (settle != enc.ts[-1])
     diverged = (codes == C.STATUS_DIVERGED) | (codes == C.STATUS_FAILED)
     return BatchSummary(
         final_abs_x1=res[:, C.RES_FINAL_X1].copy(), final_abs_x2=res[:, C.RES_FINAL_X2].copy(),
         err_final=np.where(finished, res[:, C.RES_ERR_FINAL], np.inf),
-        max_abs_u=res[:, C.RES_MAX_U].copy(), diverged=diverged,
+        max_abs_u=res[:, C.RES_MAX_U].copy(), settle_time=np.where(settled, settle, np.nan),
+        max_abs_gain=res[:, C.RES_MAX_GAIN].copy(), diverged=diverged,
         t_diverged=np.where(diverged, res[:, C.RES_T_STOP], np.nan),
         status=np.array([STATUS_NAMES[c] for c in range(len(STATUS_NAMES))])[codes],
         steps=diag[:, C.D_STEPS].copy(), events=diag[:, C.D_EVENTS].copy())

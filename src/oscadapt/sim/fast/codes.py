@@ -116,7 +116,11 @@ RES_FINAL_X2 = 5
 RES_ERR_FINAL = 6   # max over the final 10% of max(|x1|, |x2|)
 RES_MAX_U = 7       # max |u| over the samples
 RES_N_SAMPLES = 8
-N_RES = 9
+RES_SETTLE = 9      # last sample time with max(|x1|, |x2|) > SETTLE_TOL (0 if none)
+RES_MAX_GAIN = 10   # max |K_i| over the samples (gain states; fixed gains of linear controllers)
+N_RES = 11
+#: The error level that settle times refer to (the claims' *converged* threshold).
+SETTLE_TOL = 0.01
 
 STATUS_OK = 0
 STATUS_DIVERGED = 1        # beyond the divergence bound

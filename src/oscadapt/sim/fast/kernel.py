@@ -47,8 +47,8 @@ from .codes import (
     FP_SS_TAU_R, FP_SS_VS, IP_ADAPTING, IP_CMD, IP_CTRL, IP_DAMPING, IP_EL0, IP_EL1, IP_PLANT,
     IP_RECONCILE, METHOD_RODAS4, OPT_ATOL, OPT_BOUND, OPT_MAX_EVENTS, OPT_MAX_STEP, OPT_METHOD,
     OPT_RTOL, PLANT_OSCILLATOR, PLANT_STICKSLIP, RES_ERR_FINAL, RES_FINAL_X1, RES_FINAL_X2,
-    RES_MAX_U, RES_N_SAMPLES, RES_STATUS, RES_T_STOP, RES_WORST, RES_WORST_VALUE, STATUS_DIVERGED,
-    STATUS_FAILED, STATUS_MAX_EVENTS, STATUS_OK, STATUS_ZENO,
+    RES_MAX_GAIN, RES_MAX_U, RES_N_SAMPLES, RES_SETTLE, RES_STATUS, RES_T_STOP, RES_WORST,
+    RES_WORST_VALUE, SETTLE_TOL, STATUS_DIVERGED, STATUS_FAILED, STATUS_MAX_EVENTS, STATUS_OK, STATUS_ZENO,
 )
 
 #: The sliding mode of sign switches (oscillator.nonlinear.SLIDE).
@@ -989,6 +989,14 @@ def _record(r, ks, tb, include_end, t0, h, y0, Q, m0, m1, e0, e1, sliding, ipk, 
         if tk >= 0.9 * t_final - T_TOL:
             res[r, RES_ERR_FINAL] = max(res[r, RES_ERR_FINAL], abs(x1), abs(x2))
         res[r, RES_MAX_U] = max(res[r, RES_MAX_U], abs(u))
+        if max(abs(x1), abs(x2)) > SETTLE_TOL:
+            res[r, RES_SETTLE] = tk
+        if ipk[IP_CTRL] == CTRL_ADAPTIVE:
+            c = n_plant_states(ipk[IP_PLANT])
+            gain = max(abs(yk[c]), abs(yk[c + 1]))
+        else:
+            gain = max(abs(fpk[FP_CTRL]), abs(fpk[FP_CTRL + 1]))
+        res[r, RES_MAX_GAIN] = max(res[r, RES_MAX_GAIN], gain)
         ks += 1
     res[r, RES_N_SAMPLES] = ks
     return ks
@@ -1052,6 +1060,8 @@ def _run(r, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, p
     res[r, RES_ERR_FINAL] = 0.0
     res[r, RES_MAX_U] = 0.0
     res[r, RES_N_SAMPLES] = 0
+    res[r, RES_SETTLE] = 0.0
+    res[r, RES_MAX_GAIN] = 0.0
     nfev = 0
     njev = 0
     nlu = 0
