@@ -45,9 +45,18 @@ def simulate_many(scenario: Scenario | str, overrides, summary: bool = False):
     return _many(scenario, overrides, summary=summary)
 
 
+def sweep(scenario: Scenario | str, *args, **kwargs):
+    """Run a scenario over grids and/or Monte-Carlo samples of its keys and return an
+    :class:`xarray.Dataset`; see :func:`oscadapt.sweeps.sweep`."""
+    from .sweeps import sweep as _sweep
+
+    return _sweep(scenario, *args, **kwargs)
+
+
 __all__ = [
     "Claim", "ClosedLoop", "DivergenceWarning", "ENGINES", "OscadaptError", "ParameterError",
     "Scenario", "ScenarioError", "Schedule", "Segment", "SimulationError", "SolverOptions",
     "Trajectory", "load_scenario", "paper_ids", "simulate", "simulate_many", "simulate_reference",
+    "sweep",
 ]
 __version__ = "0.1.0"

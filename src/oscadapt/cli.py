@@ -73,6 +73,7 @@ def _build_parser() -> argparse.ArgumentParser:
                                      "when every claim has its expected verdict.")
     rep.add_argument("--out", default="oscadapt-out", metavar="DIR", help="output folder (default: oscadapt-out)")
     rep.add_argument("--engine", default="reference", help=f"one of {', '.join(ENGINES)}")
+    _add_sweep_parser(sub)
     return p
 
 
@@ -134,7 +135,65 @@ def _cmd_reproduce(args) -> int:
     return EXIT_OK if not bad else EXIT_DIVERGED
 
 
-COMMANDS = {"list": _cmd_list, "show": _cmd_show, "run": _cmd_run, "reproduce": _cmd_reproduce}
+# -- sweep (issue 9): the ``sweep`` subcommand; everything else lives in oscadapt.sweeps ------
+class _AxisAction(argparse.Action):
+    """Collect ``--grid``, ``--values`` and ``--sample`` in the order given: the dataset's
+    dimensions follow it."""
+
+    def __call__(self, parser, namespace, value, option_string=None):
+        getattr(namespace, self.dest).append((option_string.lstrip("-"), value))
+
+
+def _add_sweep_parser(sub) -> None:
+    sw = sub.add_parser(
+        "sweep", help="run a scenario over a grid or Monte-Carlo samples of its keys",
+        description="Run a scenario over grids, value lists and Monte-Carlo samples of its dotted "
+                    "keys (or array entries such as plant.A[0][1]) on the fast engine; write "
+                    "DIR/sweep.nc (xarray/NetCDF) and DIR/sweep.png. Each finished chunk is kept "
+                    "under DIR/chunks/: the same command again resumes.")
+    sw.add_argument("scenario", metavar="ID|FILE")
+    sw.add_argument("--variant", default="main", help="sweep a named variant of the scenario")
+    sw.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a dotted key in every run (repeatable)")
+    sw.add_argument("--grid", "--values", "--sample", dest="axes", action=_AxisAction, default=[],
+                    metavar="KEY=SPEC",
+                    help="an axis (repeatable): --grid KEY=START:STOP:NUM[:log], "
+                         "--values KEY=V1,V2,..., --sample KEY=uniform:LO:HI|normal:MEAN:SD|"
+                         "lognormal:MEDIAN:SIGMA")
+    sw.add_argument("--samples", type=int, default=None, metavar="N", help="Monte-Carlo draws")
+    sw.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the draws (default 0)")
+    sw.add_argument("--workers", type=int, default=None, metavar="N",
+                    help="run on a Dask LocalCluster of N processes on 127.0.0.1")
+    sw.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="run on the Dask scheduler at ADDRESS (e.g. tcp://127.0.0.1:8786)")
+    sw.add_argument("--chunk", type=int, default=None, metavar="N",
+                    help="runs per task (default: about 64 chunks of 500-5000 runs)")
+    sw.add_argument("--out", required=True, metavar="DIR", help="output folder (resumable)")
+
+
+def _cmd_sweep(args) -> int:
+    from .sweeps import Plan, parse_axis, run_plan
+
+    scenario = load_scenario(args.scenario).variant(args.variant)
+    sets = parse_sets(args.sets)
+    if sets:
+        scenario = scenario.with_overrides(sets)
+    axes = [parse_axis(kind, text) for kind, text in args.axes]
+    for axis in axes:
+        if axis.key in sets:
+            raise ScenarioError(f"{axis.key} is given both as --set and as {axis.argument}")
+    plan = Plan(scenario, axes, n=args.samples, seed=args.seed)
+    ds, done = run_plan(plan, workers=args.workers, scheduler=args.scheduler, chunk=args.chunk,
+                        out=args.out, progress=True)
+    print(f"sweep {scenario.name}: {done.runs} runs ({done.resumed} resumed) in {done.seconds:.1f} s: "
+          f"{int(ds.converged.sum())} converged, {int(ds.diverged.sum())} diverged; wrote "
+          + " and ".join(str(p) for p in done.files), file=sys.stderr)
+    return EXIT_OK
+# -- end of sweep ------------------------------------------------------------------------------
+
+
+COMMANDS = {"list": _cmd_list, "show": _cmd_show, "run": _cmd_run, "reproduce": _cmd_reproduce,
+            "sweep": _cmd_sweep}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

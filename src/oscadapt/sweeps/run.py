@@ -1,0 +1,114 @@
+"""Running a sweep's plan: check it, resume from its folder, run what is missing, label, write."""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from contextlib import nullcontext
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from .. import __version__
+from ..errors import OscadaptError, ParameterError, ScenarioError, SimulationError
+from ..output import atomic_file
+from .dataset import empty_results, run_chunk, to_dataset
+from .execute import check_executor, dask_client, run_here, run_on_dask
+from .spec import Plan
+from .store import FIGURE, Store, missing
+
+#: Bounds of the default chunk size (runs per task): about 64 chunks per sweep, within these.
+CHUNK_MIN, CHUNK_MAX = 500, 5000
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What one call did, for the command line's final line."""
+
+    runs: int
+    resumed: int
+    seconds: float
+    files: tuple[Path, ...]
+
+
+def default_chunk(size: int) -> int:
+    """Runs per chunk when none is given: about 64 chunks, between CHUNK_MIN and CHUNK_MAX."""
+    return min(CHUNK_MAX, max(CHUNK_MIN, math.ceil(size / 64)))
+
+
+def probe(plan: Plan) -> None:
+    """Build and run the runs at the ends of every axis in this process, so that a bad key or
+    value, a key that changes the loop's structure, or a loop the fast engine cannot run is
+    refused before anything is written; the message names the axis."""
+    try:
+        run_chunk(plan.scenario, plan.overrides(plan.probe_runs()))
+    except SimulationError as exc:
+        raise SimulationError(f"{plan.scenario.name}: sweeps run on the fast engine, which cannot "
+                              f"run this one: {exc}") from None
+    except OscadaptError as exc:
+        text = str(exc)
+        axis = next((a for a in plan.axes if a.key.split("[")[0] in text), None)
+        raise ScenarioError(f"{axis.argument if axis else plan.scenario.name}: {text}") from None
+
+
+class _Progress:
+    """A tqdm bar on stderr when it is a terminal, else nothing (the caller prints a last line)."""
+
+    def __init__(self, enabled: bool, total: int, initial: int):
+        self.bar = None
+        if enabled and sys.stderr.isatty():
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, initial=initial, unit="run", unit_scale=True,
+                            file=sys.stderr, dynamic_ncols=True, desc="sweep")
+
+    def update(self, n: int) -> None:
+        if self.bar is not None:
+            self.bar.update(n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def run_plan(plan: Plan, workers: int | None = None, scheduler: str | None = None,
+             chunk: int | None = None, out=None, progress: bool = False) -> tuple[xr.Dataset, Outcome]:
+    """Run ``plan`` (see :func:`oscadapt.sweep`) and return its dataset and what was done."""
+    t0 = time.perf_counter()
+    check_executor(workers, scheduler)
+    if chunk is None:
+        chunk = default_chunk(plan.size)
+    elif isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
+        raise ParameterError("--chunk", chunk, "a whole number >= 1")
+    probe(plan)
+    store = Store(out, {**plan.definition(), "oscadapt": __version__}, plan.size) if out else None
+    done = store.done() if store else []
+    resumed = sum(b - a for a, b in done)
+    todo = missing(done, plan.size, int(chunk))
+    results = None if store else empty_results(plan.size)
+    bar = _Progress(progress, plan.size, resumed)
+    distributed = workers is not None or scheduler is not None
+    try:
+        with dask_client(workers, scheduler) if distributed and todo else nullcontext() as client:
+            chunks = run_on_dask(plan, todo, client) if client is not None else run_here(plan, todo)
+            for start, stop, res in chunks:
+                if store:
+                    store.write_chunk(start, stop, res)
+                else:
+                    for k, v in res.items():
+                        results[k][start:stop] = v
+                bar.update(stop - start)
+    finally:
+        bar.close()
+    ds = to_dataset(plan, store.read_all() if store else results)
+    files: tuple[Path, ...] = ()
+    if store:
+        from .plot import plot_sweep
+
+        with atomic_file(store.root / FIGURE, "wb") as fh:
+            plot_sweep(ds, fh)
+        files = (store.write_dataset(ds), store.root / FIGURE)
+    return ds, Outcome(plan.size, resumed, time.perf_counter() - t0, files)

@@ -1,0 +1,302 @@
+"""What a sweep runs: its axes (grids, value lists, Monte-Carlo samples) and the runs' overrides.
+
+A sweep is a scenario plus an ordered list of axes. Grid and value axes each add a dimension
+named by their key; sample axes share one dimension, ``sample``, of ``n`` draws. The runs are
+the points of the full grid in C order (the last dimension fastest), numbered 0 .. N-1, so any
+range of run numbers can be built on its own (a chunk) and gives the same overrides whatever
+the chunking. Monte-Carlo draws are made once, up front, from
+``numpy.random.Generator(PCG64(seed))``: axis by axis in the order given, ``n`` draws each.
+
+Keys are the scenario's dotted keys (``controller.lambda3``, ``plant.input.M``) or an entry of an
+array-valued key, ``plant.A[0][1]``: all entries of one array vary together as one override of
+the whole array (shape (N, ...) per run).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from ..errors import ParameterError, ScenarioError
+from ..scenarios import Scenario
+
+AXIS_KINDS = ("grid", "values", "sample")
+DISTRIBUTIONS = {"uniform": ("LO", "HI"), "normal": ("MEAN", "SD"), "lognormal": ("MEDIAN", "SIGMA")}
+GRID_FORM = "KEY=START:STOP:NUM or KEY=START:STOP:NUM:log"
+VALUES_FORM = "KEY=V1,V2,... with numbers V1, V2, ..."
+SAMPLE_FORM = "KEY=uniform:LO:HI, KEY=normal:MEAN:SD or KEY=lognormal:MEDIAN:SIGMA"
+_ENTRY = re.compile(r"^(?P<base>[^\[\]]+)(?P<index>(\[\d+\])+)$")
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One axis of a sweep.
+
+    Attributes
+    ----------
+    key
+        The dotted key it varies (``plant.A[0][1]`` for an array entry).
+    kind
+        ``"grid"`` (``--grid``), ``"values"`` (``--values``) or ``"sample"`` (``--sample``).
+    spec
+        Its definition as ``--grid``/``--values``/``--sample`` text after the ``=``.
+    values
+        The grid's or value list's points (None for a sample axis).
+    """
+
+    key: str
+    kind: str
+    spec: str
+    values: np.ndarray | None = None
+
+    @property
+    def argument(self) -> str:
+        """The command-line argument that defines it, e.g. ``--grid plant.b=1:3:5``."""
+        return f"--{self.kind} {self.key}={self.spec}"
+
+    def draw(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """``n`` draws of a sample axis."""
+        name, a, b = _split_sample(self.spec, self.argument)
+        if name == "uniform":
+            return rng.uniform(a, b, n)
+        if name == "normal":
+            return rng.normal(a, b, n)
+        return rng.lognormal(math.log(a), b, n)
+
+
+def _number(text: str, argument: str, what: str, form: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise ParameterError(argument, text, f"a number for {what} ({form})") from None
+    if not math.isfinite(value):
+        raise ParameterError(argument, text, f"a finite number for {what}")
+    return value
+
+
+def _key_and_spec(text: str, argument: str, form: str) -> tuple[str, str]:
+    key, sep, spec = str(text).partition("=")
+    if not sep or not key.strip() or not spec.strip():
+        raise ParameterError(argument, text, form)
+    return key.strip(), spec.strip()
+
+
+def grid_axis(key: str, spec: str | Sequence[Any], argument: str = "--grid") -> Axis:
+    """A grid axis from ``START:STOP:NUM[:log]`` (or a tuple ``(start, stop, num[, "log"])``)."""
+    parts = spec.split(":") if isinstance(spec, str) else [str(p) for p in spec]
+    where = f"{argument} {key}"
+    text = ":".join(parts)
+    if len(parts) not in (3, 4) or (len(parts) == 4 and parts[3] != "log"):
+        raise ParameterError(where, text, "START:STOP:NUM or START:STOP:NUM:log")
+    start = _number(parts[0], where, "START", GRID_FORM)
+    stop = _number(parts[1], where, "STOP", GRID_FORM)
+    try:
+        num = int(parts[2])
+    except ValueError:
+        raise ParameterError(f"{where} NUM", parts[2], "a whole number >= 1") from None
+    if num < 1:
+        raise ParameterError(f"{where} NUM", num, "a whole number >= 1")
+    log = len(parts) == 4
+    if log and not (start > 0 and stop > 0):
+        raise ParameterError(where, text, "START > 0 and STOP > 0 on a log axis")
+    values = np.geomspace(start, stop, num) if log else np.linspace(start, stop, num)
+    return Axis(key, "grid", f"{parts[0]}:{parts[1]}:{num}" + (":log" if log else ""), values)
+
+
+def values_axis(key: str, spec: str | Sequence[Any], argument: str = "--values") -> Axis:
+    """A value-list axis from ``V1,V2,...`` (or a sequence of numbers)."""
+    parts = spec.split(",") if isinstance(spec, str) else [str(v) for v in spec]
+    where = f"{argument} {key}"
+    if not parts or any(not p.strip() for p in parts):
+        raise ParameterError(where, ",".join(parts), "V1,V2,... (numbers, at least one)")
+    values = np.array([_number(p, where, "a value", VALUES_FORM) for p in parts])
+    return Axis(key, "values", ",".join(repr(float(v)) for v in values), values)
+
+
+def _split_sample(spec: str, argument: str) -> tuple[str, float, float]:
+    parts = spec.split(":")
+    if parts[0] not in DISTRIBUTIONS:
+        raise ParameterError(argument, spec, "a distribution uniform:LO:HI, normal:MEAN:SD or "
+                             "lognormal:MEDIAN:SIGMA")
+    names = DISTRIBUTIONS[parts[0]]
+    form = f"{parts[0]}:{names[0]}:{names[1]}"
+    if len(parts) != 3:
+        raise ParameterError(argument, spec, form)
+    a = _number(parts[1], argument, names[0], form)
+    b = _number(parts[2], argument, names[1], form)
+    if parts[0] == "uniform" and not a < b:
+        raise ParameterError(argument, spec, "uniform:LO:HI with LO < HI")
+    if parts[0] == "normal" and not b > 0:
+        raise ParameterError(argument, spec, "normal:MEAN:SD with SD > 0")
+    if parts[0] == "lognormal" and not (a > 0 and b > 0):
+        raise ParameterError(argument, spec, "lognormal:MEDIAN:SIGMA with MEDIAN > 0 and SIGMA > 0")
+    return parts[0], a, b
+
+
+def sample_axis(key: str, spec: str | Sequence[Any], argument: str = "--sample") -> Axis:
+    """A sample axis from ``uniform:LO:HI`` | ``normal:MEAN:SD`` | ``lognormal:MEDIAN:SIGMA``
+    (or a tuple ``("uniform", lo, hi)``)."""
+    text = spec if isinstance(spec, str) else ":".join(str(p) for p in spec)
+    name, a, b = _split_sample(text, f"{argument} {key}")
+    return Axis(key, "sample", f"{name}:{a!r}:{b!r}")
+
+
+PARSERS = {"grid": (grid_axis, GRID_FORM), "values": (values_axis, VALUES_FORM),
+           "sample": (sample_axis, SAMPLE_FORM)}
+
+
+def parse_axis(kind: str, text: str) -> Axis:
+    """An axis from a command-line argument ``KEY=SPEC`` of ``--grid``, ``--values`` or ``--sample``."""
+    parse, form = PARSERS[kind]
+    key, spec = _key_and_spec(text, f"--{kind}", form)
+    return parse(key, spec)
+
+
+def _entry(key: str) -> tuple[str, tuple[int, ...]] | None:
+    """``("plant.A", (0, 1))`` for ``plant.A[0][1]``; None for a plain dotted key."""
+    m = _ENTRY.match(key)
+    if m is None:
+        if "[" in key or "]" in key:
+            raise ScenarioError(f"{key} is not a dotted key or an array entry such as plant.A[0][1]")
+        return None
+    return m["base"], tuple(int(i) for i in re.findall(r"\d+", m["index"]))
+
+
+def _lookup(data: dict, key: str) -> Any:
+    node: Any = data
+    for part in key.split("."):
+        if not isinstance(node, dict) or part not in node:
+            raise ScenarioError(f"{key} is not a key of this scenario, so it has no entries to vary")
+        node = node[part]
+    return node
+
+
+class Plan:
+    """The runs of a sweep: its axes over a scenario, and the overrides of any range of runs.
+
+    Parameters
+    ----------
+    scenario
+        The scenario every run starts from (variant and ``--set`` keys applied).
+    axes
+        Grid, value and sample axes, in the order of the dataset's dimensions (samples last).
+    n
+        Number of Monte-Carlo draws (required with sample axes, refused without).
+    seed
+        Seed of the draws.
+    """
+
+    def __init__(self, scenario: Scenario, axes: Sequence[Axis], n: int | None = None,
+                 seed: int = 0):
+        if not axes:
+            raise ScenarioError("a sweep needs at least one --grid, --values or --sample axis")
+        keys = [a.key for a in axes]
+        for k in keys:
+            if keys.count(k) > 1:
+                raise ScenarioError(f"{k} is given as more than one axis")
+        sampled = [a for a in axes if a.kind == "sample"]
+        if sampled and n is None:
+            raise ScenarioError("--sample needs --samples N, the number of Monte-Carlo runs")
+        if n is not None and not sampled:
+            raise ScenarioError("--samples needs at least one --sample KEY=DISTRIBUTION")
+        if n is not None and (isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1):
+            raise ParameterError("--samples", n, "a whole number >= 1")
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ParameterError("--seed", seed, "a whole number >= 0")
+        self.scenario = scenario
+        self.grid_axes = tuple(a for a in axes if a.kind != "sample")
+        self.sample_axes = tuple(sampled)
+        self.n = int(n) if n is not None else None
+        self.seed = int(seed)
+        rng = np.random.Generator(np.random.PCG64(self.seed))
+        self.draws = {a.key: a.draw(rng, self.n) for a in self.sample_axes}
+        self._entries = {a.key: _entry(a.key) for a in self.axes}
+        self._bases = {}
+        for key, entry in self._entries.items():
+            if entry is not None:
+                self._bases.setdefault(entry[0], self._base_array(key, *entry))
+
+    @property
+    def axes(self) -> tuple[Axis, ...]:
+        return self.grid_axes + self.sample_axes
+
+    @property
+    def dims(self) -> tuple[str, ...]:
+        """The dataset's dimensions: one per grid or value axis, then ``sample``."""
+        return tuple(a.key for a in self.grid_axes) + (("sample",) if self.sample_axes else ())
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(a.values.size for a in self.grid_axes) + ((self.n,) if self.sample_axes else ())
+
+    @property
+    def size(self) -> int:
+        """N, the number of runs."""
+        return math.prod(self.shape)
+
+    def definition(self) -> dict:
+        """What identifies the sweep (JSON-able): two sweeps with equal definitions give the
+        same dataset."""
+        return {"scenario": self.scenario.name, "scenario_data": self.scenario.data,
+                "axes": [a.argument for a in self.axes], "samples": self.n, "seed": self.seed}
+
+    def _base_array(self, key: str, base: str, index: tuple[int, ...]) -> np.ndarray:
+        for axis in self.axes:
+            if axis.key == base:
+                raise ScenarioError(f"{key} and {base} cannot both be axes")
+        try:
+            value = np.asarray(_lookup(self.scenario.data, base), dtype=float)
+        except (TypeError, ValueError):
+            raise ScenarioError(f"{base} is not an array of numbers, so {key} is not an entry") from None
+        if value.ndim != len(index) or any(i >= s for i, s in zip(index, value.shape)):
+            raise ScenarioError(f"{key} is not an entry of {base}, an array of shape "
+                                f"{'x'.join(map(str, value.shape)) or 'scalar'}")
+        return value
+
+    def overrides(self, runs: np.ndarray) -> dict[str, np.ndarray]:
+        """The ``simulate_many`` overrides of the given run numbers: one array per key, of
+        shape (len(runs),) for dotted keys, (len(runs), ...) for a whole array whose entries
+        vary."""
+        index = np.unravel_index(runs, self.shape)
+        out: dict[str, np.ndarray] = {}
+        for base, value in self._bases.items():
+            out[base] = np.broadcast_to(value, (len(runs),) + value.shape).copy()
+        for d, axis in enumerate(self.axes):
+            column = (axis.values[index[d]] if axis.kind != "sample"
+                      else self.draws[axis.key][index[-1]])
+            entry = self._entries[axis.key]
+            if entry is None:
+                out[axis.key] = column
+            else:
+                out[entry[0]][(slice(None),) + entry[1]] = column
+        return out
+
+    def probe_runs(self) -> np.ndarray:
+        """Run numbers that reach both ends of every axis (first and last run, and each axis's
+        smallest and largest value): built and run before the sweep, they check every key and
+        that no key changes the loop's structure."""
+        shape = self.shape
+        picks = {0, self.size - 1}
+        for d, axis in enumerate(self.axes):
+            column = axis.values if axis.kind != "sample" else self.draws[axis.key]
+            for i in (int(np.argmin(column)), int(np.argmax(column))):
+                point = [0] * len(shape)
+                point[min(d, len(shape) - 1)] = i
+                picks.add(int(np.ravel_multi_index(point, shape)))
+        return np.array(sorted(picks))
+
+
+def axes_from_mappings(grid: Mapping[str, Any] | None, values: Mapping[str, Any] | None,
+                       samples: Mapping[str, Any] | None) -> list[Axis]:
+    """The axes of :func:`oscadapt.sweep`'s ``grid``, ``values`` and ``samples`` arguments, in
+    that order."""
+    axes = []
+    for kind, mapping in (("grid", grid), ("values", values), ("sample", samples)):
+        parse = PARSERS[kind][0]
+        for key, spec in (mapping or {}).items():
+            axes.append(parse(key, spec, argument=kind if kind != "sample" else "samples"))
+    return axes
