@@ -47,7 +47,7 @@ def sweep(scenario: Scenario | str, grid: Mapping[str, Any] | None = None,
     workers
         Run on a new ``dask.distributed`` LocalCluster of this many processes on 127.0.0.1.
     scheduler
-        Run on the Dask scheduler at this address (refused after 10 s without an answer).
+        Run on the Dask scheduler at this address (refused after 5 s without an answer).
     chunk
         Runs per task (default: about 64 chunks, 500 to 5000 runs each); the results do not
         depend on it.

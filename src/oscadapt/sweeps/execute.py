@@ -23,7 +23,7 @@ from .dataset import run_chunk
 from .spec import Plan
 
 #: Seconds to wait for a scheduler given by address.
-SCHEDULER_TIMEOUT = 10
+SCHEDULER_TIMEOUT = 5
 #: Chunks submitted per worker thread ahead of the results.
 IN_FLIGHT = 2
 #: One chunk at a time per worker process: the fast engine's thread pool is not re-entrant.

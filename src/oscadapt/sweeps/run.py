@@ -62,7 +62,7 @@ class _Progress:
         if enabled and sys.stderr.isatty():
             from tqdm import tqdm
 
-            self.bar = tqdm(total=total, initial=initial, unit="run", unit_scale=True,
+            self.bar = tqdm(total=total, initial=initial, unit="run", unit_scale=total >= 10_000,
                             file=sys.stderr, dynamic_ncols=True, desc="sweep")
 
     def update(self, n: int) -> None:

@@ -248,8 +248,9 @@ class Plan:
         for axis in self.axes:
             if axis.key == base:
                 raise ScenarioError(f"{key} and {base} cannot both be axes")
+        found = _lookup(self.scenario.data, base)
         try:
-            value = np.asarray(_lookup(self.scenario.data, base), dtype=float)
+            value = np.asarray(found, dtype=float)
         except (TypeError, ValueError):
             raise ScenarioError(f"{base} is not an array of numbers, so {key} is not an entry") from None
         if value.ndim != len(index) or any(i >= s for i, s in zip(index, value.shape)):
