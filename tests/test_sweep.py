@@ -328,4 +328,4 @@ def test_figures_for_every_layout(tmp_path, dims):
 
 def test_wilson_interval():
     lo, hi = wilson(np.array([0, 50, 100]), 100)
-    assert lo[0] == 0 and 0 < hi[0] < 0.05 and lo[1] < 0.5 < hi[1] and hi[2] == pytest.approx(1)
+    assert lo[0] == pytest.approx(0, abs=1e-12) and 0 < hi[0] < 0.05 and lo[1] < 0.5 < hi[1] and hi[2] == pytest.approx(1)
