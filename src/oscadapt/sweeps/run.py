@@ -40,9 +40,16 @@ def default_chunk(size: int) -> int:
 
 
 def probe(plan: Plan) -> None:
-    """Build and run the runs at the ends of every axis in this process, so that a bad key or
-    value, a key that changes the loop's structure, or a loop the fast engine cannot run is
-    refused before anything is written; the message names the axis."""
+    """Check the sweep before anything is written: build the scenario at every value of every
+    axis (the message names the axis), then run the runs at the axes' ends together, so that a
+    key that changes the loop's structure or a loop the fast engine cannot run is refused."""
+    for axis, runs in plan.axis_runs():
+        over = plan.overrides(runs)
+        for i in range(runs.size):
+            try:
+                plan.scenario.with_overrides({k: v[i].tolist() for k, v in over.items()})
+            except OscadaptError as exc:
+                raise ScenarioError(f"{axis.argument}: {exc}") from None
     try:
         run_chunk(plan.scenario, plan.overrides(plan.probe_runs()))
     except SimulationError as exc:

@@ -276,19 +276,30 @@ class Plan:
                 out[entry[0]][(slice(None),) + entry[1]] = column
         return out
 
-    def probe_runs(self) -> np.ndarray:
-        """Run numbers that reach both ends of every axis (first and last run, and each axis's
-        smallest and largest value): built and run before the sweep, they check every key and
-        that no key changes the loop's structure."""
+    def axis_runs(self) -> list[tuple[Axis, np.ndarray]]:
+        """Per axis, runs that reach each of its values (the other axes at their first point);
+        for a sample axis, its smallest and largest draw. Built before the sweep, they check
+        every key and value."""
         shape = self.shape
-        picks = {0, self.size - 1}
+        out = []
         for d, axis in enumerate(self.axes):
-            column = axis.values if axis.kind != "sample" else self.draws[axis.key]
-            for i in (int(np.argmin(column)), int(np.argmax(column))):
-                point = [0] * len(shape)
-                point[min(d, len(shape) - 1)] = i
-                picks.add(int(np.ravel_multi_index(point, shape)))
-        return np.array(sorted(picks))
+            dim = min(d, len(shape) - 1)  # sample axes share the last dimension
+            if axis.kind == "sample":
+                column = self.draws[axis.key]
+                picks = np.unique([np.argmin(column), np.argmax(column)])
+            else:
+                picks = np.arange(axis.values.size)
+            point = np.zeros((len(shape), picks.size), dtype=np.int64)
+            point[dim] = picks
+            out.append((axis, np.ravel_multi_index(tuple(point), shape)))
+        return out
+
+    def probe_runs(self) -> np.ndarray:
+        """The first and last run and those at both ends of every axis: run together before the
+        sweep, they check that no key changes the loop's structure and that the fast engine
+        runs the loop."""
+        ends = [runs[[0, -1]] for _, runs in self.axis_runs()]
+        return np.unique(np.concatenate([[0, self.size - 1], *ends]))
 
 
 def axes_from_mappings(grid: Mapping[str, Any] | None, values: Mapping[str, Any] | None,
