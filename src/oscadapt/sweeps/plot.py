@@ -152,5 +152,6 @@ def plot_sweep(ds: xr.Dataset, fh: BinaryIO | str) -> None:
                       "settle time [s] (grey: not converged)", "viridis_r",
                       {"converged": (ds.converged.transpose(*yx), "white", "-"),
                        "diverged": (ds.diverged.transpose(*yx), "red", "--")})
-        fig.suptitle(ds.attrs.get("title", "sweep"))
+        fig.suptitle(f"{ds.attrs.get('title', 'sweep')}: {ds.converged.size} runs, "
+                     f"{int(ds.converged.sum())} converged, {int(ds.diverged.sum())} diverged")
         fig.savefig(fh, format="png")
