@@ -24,7 +24,6 @@ import numpy as np
 from ..errors import ParameterError, ScenarioError
 from ..scenarios import Scenario
 
-AXIS_KINDS = ("grid", "values", "sample")
 DISTRIBUTIONS = {"uniform": ("LO", "HI"), "normal": ("MEAN", "SD"), "lognormal": ("MEDIAN", "SIGMA")}
 GRID_FORM = "KEY=START:STOP:NUM or KEY=START:STOP:NUM:log"
 VALUES_FORM = "KEY=V1,V2,... with numbers V1, V2, ..."
