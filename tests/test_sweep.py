@@ -223,6 +223,28 @@ def test_folder_file_resume_and_refusals(hardening, grid_ds, tmp_path):
         oa.sweep(hardening, grid=GRID, out=out)
 
 
+def test_inconsistent_chunks_and_definitions_are_named(hardening, tmp_path):
+    from oscadapt.sweeps.store import Store, differences
+
+    plan = Plan(hardening, [parse_axis("grid", "controller.p=1:2:4")])
+    definition = {**plan.definition(), "oscadapt": oa.__version__}
+    store = Store(tmp_path / "o", definition, plan.size)
+    for names, text in [(("runs-000000000000-000000000002.npz", "runs-000000000001-000000000003.npz"),
+                         "overlap"), (("runs-000000000002-000000000009.npz",), "outside the 4 runs")]:
+        for name in names:
+            (store.chunks / name).write_bytes(b"")
+        with pytest.raises(OscadaptError, match=text):
+            store.done()
+        for name in names:
+            (store.chunks / name).unlink()
+    other = {**definition, "scenario": "input-relay", "seed": 3, "oscadapt": "9.9"}
+    assert [d.split(" (")[0] for d in differences(definition, other)] == [
+        "the scenario", "--seed", "the oscadapt version"]
+    (tmp_path / "o" / "sweep.json").write_text("{")
+    with pytest.raises(OscadaptError, match="cannot be read"):
+        Store(tmp_path / "o", definition, plan.size)
+
+
 def test_missing_ranges():
     assert missing([], 7, 3) == [(0, 3), (3, 6), (6, 7)]
     assert missing([(0, 2), (5, 6)], 9, 2) == [(2, 4), (4, 5), (6, 8), (8, 9)]

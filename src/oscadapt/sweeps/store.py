@@ -114,8 +114,9 @@ class Store:
             if a1 < b0:
                 raise OscadaptError(f"{self.chunks}: runs {a0}-{b0} and {a1}-{b1} overlap; "
                                     "this folder was not written by one sweep")
-        if ranges and (ranges[0][0] < 0 or ranges[-1][1] > self.size):
-            raise OscadaptError(f"{self.chunks} holds runs beyond the {self.size} of this sweep")
+        if any(a >= b or b > self.size for a, b in ranges):
+            raise OscadaptError(f"{self.chunks} holds chunks outside the {self.size} runs of this "
+                                "sweep; this folder was not written by one sweep")
         return ranges
 
     def write_chunk(self, start: int, stop: int, results: Mapping[str, np.ndarray]) -> None:
