@@ -257,6 +257,9 @@ def test_structure_and_unknown_keys_are_refused_naming_the_axis(hardening):
         oa.sweep(hardening, grid={"controller.lambda33": "1:2:2"}, chunk=1)
     with pytest.raises(OscadaptError, match=r"^--values t_end=.*cannot vary"):
         oa.sweep("input-relay", values={"t_end": [10, 20]})
+    with pytest.raises(OscadaptError, match=r"^--values controller\.adapt_from=.*cannot vary"):
+        oa.sweep("deadzone-stiffness", grid={"plant.b": "4:6:3"},
+                 values={"controller.adapt_from": [5.0, 10.0]})
     with pytest.raises(OscadaptError, match=r"^--values plant\.b=-1\.0,0\.0,1\.0: plant\.b = 0"):
         oa.sweep(hardening, values={"plant.b": [-1.0, 0.0, 1.0]}, chunk=3)  # not at an end
 

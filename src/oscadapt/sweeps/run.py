@@ -39,11 +39,22 @@ def default_chunk(size: int) -> int:
     return min(CHUNK_MAX, max(CHUNK_MIN, math.ceil(size / 64)))
 
 
+def _run_probe(plan: Plan, runs: np.ndarray, where: str) -> None:
+    try:
+        run_chunk(plan.scenario, plan.overrides(runs))
+    except OscadaptError as exc:
+        raise ScenarioError(f"{where}: {exc}") from None
+
+
 def probe(plan: Plan) -> None:
-    """Check the sweep before anything is written: build the scenario at every value of every
-    axis (the message names the axis), then run the runs at the axes' ends together, so that a
-    key that changes the loop's structure or a loop the fast engine cannot run is refused."""
-    for axis, runs in plan.axis_runs():
+    """Check the sweep in this process before anything is written.
+
+    The scenario is built at every value of every axis, then the first run is run alone (is the
+    loop one the fast engine runs?), then the two ends of each axis together (does the key
+    change the loop's structure?), then all those ends at once; each message names the axis.
+    """
+    axis_runs = plan.axis_runs()
+    for axis, runs in axis_runs:
         over = plan.overrides(runs)
         for i in range(runs.size):
             try:
@@ -51,14 +62,13 @@ def probe(plan: Plan) -> None:
             except OscadaptError as exc:
                 raise ScenarioError(f"{axis.argument}: {exc}") from None
     try:
-        run_chunk(plan.scenario, plan.overrides(plan.probe_runs()))
+        run_chunk(plan.scenario, plan.overrides(np.array([0])))
     except SimulationError as exc:
         raise SimulationError(f"{plan.scenario.name}: sweeps run on the fast engine, which cannot "
                               f"run this one: {exc}") from None
-    except OscadaptError as exc:
-        text = str(exc)
-        axis = next((a for a in plan.axes if a.key.split("[")[0] in text), None)
-        raise ScenarioError(f"{axis.argument if axis else plan.scenario.name}: {text}") from None
+    for axis, runs in axis_runs:
+        _run_probe(plan, runs[[0, -1]], axis.argument)
+    _run_probe(plan, plan.probe_runs(), f"{plan.scenario.name}, the axes together")
 
 
 class _Progress:
