@@ -17,6 +17,7 @@ import matplotlib
 import numpy as np
 import xarray as xr
 from matplotlib.figure import Figure
+from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
 #: Two-sided 95% normal quantile, for the Wilson interval.
 Z95 = 1.959963984540054
@@ -38,10 +39,25 @@ def _is_log(ds: xr.Dataset, dim: str) -> bool:
     return str(ds[dim].attrs.get("axis", "")).endswith(":log")
 
 
+def _log(ax, which: str) -> None:
+    """A log scale on axis ``which`` ("x" or "y") of drawn data: plain numbers, and labels at
+    2 and 5 times the decades where the data spans at most two decades."""
+    getattr(ax, f"set_{which}scale")("log")
+    axis = getattr(ax, f"{which}axis")
+    lo, hi = getattr(ax, f"get_{which}lim")()
+    plain = FuncFormatter(lambda v, _: f"{v:g}")
+    axis.set_major_formatter(plain)
+    if lo > 0 and np.log10(hi / lo) <= 2:
+        axis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
+        axis.set_minor_formatter(plain)
+    else:
+        axis.set_minor_formatter(NullFormatter())
+
+
 def _label(ax, ds: xr.Dataset, dim: str, which: str) -> None:
     getattr(ax, f"set_{which}label")(dim)
     if _is_log(ds, dim):
-        getattr(ax, f"set_{which}scale")("log")
+        _log(ax, which)
 
 
 def _lines(fig: Figure, ds: xr.Dataset, dim: str) -> None:
@@ -57,7 +73,7 @@ def _lines(fig: Figure, ds: xr.Dataset, dim: str) -> None:
             ax.legend(loc="best")
         ax.set_ylabel(label)
         if log and np.nanmax(np.where(np.isfinite(y), y, np.nan), initial=0) > 0:
-            ax.set_yscale("log")
+            _log(ax, "y")
         ax.grid(alpha=0.3)
     _label(axes[-1], ds, dim, "x")
 
@@ -122,7 +138,7 @@ def _monte_carlo(fig: Figure, ds: xr.Dataset, grid: list[str]) -> None:
             bins = (np.geomspace(v.min(), v.max(), 40) if log and v.max() > v.min() else 40)
             ax.hist(v, bins=bins)
             if log:
-                ax.set_xscale("log")
+                _log(ax, "x")
         ax.set_xlabel(label)
         ax.set_ylabel("runs")
     axes.ravel()[-1].axis("off")
