@@ -26,7 +26,7 @@ VARIABLES: dict[str, tuple[str, str]] = {
     "max_abs_gain": ("float64", "max over the samples of max |K_i| (phi excluded)"),
     "diverged": ("bool", "the run left the divergence bound or turned non-finite"),
     "diverged_at": ("float64", "time the diverged run stopped (NaN for the others)"),
-    "status": ("<U10", "ok, diverged, failed, zeno or max_events"),
+    "status": ("<U16", "ok, diverged, failed, zeno or max_events"),
     "steps": ("int64", "accepted integration steps"),
     "events": ("int64", "switching events"),
 }
