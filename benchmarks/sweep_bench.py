@@ -17,6 +17,7 @@ from __future__ import annotations
 import datetime
 import os
 import platform
+import resource
 import subprocess
 import sys
 import tempfile
@@ -33,21 +34,25 @@ def grid(n_lambda: int, n_p: int) -> list[str]:
     return ["--grid", f"controller.lambda3=1:100:{n_lambda}:log", "--grid", f"controller.p=0.5:4:{n_p}"]
 
 
-def run_child(args: list[str]) -> tuple[float, float, str]:
-    """(wall seconds, peak resident MiB, last stderr line) of ``oscadapt sweep`` in a child."""
+def run_child(args: list[str]) -> tuple[float, float, float, str]:
+    """(wall seconds, CPU seconds of the child and its descendants, peak resident MiB of the
+    child, its final stderr line) of ``oscadapt sweep`` in a child process."""
     code = ("import resource, sys; from oscadapt.cli import main; rc = main(sys.argv[1:]); "
             "print('MAXRSS', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr); "
             "sys.exit(rc)")
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         proc = subprocess.run([sys.executable, "-c", code, "sweep", SCENARIO, *args, "--out",
                                f"{tmp}/out"], capture_output=True, text=True)
         wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     if proc.returncode:
         raise RuntimeError(proc.stderr)
     lines = proc.stderr.strip().splitlines()
     rss = next(float(line.split()[1]) / 1024 for line in lines if line.startswith("MAXRSS"))
-    return wall, rss, next(line for line in lines if line.startswith("sweep "))
+    return wall, cpu, rss, next(line for line in lines if line.startswith("sweep "))
 
 
 def header() -> str:
@@ -66,7 +71,7 @@ def bench_million() -> str:
     out += "\n| runs | grid | wall time | peak memory | per run |\n|---|---|---|---|---|\n"
     for n_lambda, n_p in ((100, 1000), (1000, 1000)):
         n = n_lambda * n_p
-        wall, rss, line = run_child(grid(n_lambda, n_p))
+        wall, _, rss, line = run_child(grid(n_lambda, n_p))
         out += (f"| {n:,} | lambda3 {n_lambda} x p {n_p} | {wall:.0f} s | {rss:.0f} MiB | "
                 f"{wall / n * 1e3:.3f} ms |\n")
         print(line, flush=True)
@@ -77,14 +82,16 @@ def bench_million() -> str:
 def bench_cluster(n_lambda: int = 100, n_p: int = 1000) -> str:
     n = n_lambda * n_p
     out = header().format(title=f"{n:,} runs: 2-worker LocalCluster vs this process's threads")
-    here, _, line_here = run_child(grid(n_lambda, n_p))
+    here, here_cpu, _, line_here = run_child(grid(n_lambda, n_p))
     print(line_here, flush=True)
-    cluster, _, line_cluster = run_child(grid(n_lambda, n_p) + ["--workers", "2"])
+    cluster, cluster_cpu, _, line_cluster = run_child(grid(n_lambda, n_p) + ["--workers", "2"])
     print(line_cluster, flush=True)
-    return out + (f"\n| executor | wall time (start-up included) |\n|---|---|\n"
-                  f"| this process, numba threads | {here:.1f} s |\n"
-                  f"| --workers 2 (LocalCluster, 2 processes x 1 thread, 127.0.0.1) | {cluster:.1f} s |\n"
-                  f"\nRatio cluster / threads: **{cluster / here:.2f}x** (aim: at most 1.25x).\n")
+    return out + (f"\n| executor | wall time (start-up included) | CPU time (all processes) |\n"
+                  f"|---|---|---|\n| this process, numba threads | {here:.1f} s | {here_cpu:.1f} s |\n"
+                  f"| --workers 2 (LocalCluster, 2 processes x 1 thread, 127.0.0.1) | {cluster:.1f} s "
+                  f"| {cluster_cpu:.1f} s |\n"
+                  f"\nRatio cluster / threads: **{cluster / here:.2f}x** in wall time (aim: at most "
+                  f"1.25x), {cluster_cpu / here_cpu:.2f}x in CPU time.\n")
 
 
 def bench_chunk(n_lambda: int = 20, n_p: int = 500) -> str:
@@ -95,7 +102,7 @@ def bench_chunk(n_lambda: int = 20, n_p: int = 500) -> str:
     out += "\n| --chunk | chunks | wall time |\n|---|---|---|\n"
     points = []
     for chunk in (5000, 1000, 250, 50):
-        wall, _, line = run_child(grid(n_lambda, n_p) + ["--chunk", str(chunk)])
+        wall, _, _, line = run_child(grid(n_lambda, n_p) + ["--chunk", str(chunk)])
         chunks = -(-n // chunk)
         points.append((chunks, wall))
         out += f"| {chunk} | {chunks} | {wall:.1f} s |\n"
