@@ -155,11 +155,13 @@ def _add_sweep_parser(sub) -> None:
     sw.add_argument("--variant", default="main", help="sweep a named variant of the scenario")
     sw.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                     help="override a dotted key in every run (repeatable)")
-    sw.add_argument("--grid", "--values", "--sample", dest="axes", action=_AxisAction, default=[],
-                    metavar="KEY=SPEC",
-                    help="an axis (repeatable): --grid KEY=START:STOP:NUM[:log], "
-                         "--values KEY=V1,V2,..., --sample KEY=uniform:LO:HI|normal:MEAN:SD|"
-                         "lognormal:MEDIAN:SIGMA")
+    for flag, spec, what in (
+            ("--grid", "KEY=START:STOP:NUM[:log]", "a grid axis, linear or logarithmic (repeatable; "
+             "one dimension each, in the order given)"),
+            ("--values", "KEY=V1,V2,...", "an axis of the values given (repeatable; as --grid)"),
+            ("--sample", "KEY=uniform:LO:HI|normal:MEAN:SD|lognormal:MEDIAN:SIGMA",
+             "--samples N draws of KEY (repeatable; all share the last dimension, 'sample')")):
+        sw.add_argument(flag, dest="axes", action=_AxisAction, default=[], metavar=spec, help=what)
     sw.add_argument("--samples", type=int, default=None, metavar="N", help="Monte-Carlo draws")
     sw.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the draws (default 0)")
     sw.add_argument("--workers", type=int, default=None, metavar="N",
