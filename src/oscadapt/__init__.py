@@ -50,8 +50,9 @@ def simulate(scenario: Scenario | str, engine: str = "reference") -> Trajectory:
 def _check_batch(scenario: Scenario, overrides, summary: bool = False) -> dict[str, list[float]]:
     """The override arrays of a batch, checked before anything runs.
 
-    ``overrides`` must map known dotted keys to non-empty one-dimensional arrays of real
-    numbers (lists, tuples or numpy arrays; numpy scalars are numbers), all of one length N.
+    ``overrides`` must map known dotted keys to non-empty arrays of N rows (lists, tuples or
+    numpy arrays; numpy scalars are numbers): a row is a real number, or for an array-valued
+    key (a matrix entry such as ``plant.A``) a nested list of them; all of one length N.
     For each key, its smallest, largest, smallest-magnitude and first non-integral values are
     validated as full scenarios (the checks of a value are ranges, sometimes without 0, or
     integrality); unless ``summary``, the memory of the N trajectories' samples is checked
@@ -73,10 +74,11 @@ def _check_batch(scenario: Scenario, overrides, summary: bool = False) -> dict[s
                                 + ", ".join(sorted(schema.TOP_KEYS)))
         values = schema.clean(values, key) if isinstance(values, (list, tuple, np.ndarray)) else values
         if not isinstance(values, list) or not values:
-            raise ParameterError(key, values, "a non-empty one-dimensional array of numbers")
+            raise ParameterError(key, values, "a non-empty array of numbers (one row per run)")
         for k, v in enumerate(values):
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise ParameterError(f"{key}[{k}]", v, "a real number")
+            for x in (np.ravel(np.asarray(v, dtype=object)) if isinstance(v, list) else (v,)):
+                if isinstance(x, bool) or not isinstance(x, (int, float)):
+                    raise ParameterError(f"{key}[{k}]", v, "a real number, or a (nested) list of them")
         if n is not None and len(values) != n:
             raise ParameterError(key, f"an array of length {len(values)}",
                                  f"the length {n} of the other override arrays")
@@ -84,9 +86,13 @@ def _check_batch(scenario: Scenario, overrides, summary: bool = False) -> dict[s
         arrays[key] = values
     worst = 0
     for key, values in arrays.items():
-        a = np.asarray(values, dtype=float)
-        picks = {int(np.argmin(a)), int(np.argmax(a)), int(np.argmin(np.abs(a)))}
-        picks |= {int(i) for i in np.flatnonzero(a != np.round(a))[:1]}
+        try:
+            a = np.asarray(values, dtype=float).reshape(n, -1)
+        except ValueError:
+            raise ParameterError(key, shown(values), "rows of one shape") from None
+        picks = {int(i) for f in (np.argmin, np.argmax) for i in f(a, axis=0)}
+        picks |= {int(i) for i in np.argmin(np.abs(a), axis=0)}
+        picks |= {int(i) for i in np.flatnonzero(np.any(a != np.round(a), axis=1))[:1]}
         for i in sorted(picks):
             try:
                 worst = max(worst, scenario.with_overrides({key: values[i]}).schedule().sample_bytes())
@@ -115,9 +121,18 @@ def simulate_many(scenario: Scenario | str, overrides, summary: bool = False):
     return _many(scenario, arrays, summary=summary)
 
 
+def sweep(scenario: Scenario | str, *args, **kwargs):
+    """Run a scenario over grids and/or Monte-Carlo samples of its keys and return an
+    :class:`xarray.Dataset`; see :func:`oscadapt.sweeps.sweep`."""
+    from .sweeps import sweep as _sweep
+
+    return _sweep(scenario, *args, **kwargs)
+
+
 __all__ = [
     "Claim", "ClosedLoop", "DivergenceWarning", "ENGINES", "OscadaptError", "ParameterError",
     "Scenario", "ScenarioError", "Schedule", "Segment", "SimulationError", "SolverOptions",
     "Trajectory", "load_scenario", "paper_ids", "simulate", "simulate_many", "simulate_reference",
+    "sweep",
 ]
 __version__ = "0.1.0"

@@ -56,7 +56,7 @@ class BatchSummary:
         of a state-space loop) exceeded 0.01; 0 if it never did; ``nan`` if it still exceeds
         it at the end or the run stopped early.
     max_abs_gain
-        max over the samples of the largest |K entry| (phi excluded; 0 for a fixed law).
+        max over the samples of the largest |K entry| (phi excluded; a fixed law's gains).
     """
 
     final_abs_x1: np.ndarray
@@ -81,14 +81,14 @@ def _override_arrays(overrides: Mapping[str, object]) -> dict[str, np.ndarray]:
     arrays, n = {}, None
     for key, values in overrides.items():
         a = np.asarray(values, dtype=float)
-        if a.ndim != 1 or a.size == 0:
-            raise ParameterError(key, values, "a non-empty one-dimensional array of numbers")
+        if a.ndim < 1 or a.size == 0:
+            raise ParameterError(key, values, "a non-empty array of numbers (one row per run)")
         if not np.all(np.isfinite(a)):
             raise ParameterError(key, a[~np.isfinite(a)][0], "finite numbers")
-        if n is not None and a.size != n:
-            raise ParameterError(key, f"an array of length {a.size}",
+        if n is not None and a.shape[0] != n:
+            raise ParameterError(key, f"an array of length {a.shape[0]}",
                                  f"the length {n} of the other override arrays")
-        n = a.size
+        n = a.shape[0]
         arrays[key] = a
     return arrays
 
@@ -103,12 +103,14 @@ def _same_structure(a: Encoded, b: Encoded) -> bool:
 
 
 def _encode_run(scenario: Scenario, arrays: dict[str, np.ndarray], i: int) -> Encoded:
-    return encode_schedule(scenario.with_overrides({k: float(a[i]) for k, a in arrays.items()})
+    return encode_schedule(scenario.with_overrides({k: a[i].tolist() for k, a in arrays.items()})
                            .schedule())
 
 
 def _direct_map(scenario: Scenario, arrays: dict[str, np.ndarray], base: Encoded):
     """[(flat index, key, sign)] when every key sets kernel parameters directly, else None."""
+    if any(a.ndim > 1 for a in arrays.values()):
+        return None
     first = {k: float(a[0]) for k, a in arrays.items()}
     flat_base = _flat(base)
     mapping, seen = [], set()
@@ -142,10 +144,11 @@ def batch_parameters(scenario: Scenario, overrides: Mapping[str, object]):
         Per-run parameters (N, nseg, N_FP), initial states (N, ny) and options (N, N_OPT).
     """
     arrays = _override_arrays(overrides)
-    n = next(iter(arrays.values())).size
+    n = next(iter(arrays.values())).shape[0]
     base = _encode_run(scenario, arrays, 0)
-    representatives = sorted({0, n - 1, *(int(np.argmin(a)) for a in arrays.values()),
-                              *(int(np.argmax(a)) for a in arrays.values())})
+    flat_rows = [a.reshape(n, -1) for a in arrays.values()]
+    representatives = sorted({0, n - 1, *(int(i) for a in flat_rows for i in np.argmin(a, axis=0)),
+                              *(int(i) for a in flat_rows for i in np.argmax(a, axis=0))})
     checks = {i: _encode_run(scenario, arrays, i) for i in representatives}
     for i, enc in checks.items():
         if not _same_structure(base, enc):

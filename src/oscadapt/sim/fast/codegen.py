@@ -379,9 +379,10 @@ def loop_record(t, y, modes, mems, p, ad, dy, wk, row):
 
 """)
     _slot_functions(w, slots, el_args, mem_lo, mem_hi, z_lo, z_hi)
-    gain_hi = c0 + (ctrl.n if nc else 0)
+    gain_lo = c0 if nc else ny + 5  # the adaptive gains' states, or a fixed law's K columns
+    gain_hi = gain_lo + (ctrl.n if nc else n_fixed - 1)
     slot = _slot_array(ny, slots, mem_hi[-1] if slots else 0, len(columns), [npl, len(subs), 3],
-                       c0, gain_hi)
+                       gain_lo, gain_hi)
     return LoopCode(w.source(slot, columns), columns, w.offset, slot)
 
 

@@ -42,7 +42,7 @@ RES_ERR_FINAL = 6   # max over the final 10% of max |performance variables|
 RES_MAX_U = 7       # max |u| over the samples
 RES_N_SAMPLES = 8
 RES_LAST_ABOVE = 9  # the last sample time with max |performance variables| > 0.01 (-inf: none)
-RES_MAX_GAIN = 10   # max |K entries| over the samples
+RES_MAX_GAIN = 10   # max |K entries| over the samples (a fixed law's gains for a fixed law)
 RES_ERR_LAST = 11   # max |performance variables| at the last sample
 N_RES = 12
 
@@ -78,7 +78,7 @@ META_NSLOT = 0
 META_NMEM = 1
 META_NCOL = 2
 META_MAX_EV = 3
-META_GAIN_LO = 4    # the controller's gain states are y[GAIN_LO:GAIN_HI]
+META_GAIN_LO = 4    # the gains K are the output columns GAIN_LO:GAIN_HI
 META_GAIN_HI = 5
 META_WIDTH = 6      # the width of the work array s
 N_META = 7

@@ -844,7 +844,7 @@ def _store(r, ks, tk, yk, modes, mems, ctx, p, ad, wk, t_final, out, res):
         res[r, RES_ERR_FINAL] = max(res[r, RES_ERR_FINAL], err)
     res[r, RES_MAX_U] = max(res[r, RES_MAX_U], uabs)
     for k in range(slot[0, META_GAIN_LO], slot[0, META_GAIN_HI]):
-        res[r, RES_MAX_GAIN] = max(res[r, RES_MAX_GAIN], abs(yk[k]))
+        res[r, RES_MAX_GAIN] = max(res[r, RES_MAX_GAIN], abs(row[k]))
     res[r, RES_N_SAMPLES] = ks + 1
 
 
