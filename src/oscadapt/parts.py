@@ -21,6 +21,7 @@ one place; nothing is numbered by hand.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import inspect
 from dataclasses import dataclass, field
 from typing import Any
@@ -102,14 +103,21 @@ class Part:
 
     # -- packing ----------------------------------------------------------------------------
     def args(self) -> tuple:
-        """The parameters as the declared static methods take them (floats and flat arrays)."""
+        """The parameters as the declared static methods take them (floats and flat arrays;
+        made once per part: parts are immutable)."""
+        return self._args
+
+    @functools.cached_property
+    def _args(self) -> tuple:
         out = []
         for f in params_of(type(self)):
             value = getattr(self, f.name)
             if f.metadata["shape"] == "scalar":
                 out.append(float(value))
             else:
-                out.append(np.ascontiguousarray(np.asarray(value, dtype=float).ravel()))
+                arr = np.ascontiguousarray(np.asarray(value, dtype=float).ravel())
+                arr.flags.writeable = False
+                out.append(arr)
         return tuple(out)
 
     def param_layout(self) -> tuple[tuple[str, int, str], ...]:
@@ -129,10 +137,12 @@ class Part:
         A declared method takes its fixed arguments and then either every parameter of the part
         by name, in field order, or none (see :func:`declared_arity`).
         """
-        fn = getattr(type(self), name)
-        if declared_arity(type(self), name, len(fixed)) == len(fixed):
-            return fn(*fixed)
-        return fn(*fixed, *self.args())
+        key = (type(self), name, len(fixed))
+        entry = _CALLS.get(key)
+        if entry is None:
+            entry = _CALLS[key] = (getattr(key[0], name), declared_arity(*key) > len(fixed))
+        fn, with_params = entry
+        return fn(*fixed, *self._args) if with_params else fn(*fixed)
 
     def structure(self) -> tuple:
         """What the compiled code of this part depends on besides parameter values: its class
@@ -140,6 +150,11 @@ class Part:
         return (type(self), tuple(size for _, size, shape in self.param_layout() if shape != "scalar"))
 
 
+#: (class, method, number of fixed arguments) -> (function, takes the parameters).
+_CALLS: dict[tuple, tuple] = {}
+
+
+@functools.lru_cache(maxsize=None)
 def declared_arity(cls, name: str, n_fixed: int) -> int:
     """How many arguments ``cls``'s declared static method ``name`` takes: ``n_fixed`` or
     ``n_fixed`` plus the number of the part's parameters.
@@ -149,6 +164,8 @@ def declared_arity(cls, name: str, n_fixed: int) -> int:
     TypeError
         Naming the part and the method, when it takes any other number (a declaration whose
         parameter list does not match its fields would read the wrong values).
+
+    Cached per class: the reference engine asks on every call of a declared method.
     """
     fn = getattr(cls, name)
     try:

@@ -144,6 +144,8 @@ class HybridElement(Part):
     # -- the reference engine's view, derived from the declaration ---------------------------
     def memory_array(self, memory) -> np.ndarray:
         """The memory as the declared functions take it (a float array)."""
+        if isinstance(memory, float) and self.memory_size() == 1:
+            return np.array((memory,))
         mem = np.zeros(self.memory_size())
         given = np.atleast_1d(np.asarray(memory, dtype=float)).ravel()
         mem[:min(given.size, mem.size)] = given[:mem.size]

@@ -50,7 +50,8 @@ def _log(ax, which: str) -> None:
     if lo > 0 and np.log10(hi / lo) <= 2:
         axis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
         axis.set_minor_formatter(plain)
-    else:
+    else:  # many decades: at most five labelled ones, so the labels do not run together
+        axis.set_major_locator(LogLocator(numticks=5))
         axis.set_minor_formatter(NullFormatter())
 
 

@@ -19,9 +19,12 @@ from .integrator import run_serial
 #: handled between calls (results do not depend on the chunking: runs are independent).
 BATCH_CHUNK = 4096
 CHUNK_SECONDS = 0.25
-#: Events kept per run in a first pass; a run with more is run again with room for all of
-#: them (same results: runs are deterministic), so the log is never sized from max_events.
+#: Events kept per run of a batch in a first pass; a run with more is run again with room for
+#: all of them (same results: runs are deterministic), so the log is never sized from
+#: max_events. A single run gets room for SINGLE_RUN_EVENTS at once (32 MB of address space,
+#: touched only as far as it is used).
 EVENTS_PER_RUN = 4096
+SINGLE_RUN_EVENTS = 1_000_000
 #: The trajectory status of each integrator status ("failed": stopped by a budget or by
 #: switching without time advancing; "diverged": the bound, a non-finite state or a step-size
 #: underflow).
@@ -122,7 +125,8 @@ def run_encoded(enc: Encoded, fp: np.ndarray, y0: np.ndarray, opt: np.ndarray, s
     Returns the integrator's (out, res, evlog, diag) with one row per run.
     """
     n = fp.shape[0]
-    cap = int(min(EVENTS_PER_RUN, opt[:, C.OPT_MAX_EVENTS].max() + 1))
+    per_run = EVENTS_PER_RUN if n > 1 else SINGLE_RUN_EVENTS
+    cap = int(min(per_run, opt[:, C.OPT_MAX_EVENTS].max() + 1))
     out, res, evlog, diag = allocate(n, enc, samples=samples, event_capacity=cap if samples else 0)
     call_entry(entry, enc, fp, y0, opt, out, res, evlog, diag)
     again = np.flatnonzero(diag[:, C.D_EVENTS] > cap) if samples else np.zeros(0, dtype=int)
