@@ -115,5 +115,5 @@ def test_worker_errors_come_back_as_one_line():
     with execute.dask_client(workers=1) as client:
         future = client.submit(execute._dask_task, oa.load_scenario(HS),
                                {"plant.b": np.array([np.nan])})
-        with pytest.raises(OscadaptError, match=r"^plant\.b = .*nan.* is not allowed: expected finite"):
+        with pytest.raises(OscadaptError, match=r"^plant\.b(\[\d+\])? = .*nan.* is not allowed: expected (a )?finite"):
             future.result()

@@ -97,7 +97,7 @@ def _check_batch(scenario: Scenario, overrides, summary: bool = False) -> dict[s
             try:
                 worst = max(worst, scenario.with_overrides({key: values[i]}).schedule().sample_bytes())
             except OscadaptError as exc:
-                raise exc.within(f"overrides[{key!r}][{i}]") from None
+                raise exc.within(f"{key}[{i}] (run {i} of the overrides)") from None
     limit = scenario.schedule().options.max_memory_mb
     if not summary and n * worst / 2**20 > limit:
         raise BudgetError(f"{n} trajectories would take about {n * worst / 2**20:.4g} MiB, more than "
