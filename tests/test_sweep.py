@@ -267,20 +267,13 @@ def test_structure_and_unknown_keys_are_refused_naming_the_axis(hardening):
 MIMO_A = [[0.5, 1.0, 0.0], [0.0, 0.2, 1.0], [0.0, -1.0, -1.0]]
 
 
-def test_mimo_study_runs_or_says_why_not(tmp_path):
-    """Today the fast engine refuses state-space loops; once ``simulate_many`` runs them, the same
-    sweep must work unchanged."""
+def test_mimo_study_runs_on_the_fast_engine(tmp_path):
+    """The MIMO Monte-Carlo study of docs/studies.md: matrix entries varied per run."""
     sc = oa.load_scenario("examples/mimo-theorem1.toml").with_overrides({"model.A": MIMO_A})
     samples = {"plant.A[0][0]": "uniform:0.25:0.75", "plant.A[2][2]": "uniform:-1.5:-0.5"}
-    try:
-        oa.simulate_many(sc, {"plant.A": np.array([MIMO_A])}, summary=True)
-    except oa.SimulationError:
-        with pytest.raises(oa.SimulationError, match="^mimo-theorem1: sweeps run on the fast engine"):
-            oa.sweep(sc, samples=samples, n=8, out=tmp_path / "m")
-        assert not (tmp_path / "m").exists()
-        return
     ds = oa.sweep(sc, samples=samples, n=8, out=tmp_path / "m")
     assert ds.converged.dims == ("sample",) and (tmp_path / "m" / "sweep.nc").exists()
+    assert bool(ds.converged.all()) and np.all(ds["plant.A[0][0]"].values >= 0.25)
 
 
 # -- command line ------------------------------------------------------------------------------------

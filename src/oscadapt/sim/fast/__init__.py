@@ -2,7 +2,9 @@
 
 ``simulate_fast(schedule)`` runs one closed loop (:mod:`oscadapt.sim.fast.engine`);
 ``simulate_many(scenario, overrides)`` runs N variations of a scenario in parallel
-(:mod:`oscadapt.sim.fast.batch`). The kernel is :mod:`oscadapt.sim.fast.kernel`.
+(:mod:`oscadapt.sim.fast.batch`). Each loop structure's functions are generated from the
+parts' declarations (:mod:`oscadapt.sim.fast.codegen`); the integrator that runs them is
+:mod:`oscadapt.sim.fast.integrator`.
 """
 
 from .batch import BatchSummary, simulate_many

@@ -1,8 +1,8 @@
-"""Batches: N variations of one scenario, run in parallel by the compiled kernel.
+"""Batches: N variations of one scenario, run in parallel by the compiled integrator.
 
-``overrides`` maps dotted scenario keys to N values each. The kernel's parameter rows are built
+``overrides`` maps dotted scenario keys to N values each. The integrator's parameter rows are built
 without building N scenarios: the first run's scenario and, per key, one probe scenario with
-only that key changed are encoded; every kernel parameter that the key changes must equal the
+only that key changed are encoded; every packed parameter that the key changes must equal the
 key's value (or its negative, e.g. ``sign_b``-scaled rows) in both, and is then filled straight
 from the override array. Keys with any other effect (a derived parameter such as the stick-slip
 saturation limit a0 + a1, or a change of segments, sample grid or element kinds) make the batch
@@ -108,7 +108,7 @@ def _encode_run(scenario: Scenario, arrays: dict[str, np.ndarray], i: int) -> En
 
 
 def _direct_map(scenario: Scenario, arrays: dict[str, np.ndarray], base: Encoded):
-    """[(flat index, key, sign)] when every key sets kernel parameters directly, else None."""
+    """[(flat index, key, sign)] when every key sets packed parameters directly, else None."""
     if any(a.ndim > 1 for a in arrays.values()):
         return None
     first = {k: float(a[0]) for k, a in arrays.items()}
@@ -134,7 +134,7 @@ def _direct_map(scenario: Scenario, arrays: dict[str, np.ndarray], base: Encoded
 
 
 def batch_parameters(scenario: Scenario, overrides: Mapping[str, object]):
-    """The representative encoding and the per-run kernel arrays of a batch.
+    """The representative encoding and the per-run arrays of a batch.
 
     Returns
     -------

@@ -362,8 +362,11 @@ def loop_inputs(t, y, modes, mems, p, ad, dy, wk):
     ex0 = ny + 5 + n_fixed
     w.emit(f"""@_hot
 def loop_record(t, y, modes, mems, p, ad, dy, wk, row):
-    \"\"\"One output row; returns (max |x|, |x1|, |x2|, |u|).\"\"\"
-    loop_eval(t, y, modes, mems, p, ad, dy, wk)
+    \"\"\"One output row; returns (max |x|, |x1|, |x2|, |u|). Only the outputs are evaluated
+    (the command, the error, u, the slots' outputs, the sub-parts), not the field.\"\"\"
+    u = loop_values(t, y, modes, mems, p, wk)
+{chr(10).join(outs)}
+{chr(10).join(auxs)}
     for k in range({ny}):
         row[k] = y[k]
     row[{ny}] = wk[R_RD, 0]
@@ -443,8 +446,9 @@ def loop_inputs(t, y, modes, mems, p, ad, dy, wk):
 
 @_hot
 def loop_record(t, y, modes, mems, p, ad, dy, wk, row):
-    \"\"\"One output row; returns (max |z|, |z1|, |z2| (nan if none), max |u|).\"\"\"
-    loop_eval(t, y, modes, mems, p, ad, dy, wk)
+    \"\"\"One output row; returns (max |z|, |z1|, |z2| (nan if none), max |u|). Only the
+    outputs are evaluated (command, y, z, u), not the field.\"\"\"
+    loop_values(t, y, modes, mems, p, wk)
     for k in range({npl + nc}):
         row[k] = y[k]
     col = {npl + nc}
