@@ -177,9 +177,11 @@ class _Writer:
         self.layout: list[str] = []
         self.lines: list[str] = []
         self.nrt = False
+        self.order: list = []  # the parts, in the order their parameters were laid out
 
-    def values(self, size: int, where: str) -> str:
+    def values(self, part, size: int, where: str) -> str:
         """A slice of ``p`` of ``size`` values (a part without declared fields)."""
+        self.order.append(part)
         self.layout.append(f"#   p[{self.offset}:{self.offset + size}]  {where}")
         self.offset += size
         return f"p[{self.offset - size}:{self.offset}]"
@@ -200,6 +202,7 @@ class _Writer:
             raise SimulationError(f"the fast engine imports the parts it compiles: declare "
                                   f"{cls.__qualname__} at the top level of an importable module")
         self.imports[f"_{alias}"] = (cls.__module__, cls.__qualname__)
+        self.order.append(part)
         args = []
         for name, size, shape in part.param_layout():
             if shape == "scalar":
@@ -275,9 +278,8 @@ def _slot_functions(w: _Writer, slots, el_args, mem_lo, mem_hi, z_lo, z_hi) -> N
         w.emit("\n".join(block) + "\n\n")
 
 
-def _generate_oscillator(loop: ClosedLoop) -> LoopCode:
+def _generate_oscillator(loop: ClosedLoop, w: "_Writer") -> LoopCode:
     """The loop functions of an oscillator-family loop (plant with slots, scalar u, x = [x1, x2])."""
-    w = _Writer()
     plant, ctrl, cmd = loop.plant, loop.controller, loop.command
     npl, nc = len(plant.state_names), len(ctrl.state_names)
     slots = plant.slots
@@ -389,9 +391,8 @@ def loop_record(t, y, modes, mems, p, ad, dy, wk, row):
     return LoopCode(w.source(slot, columns), columns, w.offset, slot)
 
 
-def _generate_statespace(loop: StateSpaceLoop) -> LoopCode:
+def _generate_statespace(loop: StateSpaceLoop, w: "_Writer") -> LoopCode:
     """The loop functions of a state-space plant under Theorem 1's law (no slots)."""
-    w = _Writer()
     plant, ctrl, cmd = loop.plant, loop.controller, loop.command
     npl, nc = len(plant.state_names), len(ctrl.state_names)
     nu, ny_, nz = ctrl.nu, ctrl.ny, ctrl.nz
@@ -482,7 +483,7 @@ def _callable_plant(w: "_Writer", plant: CallablePlant, x: str, uv: str, npl: in
         raise SimulationError("the fast engine runs a CallablePlant only when f (and output, "
                               "performance) are numba.njit functions; use engine='reference'")
     plant.derivative(0.0, np.zeros(npl), np.zeros(plant.nu))  # checks the size of f's result
-    params = w.values(plant.packed().size, "plant.params")
+    params = w.values(plant, plant.packed().size, "plant.params")
     w.nrt = True  # the user's functions return new arrays
     field = (f"dx = {w.function(plant.f, 'F0')}(t, {x}, {uv}, {params})\n"
              f"    for k in range({npl}):\n        dy[k] = dx[k]")
@@ -522,15 +523,24 @@ def _slot_array(ny: int, slots, nmem: int, ncol: int, sizes: list[int], gain_lo:
     return out
 
 
+def parts_of(loop) -> list:
+    """The loop's parts in the order of its parameter vector (the one place that order is
+    written: the generators lay their parts out in it, checked by :func:`generate`)."""
+    if isinstance(loop, ClosedLoop):
+        return [loop.plant, *loop.plant.subparts(), *(s.element for s in loop.plant.slots),
+                loop.controller, loop.command]
+    if isinstance(loop, StateSpaceLoop):
+        return [loop.plant, loop.controller, loop.command]
+    return []
+
+
 def structure_of(loop) -> tuple:
     """What the generated code of ``loop`` depends on: its kind and its parts' structures."""
+    parts = parts_of(loop)
     if isinstance(loop, ClosedLoop):
-        parts = [loop.plant, *loop.plant.subparts(), *(s.element for s in loop.plant.slots),
-                 loop.controller, loop.command]
         extra = tuple((s.element.state_names(), s.element.memory_size(), s.element.guard_count(),
                        s.element.provisional_mode()) for s in loop.plant.slots)
     elif isinstance(loop, StateSpaceLoop):
-        parts = [loop.plant, loop.controller, loop.command]
         extra = (tuple(loop.plant.state_names), loop.controller.nu, loop.controller.ny,
                  loop.controller.nz)
     else:
@@ -556,19 +566,17 @@ def generate(loop) -> LoopCode:
 
 
 def _generate(loop) -> LoopCode:
-    if isinstance(loop, ClosedLoop):
-        return _generate_oscillator(loop)
-    if isinstance(loop, StateSpaceLoop):
-        return _generate_statespace(loop)
+    if isinstance(loop, (ClosedLoop, StateSpaceLoop)):
+        writer = _Writer()
+        make = _generate_oscillator if isinstance(loop, ClosedLoop) else _generate_statespace
+        code = make(loop, writer)
+        if [id(p) for p in writer.order] != [id(p) for p in parts_of(loop)]:
+            raise RuntimeError("codegen laid the parts out in another order than parts_of")
+        return code
     raise SimulationError(f"the fast engine cannot compile a {type(loop).__name__}; "
                           "use engine='reference'")
 
 
 def packed_parameters(loop) -> np.ndarray:
     """The per-segment parameter vector of ``loop``, in the order :func:`generate` lays out."""
-    if isinstance(loop, ClosedLoop):
-        parts = [loop.plant, *loop.plant.subparts(), *(s.element for s in loop.plant.slots),
-                 loop.controller, loop.command]
-    else:
-        parts = [loop.plant, loop.controller, loop.command]
-    return np.concatenate([part.packed() for part in parts])  # CallablePlant packs its values
+    return np.concatenate([part.packed() for part in parts_of(loop)])
