@@ -180,3 +180,26 @@ def test_an_edited_declaration_is_compiled_afresh(tmp_path):
     # a stiffer spring changes the transient (r(5) is still 1e-3 away from r_des = 0.5)
     assert abs(r_plain - r_edited) > 1e-9
     assert r_plain == run(plain)        # the cached module of the unedited copy is reused
+
+
+# -- bad values of the new parameters: one line naming the key ------------------------------------
+@pytest.mark.parametrize("key, value, text", [
+    ("plant.stiffness", {"kind": "prandtl_ishlinskii", "widths": {"a": 1}, "weights": [1.0]},
+     r"plant\.stiffness\.widths = \{'a': 1\} .* a vector of real numbers"),
+    ("plant.stiffness", {"kind": "prandtl_ishlinskii", "widths": [], "weights": []},
+     r"plant\.stiffness\.widths = \[\] .* non-empty vector"),
+    ("plant.stiffness", {"kind": "prandtl_ishlinskii", "widths": [-0.1], "weights": [1.0]},
+     r"plant\.stiffness\.widths = -0\.1 .* > 0"),
+    ("plant.stiffness", {"kind": "prandtl_ishlinskii", "widths": [0.1], "weights": [1.0, 2.0]},
+     r"plant\.stiffness\.weights = \[1\.0, 2\.0\] .* 1 weight, one per width"),
+    ("plant.stiffness", {"kind": "bouc_wen", "alpha": 1e300}, r"plant\.stiffness\.alpha = 1e\+300 .* \[0, 1\]"),
+    ("plant.stiffness", {"kind": "bouc_wen", "n": 0.5}, r"plant\.stiffness\.n = 0\.5 .* >= 1"),
+    ("plant.stiffness", {"kind": "bouc_wen", "beta": -1.0, "gamma": 0.5}, r"plant\.stiffness\.gamma .* beta \+ gamma > 0"),
+    ("plant.stiffness", {"kind": "tanh", "w": 0.0}, r"plant\.stiffness\.w = 0\.0 .* > 0"),
+    ("solver.guard_samples", 65, r"solver\.guard_samples = 65 .* \[0, 64\]"),
+    ("solver.guard_samples", 1e300, r"solver\.guard_samples = 1e\+300 .* \[0, 64\]"),
+    ("solver.guard_samples", "x", r"solver\.guard_samples = 'x' .* \[0, 64\]"),
+])
+def test_bad_values_of_the_new_parameters_name_the_key(key, value, text):
+    with pytest.raises(oa.OscadaptError, match=text):
+        oa.load_scenario("relay-stiffness").with_overrides({key: value})

@@ -387,8 +387,9 @@ class PrandtlIshlinskii(HybridElement):
     def __post_init__(self):
         super().__post_init__()
         if len(self.weights) != len(self.widths):
-            raise ParameterError("weights", list(self.weights),
-                                 f"{len(self.widths)} weights, one per width")
+            n = len(self.widths)
+            raise ParameterError("weights", [float(w) for w in self.weights],
+                                 f"{n} weight{'s' if n != 1 else ''}, one per width")
         if len(self.widths) > 30:
             raise ParameterError("widths", f"{len(self.widths)} widths", "at most 30 plays")
 

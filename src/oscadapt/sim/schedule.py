@@ -91,9 +91,12 @@ class SolverOptions:
         object.__setattr__(self, "min_step", min_step)
         for name in ("max_events", "max_steps", "max_samples"):
             object.__setattr__(self, name, check_integer(name, getattr(self, name), minimum=1))
-        samples = check_integer("guard_samples", self.guard_samples, minimum=0)
-        if samples > 64:
-            raise ParameterError("guard_samples", samples, "an integer in [0, 64]")
+        try:
+            samples = check_integer("guard_samples", self.guard_samples, minimum=0)
+        except ParameterError:
+            samples = -1
+        if not 0 <= samples <= 64:
+            raise ParameterError("guard_samples", self.guard_samples, "an integer in [0, 64]")
         object.__setattr__(self, "guard_samples", samples)
         object.__setattr__(self, "max_memory_mb", check_real("max_memory_mb", self.max_memory_mb,
                                                              positive=True))
