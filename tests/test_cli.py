@@ -22,7 +22,7 @@ def test_list_shows_every_scenario(capsys):
     code, out, _ = run_cli(capsys, "list")
     assert code == 0
     lines = out.strip().splitlines()
-    assert [line.split("\t")[0] for line in lines] == oa.paper_ids()
+    assert [line.split("\t")[0] for line in lines] == oa.scenarios.all_ids()
     assert lines[0].split("\t")[1].startswith("Fig. 1")
 
 

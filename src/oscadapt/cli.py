@@ -15,7 +15,8 @@ import tomllib
 import warnings
 from typing import Any, Sequence
 
-from . import ENGINES, __version__, load_scenario, paper_ids, simulate
+from . import ENGINES, __version__, load_scenario, simulate
+from .scenarios import all_ids
 from .errors import DivergenceWarning, OscadaptError, ScenarioError, shown
 
 EXIT_OK, EXIT_DIVERGED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -57,8 +58,9 @@ def _build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
 
-    sub.add_parser("list", help="list the paper's scenarios: id, then title",
-                   description="List the paper's scenarios, one per line: id, a tab, its title.")
+    sub.add_parser("list", help="list the packaged scenarios: id, then title",
+                   description="List the packaged scenarios (the paper's, then those beyond it), "
+                               "one per line: id, a tab, its title.")
 
     show = sub.add_parser("show", help="print a scenario as TOML",
                           description="Print a scenario file (by id or path) as TOML; copy it to make your own.")
@@ -79,12 +81,15 @@ def _build_parser() -> argparse.ArgumentParser:
                                      "when every claim has its expected verdict.")
     rep.add_argument("--out", default="oscadapt-out", metavar="DIR", help="output folder (default: oscadapt-out)")
     rep.add_argument("--engine", default="reference", help=f"one of {', '.join(ENGINES)}")
+    rep.add_argument("--all", action="store_true",
+                     help="also run the scenarios beyond the paper (robust laws, unknown sign of b, "
+                          "noise, disturbances, actuator limits)")
     _add_sweep_parser(sub)
     return p
 
 
 def _cmd_list(args) -> int:
-    for sid in paper_ids():
+    for sid in all_ids():
         print(f"{sid}\t{load_scenario(sid).title}")
     return EXIT_OK
 
@@ -131,7 +136,8 @@ def _cmd_reproduce(args) -> int:
     if args.engine not in ENGINES:
         raise ScenarioError(f"--engine {args.engine!r} is not allowed: expected one of {', '.join(ENGINES)}")
     t0 = time.perf_counter()
-    rep = reproduce(args.out, engine=args.engine, progress=lambda line: print(line, file=sys.stderr, flush=True))
+    ids = all_ids() if args.all else None
+    rep = reproduce(args.out, engine=args.engine, ids=ids, progress=lambda line: print(line, file=sys.stderr, flush=True))
     bad = [r for r in rep.results if not r.as_expected]
     print(f"{len(rep.results) - len(bad)} of {len(rep.results)} claims have the expected verdict "
           f"({time.perf_counter() - t0:.1f} s); figures, CSVs and claims.md in {args.out}")

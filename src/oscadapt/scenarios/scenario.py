@@ -206,9 +206,15 @@ def _read(path: Path) -> tuple[dict, str]:
         raise ScenarioError(f"{path}: {exc}") from None
 
 
-def paper_ids() -> list[str]:
-    """The ids of the paper's experiments, in figure order."""
-    files = [p for p in resources.files(__package__).joinpath("paper").iterdir() if p.name.endswith(".toml")]
+#: The packaged scenario folders: the paper's experiments, and the studies beyond the paper
+#: (robust laws, unknown sign of b, noise, disturbances, actuator limits).
+COLLECTIONS = ("paper", "beyond")
+
+
+def scenario_ids(collection: str = "paper") -> list[str]:
+    """The ids of a packaged collection (:data:`COLLECTIONS`), in figure order."""
+    folder = resources.files(__package__).joinpath(collection)
+    files = [p for p in folder.iterdir() if p.name.endswith(".toml")] if folder.is_dir() else []
     found = []
     for p in files:
         data = tomllib.loads(p.read_text(encoding="utf-8"))
@@ -216,17 +222,35 @@ def paper_ids() -> list[str]:
     return [i for _, i in sorted(found)]
 
 
+def paper_ids() -> list[str]:
+    """The ids of the paper's experiments, in figure order."""
+    return scenario_ids("paper")
+
+
+def all_ids() -> list[str]:
+    """The ids of every packaged scenario: the paper's, then those beyond it."""
+    return [i for c in COLLECTIONS for i in scenario_ids(c)]
+
+
+def _packaged(text_id: str):
+    for collection in COLLECTIONS:
+        path = resources.files(__package__).joinpath(collection, f"{text_id}.toml")
+        if path.is_file():
+            return path
+    return None
+
+
 def load_scenario(id_or_path: str | Path) -> Scenario:
-    """A paper scenario by id (see ``oscadapt list``), or a scenario TOML file by path."""
+    """A packaged scenario by id (see ``oscadapt list``), or a scenario TOML file by path."""
     text_id = str(id_or_path)
-    packaged = resources.files(__package__).joinpath("paper", f"{text_id}.toml")
-    if "/" not in text_id and not text_id.endswith(".toml") and packaged.is_file():
+    packaged = None if "/" in text_id or text_id.endswith(".toml") else _packaged(text_id)
+    if packaged is not None:
         path = Path(str(packaged))
     elif text_id.endswith(".toml") or "/" in text_id or Path(text_id).exists():
         path = Path(text_id)
     else:
         raise ScenarioError(f"unknown scenario {text_id!r}: expected a file path or one of "
-                            + ", ".join(paper_ids()))
+                            + ", ".join(all_ids()))
     data, text = _read(path)
     try:
         return Scenario(data, source=text, path=path)
