@@ -14,6 +14,7 @@ import numpy as np
 
 from ..control import COMMANDS, AdaptiveStateFeedback, LinearStateFeedback
 from ..control.design import DesignError, check_theorem1
+from ..control.robust import ROBUST, robust_law
 from ..control.theorem1 import corollary1, corollary2, lyapunov_P, theorem1
 from ..errors import ParameterError, ScenarioError, shown
 from ..nonlinear import CATALOGUE
@@ -128,6 +129,43 @@ def build_general_controller(table: dict, path: str, plant):
     return ctrl, adapt_from(table, path)
 
 
+#: The keys of a controller table that choose its robust modification (any adaptive kind).
+ROBUST_KEYS = ("robust", "hold_when_saturated")
+
+
+def build_robust(table: dict, path: str, controller):
+    """The robust law of ``table["robust"]`` (None without one) for ``controller``'s gains."""
+    if "robust" not in table:
+        return None
+    where = f"{path}.robust"
+    rtable = dict(_table(table["robust"], where))
+    kind = _kind(rtable, where, ROBUST)
+    names = tuple(controller.state_names)
+    n_phi = sum(name.startswith("phi") for name in names)
+    cls = ROBUST[kind]
+    allowed = {f.name for f in dataclasses.fields(cls) if f.init}
+    for key in rtable:
+        if key != "kind" and key not in allowed:
+            raise ScenarioError(f"{where}.{key} is not a known key: expected one of "
+                                + ", ".join(sorted(allowed | {"kind"})))
+    rtable.pop("kind")
+    for key in sorted(allowed - {"K0", "phi0"}):
+        if key not in rtable:
+            raise ScenarioError(f"{where}.{key} is missing")
+    try:
+        return robust_law(kind, len(names) - n_phi, n_phi, **rtable)
+    except ParameterError as exc:
+        raise exc.prefixed(where) from None
+
+
+def hold_when_saturated(table: dict, path: str) -> bool:
+    """The controller table's ``hold_when_saturated`` (default false), checked: a boolean."""
+    value = table.get("hold_when_saturated", False)
+    if not isinstance(value, bool):
+        raise ParameterError(f"{path}.hold_when_saturated", value, "true or false")
+    return value
+
+
 def _check_keys(table: dict, path: str, required: set, optional: set) -> None:
     """Unknown and missing keys of a controller table (``kind`` and ``adapt_from`` always allowed)."""
     allowed = required | optional | {"kind", "adapt_from"}
@@ -153,7 +191,8 @@ def build_controller(table: Any, path: str = "controller"):
     kind = _kind(table, path, CONTROLLER_KINDS)
     if kind == "linear":
         return construct(LinearStateFeedback, table, path), None
-    _check_keys(table, path, {"p", "lambda1", "lambda2", "lambda3"}, {"lambda12", "sign_b"})
+    _check_keys(table, path, {"p", "lambda1", "lambda2", "lambda3"},
+                {"lambda12", "sign_b", *ROBUST_KEYS})
     t_on = adapt_from(table, path)
     try:
         ctrl = AdaptiveStateFeedback.second_order(
@@ -180,7 +219,9 @@ def build_loop(data: dict, t: float) -> ClosedLoop | StateSpaceLoop:
                                 "(plant.kind = \"linear\" or \"canonical\"), not to this plant; remove [model]")
         controller, t_on = build_controller(ctable, "controller")
         adapting = t_on is not None and t >= t_on
-        return ClosedLoop(plant=plant, controller=controller, command=command, adapting=adapting)
+        robust = build_robust(ctable, "controller", controller) if t_on is not None else None
+        return ClosedLoop(plant=plant, controller=controller, command=command, adapting=adapting,
+                          robust=robust, hold_when_saturated=hold_when_saturated(ctable, "controller"))
     controller, t_on = build_general_controller(ctable, "controller", plant)
     try:
         loop = StateSpaceLoop(plant, controller, command=command, adapting=t >= t_on)

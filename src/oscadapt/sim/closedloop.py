@@ -2,19 +2,23 @@
 
 The closed loop's continuous state is ``y = [plant states..., controller states..., element
 states...]`` (the internal states of the slots' elements, e.g. Bouc-Wen's z, in slot order); its
-discrete state is, per slot of the plant, the element's mode and memory (for a sliding slot,
-the memory holds the Filippov equivalent unit value). Engines own the time loop; this class
+discrete state is, per slot, the element's mode and memory (for a sliding slot, the memory
+holds the Filippov equivalent unit value). The slots are the plant's, then the gates of the
+controller's robust law (:mod:`oscadapt.control.robust`), whose outputs switch adaptation. Engines own the time loop; this class
 only says what the vector field, the element inputs and the outputs are at ``(t, y)``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
+from ..control.robust import GatedSaturation, HoldGate
 from ..errors import ParameterError
-from ..nonlinear import SLIDE
+from ..nonlinear import SLIDE, Saturation
+from ..plants.base import Slot
 
 #: Relative step of the central differences used for sliding (equivalent values).
 _FD_STEP = 1e-7
@@ -24,18 +28,40 @@ _FD_STEP = 1e-7
 class ClosedLoop:
     """A plant, a controller and a command, with adaptation on or held.
 
-    The tracking error is x = [r - r_des, r' - r_des'] (section 3, eq. (26)).
+    The tracking error is x = [r - r_des, r' - r_des'] (section 3, eq. (26)). ``robust`` is a
+    :class:`~oscadapt.control.robust.RobustLaw` that modifies the adaptive update;
+    ``hold_when_saturated`` freezes the update while the plant's input saturation is at a limit
+    (the saturation's kink is then located by the hold's gate, :class:`GatedSaturation`).
     """
 
     plant: object
     controller: object
     command: object
     adapting: bool = True
+    robust: object = None
+    hold_when_saturated: bool = False
 
     def __post_init__(self):
         if self.controller.n != 2:
             raise ParameterError("controller", f"order {self.controller.n}",
                                  "a controller for the 2 error states [x1, x2] of this plant")
+        gates = ()
+        if self.robust is not None:
+            gates = tuple(Slot(name, el, "controller")
+                          for name, el in self.robust.gates(tuple(self.controller.state_names)))
+        object.__setattr__(self, "robust_slots", gates)
+        if self.hold_when_saturated:
+            sat = next((s.element for s in self.plant.slots
+                        if s.name == "input" and isinstance(s.element, Saturation)), None)
+            if sat is None:
+                raise ParameterError("controller.hold_when_saturated", True,
+                                     "a plant whose input map is a saturation "
+                                     "(plant.input = { kind = \"saturation\", limit = ... })")
+            gates += (Slot("hold", HoldGate(sat.limit), "u"),)
+            object.__setattr__(self, "plant", dataclasses.replace(
+                self.plant, input_map=GatedSaturation(sat.limit)))
+        object.__setattr__(self, "gate_slots", gates)
+        object.__setattr__(self, "slots", tuple(self.plant.slots) + gates)
 
     @property
     def state_names(self) -> tuple[str, ...]:
@@ -45,11 +71,7 @@ class ClosedLoop:
     @property
     def element_state_names(self) -> tuple[str, ...]:
         """The slots' internal states, named ``<slot>_<state>``."""
-        return tuple(f"{s.name}_{name}" for s in self.plant.slots for name in s.element.state_names())
-
-    @property
-    def slots(self):
-        return self.plant.slots
+        return tuple(f"{s.name}_{name}" for s in self.slots for name in s.element.state_names())
 
     @property
     def n_plant(self) -> int:
@@ -81,29 +103,56 @@ class ClosedLoop:
         """Each slot's internal states (empty arrays for elements without)."""
         k = self.n_plant + len(self.controller.state_names)
         out = []
-        for s in self.plant.slots:
+        for s in self.slots:
             n = len(s.element.state_names())
             out.append(np.asarray(y[k:k + n], dtype=float))
             k += n
         return out
 
+    def _gate_values(self, x, c, u) -> list[float]:
+        """The inputs of the gates: the robust law's, then the hold's."""
+        v = np.zeros(len(self.robust_slots))
+        if v.size:
+            self.robust.call("values", np.asarray(x, dtype=float), np.asarray(c, dtype=float), v)
+        out = v.tolist()
+        if self.hold_when_saturated:
+            out.append(float(self.gate_slots[-1].element.call("signal", float(u))))
+        return out
+
     def _slot_values(self, t, y):
         """The elements' inputs at (t, y) (they do not depend on the modes)."""
         yp, c, rd, x = self._split(t, y)
-        return self.plant.slot_values(yp, self.controller.control(x, c))
+        u = self.controller.control(x, c)
+        return self.plant.slot_values(yp, u) + self._gate_values(x, c, u)
+
+    def adaptation(self, x, c, modes, w_gates) -> tuple[np.ndarray, np.ndarray]:
+        """(c', the gates' input rates): the controller's update, modified by the robust law
+        and held while the input saturates (``hold_when_saturated``, the last gate)."""
+        vd = np.zeros(len(self.gate_slots))
+        if not (self.adapting and len(c)):
+            return np.zeros(len(c)), vd
+        dc = np.array(self.controller.derivative(x, c), dtype=float)
+        if self.robust is not None:
+            e, cc = np.asarray(x, dtype=float), np.asarray(c, dtype=float)
+            nr = len(self.robust_slots)
+            if nr and self.robust.declares("rates"):
+                self.robust.call("rates", e, cc, dc, vd[:nr])
+            self.robust.call("modify", e, cc, dc, np.asarray(w_gates[:nr], dtype=float))
+        if self.hold_when_saturated:
+            dc *= w_gates[-1]
+        return dc, vd
 
     def evaluate(self, t, y, modes, mems):
-        """(dy, u, v, w) at (t, y): derivative, control, element inputs and outputs."""
+        """(dy, u, v, w, vd of the gates) at (t, y): derivative, control, element inputs and
+        outputs, and the gates' input rates."""
         yp, c, rd, x = self._split(t, y)
         zs = self.element_states(y)
         u = self.controller.control(x, c)
-        v = self.plant.slot_values(yp, u)
-        w = [s.element.output(modes[i], v[i], mems[i], zs[i]) for i, s in enumerate(self.plant.slots)]
-        dyp = self.plant.derivative(yp, u, w)
-        if self.adapting and len(c):
-            dc = self.controller.derivative(x, c)
-        else:
-            dc = [0.0] * len(c)
+        v = self.plant.slot_values(yp, u) + self._gate_values(x, c, u)
+        w = [s.element.output(modes[i], v[i], mems[i], zs[i]) for i, s in enumerate(self.slots)]
+        nps = len(self.plant.slots)
+        dyp = self.plant.derivative(yp, u, w[:nps])
+        dc, vd_gates = self.adaptation(x, c, modes, w[nps:])
         dz = []
         if self.element_state_names:
             xdot = (dyp[0] - rd[1], dyp[1] - rd[2])
@@ -111,7 +160,7 @@ class ClosedLoop:
             vdot = self.plant.slot_rates(yp, dyp, u, udot)
             for i, s in enumerate(self.plant.slots):
                 dz.extend(s.element.state_rates(modes[i], mems[i], zs[i], v[i], vdot[i]).tolist())
-        return list(dyp) + list(dc) + dz, u, v, w
+        return list(dyp) + list(dc) + dz, u, v, w, vd_gates
 
     def derivative(self, t, y, modes, mems) -> np.ndarray:
         """dy/dt at (t, y) in the discrete state (modes, mems)."""
@@ -119,16 +168,16 @@ class ClosedLoop:
 
     def slot_inputs(self, t, y, modes, mems):
         """(v, vdot) of every slot: inputs and their rates along the flow."""
-        dy, u, v, w = self.evaluate(t, y, modes, mems)
+        dy, u, v, w, vd_gates = self.evaluate(t, y, modes, mems)
         yp, c, rd, x = self._split(t, y)
         npl = self.n_plant
         xdot = (dy[0] - rd[1], dy[1] - rd[2])
         udot = self.controller.control_rate(x, xdot, c, dy[npl:npl + len(c)])
-        return v, self.plant.slot_rates(yp, dy[:npl], u, udot)
+        return v, self.plant.slot_rates(yp, dy[:npl], u, udot) + vd_gates.tolist()
 
     def switching_value(self, i, t, y, modes, mems) -> float:
         """The quantity whose sign slot ``i`` switches on (its input, or its input's rate)."""
-        el = self.plant.slots[i].element
+        el = self.slots[i].element
         if el.uses_rate:
             v, vdot = self.slot_inputs(t, y, modes, mems)
             return el.switching_value(v[i], vdot[i])
@@ -171,15 +220,15 @@ class ClosedLoop:
         """``mems`` with every sliding slot's entry set to its current equivalent value."""
         out = list(mems)
         for i, mode in enumerate(modes):
-            if mode == SLIDE and self.plant.slots[i].element.slides:
+            if mode == SLIDE and self.slots[i].element.slides:
                 out[i] = self.equivalent_unit(i, t, y, modes, out)
         return out
 
     def outputs(self, t, y, modes, mems) -> dict[str, float]:
         """The named signals of one output sample."""
-        dy, u, v, w = self.evaluate(t, y, modes, mems)
+        dy, u, v, w, _ = self.evaluate(t, y, modes, mems)
         yp, c, rd, x = self._split(t, y)
         row = {"r_des": rd[0], "rdot_des": rd[1], "x1": x[0], "x2": x[1], "u": u}
         row.update(self.controller.fixed_gains())
-        row.update(self.plant.outputs(yp, u, w))
+        row.update(self.plant.outputs(yp, u, w[:len(self.plant.slots)]))
         return row

@@ -246,14 +246,14 @@ class _Writer:
         return "\n".join(head + [""]) + "\n" + body.replace("wk", "s") + "\n"
 
 
-def _slot_functions(w: _Writer, slots, el_args, mem_lo, mem_hi, z_lo, z_hi) -> None:
+def _slot_functions(w: _Writer, slots, aliases, el_args, mem_lo, mem_hi, z_lo, z_hi) -> None:
     """slot_switch, slot_surface, slot_latch, slot_start: per-slot dispatch on a small int."""
     switch = ["@_hot", "def slot_switch(i, j, mode, p):"]
     surface = ["@_hot", "def slot_surface(i, j, mode, mems, y, v, vd, p):"]
     latch = ["@_hot", "def slot_latch(i, j, mode, mems, y, v, vd, p):"]
     start = ["@_hot", "def slot_start(i, v, vd, mems, p):"]
     for i, slot in enumerate(slots):
-        el, alias, args = slot.element, f"P{2 + i}", el_args[i]
+        el, alias, args = slot.element, aliases[i], el_args[i]
         mem = f"mems[{mem_lo[i]}:{mem_hi[i]}]"
         z = f"y[{z_lo[i]}:{z_hi[i]}]"
         if el.guard_count():
@@ -280,24 +280,30 @@ def _slot_functions(w: _Writer, slots, el_args, mem_lo, mem_hi, z_lo, z_hi) -> N
 
 def _generate_oscillator(loop: ClosedLoop, w: "_Writer") -> LoopCode:
     """The loop functions of an oscillator-family loop (plant with slots, scalar u, x = [x1, x2])."""
-    plant, ctrl, cmd = loop.plant, loop.controller, loop.command
+    plant, ctrl, cmd, robust = loop.plant, loop.controller, loop.command, loop.robust
     npl, nc = len(plant.state_names), len(ctrl.state_names)
-    slots = plant.slots
+    slots, all_slots = plant.slots, loop.slots
+    nps, ns = len(slots), len(all_slots)
     plant_args = w.part(plant, "P0", "plant")
     subs = plant.subparts()
     sub_args = [w.part(sp, f"S{k}", f"plant.sub{k}") for k, sp in enumerate(subs)]
     el_args = [w.part(s.element, f"P{2 + i}", s.name) for i, s in enumerate(slots)]
     ctrl_args = w.part(ctrl, "P1", "controller")
     cmd_args = w.part(cmd, "C0", "command")
+    robust_args = w.part(robust, "R0", "robust") if robust is not None else []
+    # one alias per gate class: the gates of a law share their compiled methods
+    gate_alias = {type(s.element): f"G{k}" for k, s in enumerate(loop.gate_slots)}
+    aliases = [f"P{2 + i}" for i in range(nps)] + [gate_alias[type(s.element)] for s in loop.gate_slots]
+    el_args += [w.part(s.element, aliases[nps + k], s.name) for k, s in enumerate(loop.gate_slots)]
     c0, c1 = npl, npl + nc
     z_lo, z_hi, k = [], [], c1
-    for s in slots:
+    for s in all_slots:
         z_lo.append(k)
         k += len(s.element.state_names())
         z_hi.append(k)
     ny = k
     mem_lo, mem_hi, m = [], [], 0
-    for s in slots:
+    for s in all_slots:
         mem_lo.append(m)
         m += s.element.memory_size()
         mem_hi.append(m)
@@ -307,6 +313,13 @@ def _generate_oscillator(loop: ClosedLoop, w: "_Writer") -> LoopCode:
     yp, cs = f"y[0:{npl}]", f"y[{c0}:{c1}]"
     x, xd = "wk[R_X, 0:2]", "wk[R_XD, 0:2]"
     v, vd = f"wk[R_V, 0:{len(slots)}]", f"wk[R_VD, 0:{len(slots)}]"
+    nr = nps + len(loop.robust_slots)  # the robust law's gates are slots nps..nr-1
+    gate_values = (f"    {w.method(robust, 'R0', 'values', [x, cs, f'wk[R_V, {nps}:{nr}]'], robust_args)}\n"
+                   if loop.robust_slots else "")
+    if loop.hold_when_saturated:
+        hold = loop.gate_slots[-1].element
+        gate_values += (f"    wk[R_V, {ns - 1}] = "
+                        + w.method(hold, aliases[-1], "signal", ["u"], el_args[-1]) + "\n")
     lvl = lambda order: w.method(cmd, "C0", "level", ["t", str(order)], cmd_args)  # noqa: E731
     w.emit(f"""@_hot
 def loop_values(t, y, modes, mems, p, wk):
@@ -321,19 +334,18 @@ def loop_values(t, y, modes, mems, p, wk):
     u = {w.method(ctrl, "P1", "feedback", [x, cs], ctrl_args)}
     wk[R_U, 0] = u
     {w.method(plant, "P0", "inputs", [yp, "u", v], plant_args)}
-    return u
+{gate_values}    return u
 
 
 """)
-    outs = [f"    wk[R_W, {i}] = " + w.method(s.element, f"P{2 + i}", "map",
+    outs = [f"    wk[R_W, {i}] = " + w.method(s.element, aliases[i], "map",
                                              [f"modes[{i}]", f"mems[{mem_lo[i]}:{mem_hi[i]}]",
                                               f"y[{z_lo[i]}:{z_hi[i]}]", f"wk[R_V, {i}]"], el_args[i])
-            for i, s in enumerate(slots)]
+            for i, s in enumerate(all_slots)]
     auxs = [f"    wk[R_AUX, {k}] = " + w.method(sp, f"S{k}", "law", [yp], sub_args[k])
             for k, sp in enumerate(subs)]
-    adapt = (f"    if ad:\n        {w.method(ctrl, 'P1', 'adapt', [x, cs, f'dy[{c0}:{c1}]'], ctrl_args)}\n"
-             f"    else:\n        for k in range({c0}, {c1}):\n            dy[k] = 0.0"
-             if nc else "")
+    adapt = _adaptation(w, loop, x, cs, f"dy[{c0}:{c1}]", f"wk[R_VD, {nps}:{nr}]",
+                        f"wk[R_W, {nps}:{nr}]", f"wk[R_W, {ns - 1}]", ctrl_args, robust_args) if nc else ""
     rates = [w.method(s.element, f"P{2 + i}", "rates",
                       [f"modes[{i}]", f"mems[{mem_lo[i]}:{mem_hi[i]}]", f"y[{z_lo[i]}:{z_hi[i]}]",
                        f"wk[R_V, {i}]", f"wk[R_VD, {i}]", f"dy[{z_lo[i]}:{z_hi[i]}]"], el_args[i])
@@ -383,11 +395,11 @@ def loop_record(t, y, modes, mems, p, ad, dy, wk, row):
 
 
 """)
-    _slot_functions(w, slots, el_args, mem_lo, mem_hi, z_lo, z_hi)
+    _slot_functions(w, all_slots, aliases, el_args, mem_lo, mem_hi, z_lo, z_hi)
     gain_lo = c0 if nc else ny + 5  # the adaptive gains' states, or a fixed law's K columns
     gain_hi = gain_lo + (ctrl.n if nc else n_fixed - 1)
-    slot = _slot_array(ny, slots, mem_hi[-1] if slots else 0, len(columns), [npl, len(subs), 3],
-                       gain_lo, gain_hi)
+    slot = _slot_array(ny, all_slots, mem_hi[-1] if all_slots else 0, len(columns),
+                       [npl, len(subs), 3], gain_lo, gain_hi)
     return LoopCode(w.source(slot, columns), columns, w.offset, slot)
 
 
@@ -470,7 +482,7 @@ def loop_record(t, y, modes, mems, p, ad, dy, wk, row):
 
 
 """)
-    _slot_functions(w, (), [], [], [], [], [])
+    _slot_functions(w, (), [], [], [], [], [], [])
     slot = _slot_array(npl + nc, (), 0, len(columns), [npl, nu, ny_, nz, nrd], c0, c0 + nu * ny_)
     return LoopCode(w.source(slot, columns), columns, w.offset, slot)
 
@@ -495,6 +507,24 @@ def _callable_plant(w: "_Writer", plant: CallablePlant, x: str, uv: str, npl: in
             measure.append(f"got = {w.function(fn, alias)}(t, {x}, {params})\n"
                            f"    for k in range({size}):\n        wk[{row}, k] = got[k]")
     return field, "\n    ".join(measure)
+
+
+def _adaptation(w: "_Writer", loop, e: str, cs: str, dc: str, vd_gates: str, w_gates: str,
+                w_hold: str, ctrl_args: list[str], robust_args: list[str]) -> str:
+    """The adaptive update into ``dc``: the controller's law, then the robust law's gate rates
+    and modification, then the hold gate's factor; zero while adaptation is off."""
+    ctrl, robust = loop.controller, loop.robust
+    lines = ["    if ad:", f"        {w.method(ctrl, 'P1', 'adapt', [e, cs, dc], ctrl_args)}"]
+    if loop.robust_slots and robust.declares("rates"):
+        lines.append(f"        {w.method(robust, 'R0', 'rates', [e, cs, dc, vd_gates], robust_args)}")
+    if robust is not None:
+        lines.append(f"        {w.method(robust, 'R0', 'modify', [e, cs, dc, w_gates], robust_args)}")
+    if loop.hold_when_saturated:
+        lines += [f"        for k in range({dc}.shape[0]):", f"            {dc}[k] *= {w_hold}"]
+    lines += ["    else:", f"        {dc}[:] = 0.0"]
+    if loop.robust_slots:
+        lines.append(f"        {vd_gates}[:] = 0.0")
+    return "\n".join(lines)
 
 
 def _slot_array(ny: int, slots, nmem: int, ncol: int, sizes: list[int], gain_lo: int,
@@ -528,7 +558,8 @@ def parts_of(loop) -> list:
     written: the generators lay their parts out in it, checked by :func:`generate`)."""
     if isinstance(loop, ClosedLoop):
         return [loop.plant, *loop.plant.subparts(), *(s.element for s in loop.plant.slots),
-                loop.controller, loop.command]
+                loop.controller, loop.command, *([loop.robust] if loop.robust is not None else []),
+                *(s.element for s in loop.gate_slots)]
     if isinstance(loop, StateSpaceLoop):
         return [loop.plant, loop.controller, loop.command]
     return []
@@ -539,7 +570,7 @@ def structure_of(loop) -> tuple:
     parts = parts_of(loop)
     if isinstance(loop, ClosedLoop):
         extra = tuple((s.element.state_names(), s.element.memory_size(), s.element.guard_count(),
-                       s.element.provisional_mode()) for s in loop.plant.slots)
+                       s.element.provisional_mode()) for s in loop.slots)
     elif isinstance(loop, StateSpaceLoop):
         extra = (tuple(loop.plant.state_names), loop.controller.nu, loop.controller.ny,
                  loop.controller.nz)
