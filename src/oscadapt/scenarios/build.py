@@ -15,6 +15,7 @@ import numpy as np
 from ..control import COMMANDS, AdaptiveStateFeedback, LinearStateFeedback
 from ..control.design import DesignError, check_theorem1
 from ..control.robust import ROBUST, robust_law
+from ..control.signals import band_limited_noise, disturbance
 from ..control.theorem1 import corollary1, corollary2, lyapunov_P, theorem1
 from ..errors import ParameterError, ScenarioError, shown
 from ..nonlinear import CATALOGUE
@@ -158,6 +159,54 @@ def build_robust(table: dict, path: str, controller):
         raise exc.prefixed(where) from None
 
 
+NOISE_KEYS = {"kind", "amplitude", "bandwidth", "seed", "components"}
+DISTURBANCE_KEYS = {"sines": {"amplitudes", "frequencies", "phases"}, "constant": {"value"}}
+
+
+def _known(table: dict, path: str, allowed: set, required: set) -> None:
+    for key in table:
+        if key not in allowed:
+            raise ScenarioError(f"{path}.{key} is not a known key: expected one of " + ", ".join(sorted(allowed)))
+    for key in sorted(required):
+        if key not in table:
+            raise ScenarioError(f"{path}.{key} is missing")
+
+
+def build_noise(table: Any, channels: int):
+    """The measurement noise of a ``[noise]`` table (``measured = { kind = "band_limited", ... }``)."""
+    if table is None:
+        return None
+    table = _table(table, "noise")
+    _known(table, "noise", {"measured"}, {"measured"})
+    path = "noise.measured"
+    measured = dict(_table(table["measured"], path))
+    _kind(measured, path, ("band_limited",))
+    _known(measured, path, NOISE_KEYS, {"amplitude", "bandwidth", "seed"})
+    measured.pop("kind")
+    try:
+        return band_limited_noise(channels=channels, **measured)
+    except ParameterError as exc:
+        raise exc.prefixed(path) from None
+
+
+def build_disturbance(table: Any):
+    """(the disturbance, where it enters) of a ``[disturbance]`` table, or (None, "input")."""
+    if table is None:
+        return None, "input"
+    table = dict(_table(table, "disturbance"))
+    kind = _kind(table, "disturbance", DISTURBANCE_KEYS)
+    required = DISTURBANCE_KEYS[kind] - {"phases"}
+    _known(table, "disturbance", DISTURBANCE_KEYS[kind] | {"kind", "enters"}, required)
+    enters = table.pop("enters", "input")
+    if not isinstance(enters, str):
+        raise ParameterError("disturbance.enters", enters, "\"input\" or the name of a plant state")
+    table.pop("kind")
+    try:
+        return disturbance(kind, **table), enters
+    except ParameterError as exc:
+        raise exc.prefixed("disturbance") from None
+
+
 def hold_when_saturated(table: dict, path: str) -> bool:
     """The controller table's ``hold_when_saturated`` (default false), checked: a boolean."""
     value = table.get("hold_when_saturated", False)
@@ -220,8 +269,11 @@ def build_loop(data: dict, t: float) -> ClosedLoop | StateSpaceLoop:
         controller, t_on = build_controller(ctable, "controller")
         adapting = t_on is not None and t >= t_on
         robust = build_robust(ctable, "controller", controller) if t_on is not None else None
+        dist, enters = build_disturbance(data.get("disturbance"))
         return ClosedLoop(plant=plant, controller=controller, command=command, adapting=adapting,
-                          robust=robust, hold_when_saturated=hold_when_saturated(ctable, "controller"))
+                          robust=robust, hold_when_saturated=hold_when_saturated(ctable, "controller"),
+                          noise=build_noise(data.get("noise"), 2), disturbance=dist,
+                          disturbance_enters=enters)
     controller, t_on = build_general_controller(ctable, "controller", plant)
     try:
         loop = StateSpaceLoop(plant, controller, command=command, adapting=t >= t_on)

@@ -30,10 +30,12 @@ from ..errors import FLOAT_MAX, ParameterError, ScenarioError, shown
 from ..output import check_file_name
 
 TOP_KEYS = {"id", "title", "figure", "description", "t_end", "output_dt", "plant", "command",
-            "controller", "initial", "solver", "events", "variants", "claims", "plot", "model"}
+            "controller", "initial", "solver", "events", "variants", "claims", "plot", "model",
+            "noise", "disturbance"}
 REQUIRED = ("id", "title", "t_end", "plant", "controller", "initial")
-TABLES = ("plant", "command", "controller", "initial", "solver", "variants", "plot", "model")
-EVENT_PREFIXES = ("plant.", "command.", "controller.")
+TABLES = ("plant", "command", "controller", "initial", "solver", "variants", "plot", "model",
+          "noise", "disturbance")
+EVENT_PREFIXES = ("plant.", "command.", "controller.", "disturbance.")
 CLAIM_KEYS = {"id", "says", "run", "measure", "signal", "window", "open_start", "open_end", "t", "target", "op",
               "threshold", "expect", "reason"}
 MEASURES = ("err", "max", "min", "max_abs", "abs_error_at", "phi_static_force_error",

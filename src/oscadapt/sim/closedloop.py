@@ -32,6 +32,9 @@ class ClosedLoop:
     :class:`~oscadapt.control.robust.RobustLaw` that modifies the adaptive update;
     ``hold_when_saturated`` freezes the update while the plant's input saturation is at a limit
     (the saturation's kink is then located by the hold's gate, :class:`GatedSaturation`).
+    ``noise`` (a two-channel :class:`~oscadapt.control.signals.SineSum`) is added to the error
+    the controller measures; ``disturbance`` (one channel) to the plant's input
+    (``disturbance_enters = "input"``) or to the derivative of the plant state it names.
     """
 
     plant: object
@@ -40,6 +43,9 @@ class ClosedLoop:
     adapting: bool = True
     robust: object = None
     hold_when_saturated: bool = False
+    noise: object = None
+    disturbance: object = None
+    disturbance_enters: str = "input"
 
     def __post_init__(self):
         if self.controller.n != 2:
@@ -61,6 +67,12 @@ class ClosedLoop:
             object.__setattr__(self, "plant", dataclasses.replace(
                 self.plant, input_map=GatedSaturation(sat.limit)))
         object.__setattr__(self, "gate_slots", gates)
+        if self.noise is not None and self.noise.channels != 2:
+            raise ParameterError("noise", f"{self.noise.channels} channel(s)", "2, one per error state")
+        enters = self.disturbance_enters
+        if enters != "input" and enters not in self.plant.state_names:
+            raise ParameterError("disturbance.enters", enters,
+                                 "\"input\" or a state of the plant: " + ", ".join(self.plant.state_names))
         object.__setattr__(self, "slots", tuple(self.plant.slots) + gates)
 
     @property
@@ -91,13 +103,33 @@ class ClosedLoop:
 
     # -- evaluation --------------------------------------------------------------------------
     def _split(self, t, y):
+        """(plant states, controller states, command derivatives, the error x the controller
+        measures: the true error plus the noise)."""
         npl = self.n_plant
         nc = len(self.controller.state_names)
         yp = y[:npl]
         c = y[npl:npl + nc]
         rd = self.command.derivatives(t)
         x = (yp[0] - rd[0], yp[1] - rd[1])
+        if self.noise is not None:
+            n = self.noise.value(t)
+            x = (x[0] + n[0], x[1] + n[1])
         return yp, c, rd, x
+
+    def _measured_rate(self, t, dyp, rd):
+        """x' as the controller measures it (the true error's rate plus the noise's)."""
+        xdot = (dyp[0] - rd[1], dyp[1] - rd[2])
+        if self.noise is not None:
+            n = self.noise.value(t, 1)
+            xdot = (xdot[0] + n[0], xdot[1] + n[1])
+        return xdot
+
+    def _plant_input(self, t, u, k: int = 0) -> float:
+        """The k-th derivative of the input the plant receives (u, or u' for k = 1, plus a
+        matched disturbance)."""
+        if self.disturbance is not None and self.disturbance_enters == "input":
+            return u + float(self.disturbance.value(t, k)[0])
+        return u
 
     def element_states(self, y) -> list[np.ndarray]:
         """Each slot's internal states (empty arrays for elements without)."""
@@ -123,7 +155,7 @@ class ClosedLoop:
         """The elements' inputs at (t, y) (they do not depend on the modes)."""
         yp, c, rd, x = self._split(t, y)
         u = self.controller.control(x, c)
-        return self.plant.slot_values(yp, u) + self._gate_values(x, c, u)
+        return self.plant.slot_values(yp, self._plant_input(t, u)) + self._gate_values(x, c, u)
 
     def adaptation(self, x, c, modes, w_gates) -> tuple[np.ndarray, np.ndarray]:
         """(c', the gates' input rates): the controller's update, modified by the robust law
@@ -148,16 +180,19 @@ class ClosedLoop:
         yp, c, rd, x = self._split(t, y)
         zs = self.element_states(y)
         u = self.controller.control(x, c)
-        v = self.plant.slot_values(yp, u) + self._gate_values(x, c, u)
+        up = self._plant_input(t, u)
+        v = self.plant.slot_values(yp, up) + self._gate_values(x, c, u)
         w = [s.element.output(modes[i], v[i], mems[i], zs[i]) for i, s in enumerate(self.slots)]
         nps = len(self.plant.slots)
-        dyp = self.plant.derivative(yp, u, w[:nps])
+        dyp = self.plant.derivative(yp, up, w[:nps])
+        if self.disturbance is not None and self.disturbance_enters != "input":
+            dyp[self.plant.state_names.index(self.disturbance_enters)] += float(self.disturbance.value(t)[0])
         dc, vd_gates = self.adaptation(x, c, modes, w[nps:])
         dz = []
         if self.element_state_names:
-            xdot = (dyp[0] - rd[1], dyp[1] - rd[2])
-            udot = self.controller.control_rate(x, xdot, c, dc)
-            vdot = self.plant.slot_rates(yp, dyp, u, udot)
+            xdot = self._measured_rate(t, dyp, rd)
+            udot = self._plant_input(t, self.controller.control_rate(x, xdot, c, dc), 1)
+            vdot = self.plant.slot_rates(yp, dyp, up, udot)
             for i, s in enumerate(self.plant.slots):
                 dz.extend(s.element.state_rates(modes[i], mems[i], zs[i], v[i], vdot[i]).tolist())
         return list(dyp) + list(dc) + dz, u, v, w, vd_gates
@@ -171,9 +206,9 @@ class ClosedLoop:
         dy, u, v, w, vd_gates = self.evaluate(t, y, modes, mems)
         yp, c, rd, x = self._split(t, y)
         npl = self.n_plant
-        xdot = (dy[0] - rd[1], dy[1] - rd[2])
-        udot = self.controller.control_rate(x, xdot, c, dy[npl:npl + len(c)])
-        return v, self.plant.slot_rates(yp, dy[:npl], u, udot) + vd_gates.tolist()
+        xdot = self._measured_rate(t, dy, rd)
+        udot = self._plant_input(t, self.controller.control_rate(x, xdot, c, dy[npl:npl + len(c)]), 1)
+        return v, self.plant.slot_rates(yp, dy[:npl], self._plant_input(t, u), udot) + vd_gates.tolist()
 
     def switching_value(self, i, t, y, modes, mems) -> float:
         """The quantity whose sign slot ``i`` switches on (its input, or its input's rate)."""
@@ -228,7 +263,9 @@ class ClosedLoop:
         """The named signals of one output sample."""
         dy, u, v, w, _ = self.evaluate(t, y, modes, mems)
         yp, c, rd, x = self._split(t, y)
-        row = {"r_des": rd[0], "rdot_des": rd[1], "x1": x[0], "x2": x[1], "u": u}
+        row = {"r_des": rd[0], "rdot_des": rd[1], "x1": yp[0] - rd[0], "x2": yp[1] - rd[1], "u": u}
         row.update(self.controller.fixed_gains())
-        row.update(self.plant.outputs(yp, u, w[:len(self.plant.slots)]))
+        row.update(self.plant.outputs(yp, self._plant_input(t, u), w[:len(self.plant.slots)]))
+        if self.disturbance is not None:
+            row["d"] = float(self.disturbance.value(t)[0])
         return row

@@ -291,6 +291,7 @@ def _generate_oscillator(loop: ClosedLoop, w: "_Writer") -> LoopCode:
     ctrl_args = w.part(ctrl, "P1", "controller")
     cmd_args = w.part(cmd, "C0", "command")
     robust_args = w.part(robust, "R0", "robust") if robust is not None else []
+    noise, dist = loop.noise, loop.disturbance
     # one alias per gate class: the gates of a law share their compiled methods
     gate_alias = {type(s.element): f"G{k}" for k, s in enumerate(loop.gate_slots)}
     aliases = [f"P{2 + i}" for i in range(nps)] + [gate_alias[type(s.element)] for s in loop.gate_slots]
@@ -309,9 +310,23 @@ def _generate_oscillator(loop: ClosedLoop, w: "_Writer") -> LoopCode:
         mem_hi.append(m)
     fixed_names = tuple(getattr(ctrl, "fixed_names", ()))
     columns = (tuple(loop.state_names) + ("r_des", "rdot_des", "x1", "x2", "u") + fixed_names
-               + tuple(plant.extra_names))
+               + tuple(plant.extra_names) + (("d",) if loop.disturbance is not None else ()))
+    noise_args = w.part(noise, "N0", "noise") if noise is not None else []
+    dist_args = w.part(dist, "D0", "disturbance") if dist is not None else []
     yp, cs = f"y[0:{npl}]", f"y[{c0}:{c1}]"
-    x, xd = "wk[R_X, 0:2]", "wk[R_XD, 0:2]"
+    # the error and its rate as the controller measures them (with the noise, rows R_Y, R_Z)
+    x, xd = ("wk[R_Y, 0:2]", "wk[R_Z, 0:2]") if noise is not None else ("wk[R_X, 0:2]", "wk[R_XD, 0:2]")
+    sig = lambda part, alias, args, k, ch, nch: w.method(  # noqa: E731
+        part, alias, "level", ["t", str(k), str(ch), str(nch)], args)
+    measured = (f"    xm = wk[R_Y]\n    xm[0] = x[0] + {sig(noise, 'N0', noise_args, 0, 0, 2)}\n"
+                f"    xm[1] = x[1] + {sig(noise, 'N0', noise_args, 0, 1, 2)}\n") if noise is not None else ""
+    measured_rate = (f"    xdm = wk[R_Z]\n    xdm[0] = xd[0] + {sig(noise, 'N0', noise_args, 1, 0, 2)}\n"
+                     f"    xdm[1] = xd[1] + {sig(noise, 'N0', noise_args, 1, 1, 2)}\n") if noise is not None else ""
+    matched = dist is not None and loop.disturbance_enters == "input"
+    plant_u = "u + " + sig(dist, "D0", dist_args, 0, 0, 1) if matched else "u"
+    plant_udot = " + " + sig(dist, "D0", dist_args, 1, 0, 1) if matched else ""
+    state_dist = (f"    dy[{plant.state_names.index(loop.disturbance_enters)}] += "
+                  + sig(dist, "D0", dist_args, 0, 0, 1) + "\n") if dist is not None and not matched else ""
     v, vd = f"wk[R_V, 0:{len(slots)}]", f"wk[R_VD, 0:{len(slots)}]"
     nr = nps + len(loop.robust_slots)  # the robust law's gates are slots nps..nr-1
     gate_values = (f"    {w.method(robust, 'R0', 'values', [x, cs, f'wk[R_V, {nps}:{nr}]'], robust_args)}\n"
@@ -323,7 +338,8 @@ def _generate_oscillator(loop: ClosedLoop, w: "_Writer") -> LoopCode:
     lvl = lambda order: w.method(cmd, "C0", "level", ["t", str(order)], cmd_args)  # noqa: E731
     w.emit(f"""@_hot
 def loop_values(t, y, modes, mems, p, wk):
-    \"\"\"Command, error, control and the slots' inputs (wk[R_RD], wk[R_X], wk[R_U], wk[R_V]).\"\"\"
+    \"\"\"Command, error, control and the slots' inputs (wk[R_RD], wk[R_X], wk[R_U], wk[R_V]);
+    returns the plant's input (wk[R_U, 1]: u plus a matched disturbance).\"\"\"
     rd = wk[R_RD]
     rd[0] = {lvl(0)}
     rd[1] = {lvl(1)}
@@ -331,10 +347,11 @@ def loop_values(t, y, modes, mems, p, wk):
     x = wk[R_X]
     x[0] = y[0] - rd[0]
     x[1] = y[1] - rd[1]
-    u = {w.method(ctrl, "P1", "feedback", [x, cs], ctrl_args)}
+{measured}    u = {w.method(ctrl, "P1", "feedback", [x, cs], ctrl_args)}
     wk[R_U, 0] = u
-    {w.method(plant, "P0", "inputs", [yp, "u", v], plant_args)}
-{gate_values}    return u
+    wk[R_U, 1] = {plant_u}
+    {w.method(plant, "P0", "inputs", [yp, "wk[R_U, 1]", v], plant_args)}
+{gate_values}    return wk[R_U, 1]
 
 
 """)
@@ -353,8 +370,8 @@ def loop_values(t, y, modes, mems, p, wk):
     input_rates = f"""    xd = wk[R_XD]
     xd[0] = dy[0] - wk[R_RD, 1]
     xd[1] = dy[1] - wk[R_RD, 2]
-    udot = {w.method(ctrl, "P1", "feedback_rate", [x, xd, cs, f"dy[{c0}:{c1}]"], ctrl_args)}
-    {w.method(plant, "P0", "input_rates", [yp, f"dy[0:{npl}]", "wk[R_U, 0]", "udot", vd], plant_args)}"""
+{measured_rate}    udot = {w.method(ctrl, "P1", "feedback_rate", [x, xd, cs, f"dy[{c0}:{c1}]"], ctrl_args)}{plant_udot}
+    {w.method(plant, "P0", "input_rates", [yp, f"dy[0:{npl}]", "wk[R_U, 1]", "udot", vd], plant_args)}"""
     w.emit(f"""@_hot
 def loop_eval(t, y, modes, mems, p, ad, dy, wk):
     \"\"\"dy/dt at (t, y) in the discrete state (modes, mems).\"\"\"
@@ -362,7 +379,7 @@ def loop_eval(t, y, modes, mems, p, ad, dy, wk):
 {chr(10).join(outs) or "    pass"}
 {chr(10).join(auxs)}
     {w.method(plant, "P0", "field", [yp, "u", f"wk[R_W, 0:{len(slots)}]", f"wk[R_AUX, 0:{len(subs)}]", f"dy[0:{npl}]"], plant_args)}
-{adapt}
+{state_dist}{adapt}
 """ + ((input_rates + "\n" + "\n".join("    " + r for r in rates) + "\n") if rates else "") + """
 
 @_hot
@@ -374,6 +391,8 @@ def loop_inputs(t, y, modes, mems, p, ad, dy, wk):
     fixed = (f"    {w.method(ctrl, 'P1', 'fixed', [f'row[{ny + 5}:{ny + 5 + n_fixed}]'], ctrl_args)}\n"
              if n_fixed else "")
     ex0 = ny + 5 + n_fixed
+    dist_column = (f"    row[{len(columns) - 1}] = " + sig(dist, "D0", dist_args, 0, 0, 1) + "\n"
+                   if dist is not None else "")
     w.emit(f"""@_hot
 def loop_record(t, y, modes, mems, p, ad, dy, wk, row):
     \"\"\"One output row; returns (max |x|, |x1|, |x2|, |u|). Only the outputs are evaluated
@@ -388,7 +407,8 @@ def loop_record(t, y, modes, mems, p, ad, dy, wk, row):
     row[{ny + 2}] = wk[R_X, 0]
     row[{ny + 3}] = wk[R_X, 1]
     row[{ny + 4}] = wk[R_U, 0]
-{fixed}    {w.method(plant, "P0", "extras", [yp, "wk[R_U, 0]", f"wk[R_W, 0:{len(slots)}]", f"wk[R_AUX, 0:{len(subs)}]", f"row[{ex0}:{ex0 + len(plant.extra_names)}]"], plant_args)}
+{fixed}    {w.method(plant, "P0", "extras", [yp, "wk[R_U, 1]", f"wk[R_W, 0:{len(slots)}]", f"wk[R_AUX, 0:{len(subs)}]", f"row[{ex0}:{ex0 + len(plant.extra_names)}]"], plant_args)}
+{dist_column}
     a = abs(wk[R_X, 0])
     b = abs(wk[R_X, 1])
     return max(a, b), a, b, abs(wk[R_U, 0])
@@ -559,7 +579,8 @@ def parts_of(loop) -> list:
     if isinstance(loop, ClosedLoop):
         return [loop.plant, *loop.plant.subparts(), *(s.element for s in loop.plant.slots),
                 loop.controller, loop.command, *([loop.robust] if loop.robust is not None else []),
-                *(s.element for s in loop.gate_slots)]
+                *(s.element for s in loop.gate_slots),
+                *(part for part in (loop.noise, loop.disturbance) if part is not None)]
     if isinstance(loop, StateSpaceLoop):
         return [loop.plant, loop.controller, loop.command]
     return []
@@ -570,7 +591,7 @@ def structure_of(loop) -> tuple:
     parts = parts_of(loop)
     if isinstance(loop, ClosedLoop):
         extra = tuple((s.element.state_names(), s.element.memory_size(), s.element.guard_count(),
-                       s.element.provisional_mode()) for s in loop.slots)
+                       s.element.provisional_mode()) for s in loop.slots) + (loop.disturbance_enters,)
     elif isinstance(loop, StateSpaceLoop):
         extra = (tuple(loop.plant.state_names), loop.controller.nu, loop.controller.ny,
                  loop.controller.nz)

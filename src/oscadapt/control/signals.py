@@ -1,0 +1,114 @@
+"""Deterministic signals of time entering the loop: measurement noise and disturbances.
+
+Both are sums of sines, declared once (numba-compilable, see :mod:`oscadapt.parts`) so that both
+engines evaluate the same smooth functions of t, switches stay located and runs are
+reproducible: ``level(t, k, ch, nch, *params)`` is the k-th time derivative of channel ``ch``
+of ``nch`` at t. A constant is a sine of frequency 0 and phase pi/2.
+
+* :func:`band_limited_noise`: what the controller measures is the state plus, per state, a sum
+  of sines with seeded random frequencies below the bandwidth and random phases, scaled so that
+  |n(t)| <= amplitude for all t (a bounded, smooth, band-limited stand-in for sensor noise).
+* :func:`disturbance`: ``kind = "sines"`` (amplitudes, frequencies, phases) or
+  ``kind = "constant"`` (value), added to the input (matched) or to a state's derivative.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ParameterError, check_real
+from ..parts import Part, param
+
+
+@dataclass(frozen=True)
+class SineSum(Part):
+    """Channel ``ch`` of ``nch``: sum_j a_j sin(omega_j t + phase_j) over that channel's row.
+
+    The matrices have one row per channel (packed row by row); frequencies are angular (rad/s).
+    """
+
+    amplitudes: tuple = param(shape="matrix", doc="the sines' amplitudes, one row per channel")
+    frequencies: tuple = param(check="nonnegative", shape="matrix",
+                               doc="the sines' angular frequencies (rad/s)")
+    phases: tuple = param(shape="matrix", doc="the sines' phases at t = 0 (rad)")
+
+    def __post_init__(self):
+        super().__post_init__()
+        shapes = {np.shape(self.amplitudes), np.shape(self.frequencies), np.shape(self.phases)}
+        if len(shapes) != 1:
+            raise ParameterError("frequencies", self.frequencies,
+                                 f"the shape of amplitudes {np.shape(self.amplitudes)} (and of phases)")
+
+    @property
+    def channels(self) -> int:
+        return len(self.amplitudes)
+
+    @staticmethod
+    def level(t, k, ch, nch, amplitudes, frequencies, phases):
+        n = amplitudes.shape[0] // nch
+        out = 0.0
+        for j in range(ch * n, (ch + 1) * n):
+            w = frequencies[j]
+            arg = w * t + phases[j]
+            quarter = k % 4
+            if quarter == 0:
+                wave = math.sin(arg)
+            elif quarter == 1:
+                wave = math.cos(arg)
+            elif quarter == 2:
+                wave = -math.sin(arg)
+            else:
+                wave = -math.cos(arg)
+            out += amplitudes[j] * w ** k * wave
+        return out
+
+    def value(self, t: float, k: int = 0) -> np.ndarray:
+        """The k-th derivative of every channel at t."""
+        n = self.channels
+        return np.array([self.call("level", float(t), k, ch, n) for ch in range(n)])
+
+
+def band_limited_noise(amplitude, bandwidth, seed, channels: int, components=16) -> SineSum:
+    """Seeded noise on ``channels`` measured states: per channel ``components`` sines with
+    frequencies uniform in (0, bandwidth] rad/s, uniform phases and random positive weights
+    summing to ``amplitude`` (so |n(t)| <= amplitude). The same seed gives the same noise."""
+    amplitude = check_real("amplitude", amplitude, nonnegative=True)
+    bandwidth = check_real("bandwidth", bandwidth, positive=True)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ParameterError("seed", seed, "an integer >= 0")
+    if isinstance(components, bool) or not isinstance(components, int) or not 1 <= components <= 1000:
+        raise ParameterError("components", components, "an integer from 1 to 1000")
+    rng = np.random.default_rng(seed)
+    weights = rng.uniform(0.1, 1.0, (channels, components))
+    amps = amplitude * weights / weights.sum(axis=1, keepdims=True)
+    freqs = bandwidth * (1.0 - rng.uniform(0.0, 1.0, (channels, components)))
+    phases = rng.uniform(0.0, 2.0 * math.pi, (channels, components))
+    return SineSum(amps.tolist(), freqs.tolist(), phases.tolist())
+
+
+def _row(name: str, value) -> np.ndarray:
+    try:
+        arr = np.atleast_1d(np.asarray(value, dtype=float)).ravel()
+    except (TypeError, ValueError):
+        raise ParameterError(name, value, "a list of real numbers") from None
+    if arr.size == 0 or not np.all(np.isfinite(arr)):
+        raise ParameterError(name, value, "a non-empty list of finite numbers")
+    return arr
+
+
+def disturbance(kind: str, **values) -> SineSum:
+    """A one-channel disturbance: ``"sines"`` (amplitudes, frequencies, phases = 0) or
+    ``"constant"`` (value)."""
+    if kind == "constant":
+        value = check_real("value", values.get("value"))
+        return SineSum([[value]], [[0.0]], [[math.pi / 2]])
+    amps = _row("amplitudes", values.get("amplitudes"))
+    freqs = _row("frequencies", values.get("frequencies"))
+    phases = _row("phases", values.get("phases", [0.0] * amps.size))
+    for name, arr in (("frequencies", freqs), ("phases", phases)):
+        if arr.size != amps.size:
+            raise ParameterError(name, values.get(name), f"{amps.size} numbers, one per amplitude")
+    return SineSum([amps.tolist()], [freqs.tolist()], [phases.tolist()])
