@@ -77,6 +77,15 @@ def _peak_drift(traj: Trajectory, mask: np.ndarray) -> float:
     return drift
 
 
+def _linear_fit(t: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """(slope, R^2) of the least-squares line through (t, y): how fast and how linearly a
+    signal (a drifting gain) moves."""
+    slope, intercept = np.polyfit(t, y, 1)
+    resid = y - (slope * t + intercept)
+    total = float(np.sum((y - y.mean()) ** 2))
+    return float(slope), (1.0 - float(np.sum(resid ** 2)) / total) if total > 0 else 1.0
+
+
 def measure(claim: Claim, traj: Trajectory, scenario: Scenario) -> float:
     """The number the claim's check compares with its threshold."""
     m = claim.measure
@@ -97,6 +106,8 @@ def measure(claim: Claim, traj: Trajectory, scenario: Scenario) -> float:
         return float(np.min(traj[claim.signal][mask]))
     if m == "max_abs":
         return float(np.max(np.abs(traj[claim.signal][mask])))
+    if m in ("slope", "fit_r2"):
+        return _linear_fit(traj.t[mask], traj[claim.signal][mask])[0 if m == "slope" else 1]
     if m == "peak_relative_error":
         return abs(float(np.max(np.abs(traj[claim.signal][mask]))) - claim.target) / abs(claim.target)
     if m == "limit_cycle_drift":

@@ -64,7 +64,10 @@ class RobustLaw(Part):
 
 def _centre(name: str, value, size: int) -> tuple[float, ...]:
     """A leakage centre: one number for every entry, or ``size`` numbers."""
-    arr = np.atleast_1d(np.asarray(value, dtype=float)).ravel()
+    try:
+        arr = np.atleast_1d(np.asarray(value, dtype=float)).ravel()
+    except (TypeError, ValueError):
+        raise ParameterError(name, value, f"a finite number or {size} finite numbers") from None
     if arr.size == 1:
         arr = np.full(size, arr[0])
     if arr.size != size or not np.all(np.isfinite(arr)):
@@ -115,14 +118,21 @@ class ProjectionGate(HybridElement):
     """One gain kept in [-bound, bound]: mode 0 adapts, +1 / -1 hold it at the upper / lower
     bound while its update points outwards.
 
-    Input v is the gain, vd its update before projection. Mode 0 leaves through v = bound
-    rising (to +1) or v = -bound falling (to -1); mode +1 leaves when vd falls through 0, mode
-    -1 when vd rises through 0. The output is 1 in mode 0 and 0 at a bound.
+    Input v is the gain, vd its update before projection. Mode 0 leaves through the upper
+    bound rising (to +1) or the lower bound falling (to -1); mode +1 leaves when vd falls
+    through 0, mode -1 when vd rises through 0. The output is 1 in mode 0 and 0 at a bound.
+
+    The memory latches the gain at every switch. A held gain sits where the root finder put
+    the crossing, a rounding error beyond the bound; mode 0's surfaces are measured from that
+    latched value (``max(bound, mem)``, ``min(-bound, mem)``), so a gain leaving the bound
+    starts exactly on its surface instead of just past it, and a return to the bound within
+    the same integration step is still a sign change the engines see.
     """
 
     bound: float = param(check="positive", doc="the bound on the gain's magnitude")
 
     modes = (-1, 0, 1)
+    has_memory = True
     uses_rate = True
     n_guards = 2
 
@@ -132,6 +142,7 @@ class ProjectionGate(HybridElement):
 
     @staticmethod
     def start(v, vd, mem, bound):
+        mem[0] = 0.0
         if v >= bound and vd > 0.0:
             return 1
         if v <= -bound and vd < 0.0:
@@ -149,8 +160,12 @@ class ProjectionGate(HybridElement):
     @staticmethod
     def surface(mode, j, mem, z, v, vd, bound):
         if mode == 0:
-            return v - bound if j == 0 else v + bound
+            return v - max(bound, mem[0]) if j == 0 else v - min(-bound, mem[0])
         return vd
+
+    @staticmethod
+    def latch(mode, j, mem, z, v, vd, bound):
+        mem[0] = v
 
 
 @dataclass(frozen=True)
@@ -251,7 +266,7 @@ class HoldGate(_SignSwitch):
     @staticmethod
     def map(mode, mem, z, v, limit):
         if mode == 0:
-            return 0.5 * (1.0 + mem[0])
+            return 0.5 * (1.0 + max(-1.0, min(1.0, mem[0])))
         return 1.0 if mode > 0 else 0.0
 
 

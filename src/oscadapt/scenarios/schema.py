@@ -40,7 +40,7 @@ CLAIM_KEYS = {"id", "says", "run", "measure", "signal", "window", "open_start", 
               "threshold", "expect", "reason"}
 MEASURES = ("err", "max", "min", "max_abs", "abs_error_at", "phi_static_force_error",
             "limit_cycle_drift", "peak_relative_error", "circle_deviation", "sign_disagreement",
-            "diverged_at")
+            "diverged_at", "slope", "fit_r2")
 OPS = ("<", ">")
 WINDOWS = ("final10", "held")
 #: The figure layouts of :mod:`oscadapt.plot`, the values of ``plot.layout``.
