@@ -50,18 +50,27 @@ class StateSpaceLoop:
     required_initial = ()
 
     @property
+    def extra_state_names(self) -> tuple[str, ...]:
+        """The controller's states besides K and phi (the Nussbaum argument k), by name."""
+        ctrl = self.controller
+        return tuple(ctrl.state_names[ctrl.nu * (ctrl.ny + 1):])
+
+    @property
     def initial_keys(self) -> tuple[str, ...]:
-        """The keys an ``[initial]`` table may have: ``x`` or the plant's state names, K, phi."""
-        return ("x", *self.plant.state_names, "K", "phi")
+        """The keys an ``[initial]`` table may have: ``x`` or the plant's state names, K, phi
+        and the controller's other states."""
+        return ("x", *self.plant.state_names, "K", "phi", *self.extra_state_names)
 
     def initial_vector(self, initial: dict) -> np.ndarray:
-        """y(0) from ``initial``: ``x`` (the plant state, or r, rdot, ... by name), ``K``, ``phi``."""
+        """y(0) from ``initial``: ``x`` (the plant state, or r, rdot, ... by name), ``K``, ``phi``
+        and the controller's other states by name."""
         n = self.n_plant
         if "x" in initial:
             x0 = as_vector("initial.x", initial["x"], n)
         else:
             x0 = np.array([float(initial.get(name, 0.0)) for name in self.plant.state_names])
-        return np.concatenate([x0, self.controller.initial_state(initial.get("K"), initial.get("phi"))])
+        extra = {name: initial[name] for name in self.extra_state_names if name in initial}
+        return np.concatenate([x0, self.controller.initial_state(initial.get("K"), initial.get("phi"), **extra)])
 
     def derivative(self, t, y, modes=(), mems=()) -> np.ndarray:
         n = self.n_plant
