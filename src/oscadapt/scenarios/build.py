@@ -14,6 +14,7 @@ import numpy as np
 
 from ..control import COMMANDS, AdaptiveStateFeedback, LinearStateFeedback
 from ..control.design import DesignError, check_theorem1
+from ..control.nussbaum import NussbaumStateFeedback, nussbaum_corollary2
 from ..control.theorem1 import corollary1, corollary2, lyapunov_P, theorem1
 from ..errors import ParameterError, ScenarioError, shown
 from ..nonlinear import CATALOGUE
@@ -103,6 +104,8 @@ GENERAL_CONTROLLERS = {
 def build_general_controller(table: dict, path: str, plant):
     """A Theorem 1 controller (``theorem1``, ``corollary1``, ``corollary2``) and adapt_from."""
     kind = _kind(table, path, GENERAL_CONTROLLERS)
+    if kind == "corollary2" and isinstance(table.get("sign_b"), str):
+        return build_nussbaum_controller(table, path)
     _check_keys(table, path, *GENERAL_CONTROLLERS[kind])
     try:
         if kind == "theorem1":
@@ -153,6 +156,8 @@ def build_controller(table: Any, path: str = "controller"):
     kind = _kind(table, path, CONTROLLER_KINDS)
     if kind == "linear":
         return construct(LinearStateFeedback, table, path), None
+    if isinstance(table.get("sign_b"), str):
+        return build_nussbaum_controller(table, path)
     _check_keys(table, path, {"p", "lambda1", "lambda2", "lambda3"}, {"lambda12", "sign_b"})
     t_on = adapt_from(table, path)
     try:
@@ -162,6 +167,42 @@ def build_controller(table: Any, path: str = "controller"):
     except ParameterError as exc:
         raise exc.prefixed(path) from None
     return ctrl, t_on
+
+
+#: The keys of the Nussbaum gain (``sign_b = "unknown"``), optional, besides those of the
+#: known-sign law of the same kind.
+NUSSBAUM_KEYS = {"nussbaum_gain"}
+#: The keys of ``kind = "adaptive"`` for the Nussbaum gain: required, optional.
+NUSSBAUM_ADAPTIVE_KEYS = ({"p", "lambda1", "lambda2", "lambda3"}, {"lambda12", "sign_b"} | NUSSBAUM_KEYS)
+
+
+def build_nussbaum_controller(table: dict, path: str):
+    """Corollary 2 with a Nussbaum gain (``sign_b = "unknown"``, docs/unknown-sign.md): the
+    n = 2 closed form for ``kind = "adaptive"``, any order for ``kind = "corollary2"``; and
+    adapt_from."""
+    if table["sign_b"] != "unknown":
+        raise ParameterError(f"{path}.sign_b", table["sign_b"], '+1, -1 or "unknown"')
+    if table["kind"] == "adaptive":
+        required, optional = NUSSBAUM_ADAPTIVE_KEYS
+    else:
+        required, optional = GENERAL_CONTROLLERS["corollary2"]
+        optional = optional | NUSSBAUM_KEYS
+    _check_keys(table, path, required, optional)
+    gamma = table.get("nussbaum_gain", 1.0)
+    try:
+        if table["kind"] == "adaptive":
+            ctrl = NussbaumStateFeedback.second_order(
+                table["p"], table["lambda1"], table["lambda2"], table["lambda3"],
+                lambda12=table.get("lambda12", 0.0), nussbaum_gain=gamma)
+        else:
+            ctrl = nussbaum_corollary2(table["Lambda"], table["lambda"], a_s=table.get("a_s"),
+                                       poles=table.get("poles"), R=table.get("R"),
+                                       Gamma=table.get("Gamma", 1.0), nussbaum_gain=gamma)
+    except ParameterError as exc:
+        raise exc.prefixed(path) from None
+    except DesignError as exc:
+        raise ScenarioError(f"{path}: {exc}") from None
+    return ctrl, adapt_from(table, path)
 
 
 def build_command(table: Any, path: str = "command"):
