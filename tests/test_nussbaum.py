@@ -220,3 +220,15 @@ def test_initial_k_is_a_state_in_both_families():
 def test_the_nussbaum_law_is_for_a_single_input():
     with pytest.raises(ParameterError, match=r"^M = .*single row"):
         NussbaumOutputFeedback(M=np.eye(2), Gamma=np.eye(2), Lambda=np.eye(2), lam=1.0)
+
+
+def test_python_control_interop_keeps_the_nussbaum_law():
+    pytest.importorskip("control")
+    from oscadapt.control.interop import to_control
+
+    ctrl = NussbaumStateFeedback.second_order(1.0, 2.0, 3.0, 4.0, nussbaum_gain=0.5)
+    system = to_control(ctrl)
+    assert list(system.state_labels) == ["K1", "K2", "phi", "k"]
+    c, x = RNG.normal(size=4), RNG.normal(size=2)
+    np.testing.assert_allclose(system.updfcn(0.0, c, np.concatenate([x, x]), {}),
+                               ctrl.derivative(x, c), rtol=1e-13)
