@@ -14,11 +14,11 @@ import oscadapt as oa
 from oscadapt.plot import LAYOUTS, plot_figure
 from oscadapt.sim.trajectory import Trajectory
 
-# one short paper scenario per layout
+# one short packaged scenario per layout
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 BY_LAYOUT = {"gains": "deadzone-stiffness", "phase": "vanderpol-regulation", "stick-slip": "stick-slip",
              "comparison": "input-deadzone", "quadratic": "input-quadratic",
-             "statespace": str(EXAMPLES / "mimo-theorem1.toml")}
+             "statespace": str(EXAMPLES / "mimo-theorem1.toml"), "overlay": "saturation"}
 
 
 @functools.lru_cache(maxsize=None)

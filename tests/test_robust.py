@@ -137,12 +137,16 @@ def test_projection_multiplies_each_update_by_its_gate(seed):
 
 def test_projection_gate_holds_at_a_bound_while_the_update_points_outwards():
     gate = ProjectionGate(1.5)
-    start = lambda v, vd: gate.call("start", v, vd, np.zeros(0))  # noqa: E731
+    start = lambda v, vd: gate.call("start", v, vd, np.zeros(1))  # noqa: E731
     assert start(0.0, 3.0) == 0 and start(1.5, 0.1) == 1 and start(-1.5, -0.1) == -1
     assert start(1.5, -0.1) == 0 and start(-1.5, 0.1) == 0
     out = lambda mode: gate.call("map", mode, np.zeros(0), np.zeros(0), 0.0)  # noqa: E731
     assert (out(-1), out(0), out(1)) == (0.0, 1.0, 0.0)
-    surf = lambda mode, j, v, vd: gate.call("surface", mode, j, np.zeros(0), np.zeros(0), v, vd)  # noqa: E731
+    surf = lambda mode, j, v, vd: gate.call("surface", mode, j, np.zeros(1), np.zeros(0), v, vd)  # noqa: E731
+    # a gain held a rounding error beyond the bound leaves it exactly on its (latched) surface
+    held = 1.5 + 1e-12
+    assert gate.call("surface", 0, 0, np.array([held]), np.zeros(0), held, 0.0) == 0.0
+    assert gate.call("surface", 0, 1, np.array([-held]), np.zeros(0), -held, 0.0) == 0.0
     assert surf(0, 0, 1.2, 0.0) == pytest.approx(-0.3) and surf(0, 1, -1.2, 0.0) == pytest.approx(0.3)
     assert surf(1, 0, 1.5, 0.7) == 0.7 and surf(-1, 0, -1.5, -0.7) == -0.7
 
@@ -270,11 +274,10 @@ def test_the_agreement_runs_switch():
     assert counts["hardening-projection"] == 26
     assert counts["hardening-deadzone"] == 12
     assert counts["relay-sat2"] == 20
-    assert counts["hardening-sat0.3-hold"] == 2 and _pair("hardening-sat0.3-hold")[1].diagnostics["sliding_entries"] == 1
+    assert counts["hardening-sat0.3-hold"] == 78
+    assert _pair("hardening-sat0.3-hold")[1].diagnostics["sliding_entries"] == 39
 
 
-@pytest.mark.xfail(strict=True, reason="hold's slide left at the pole of alpha (see test_hold_slide_"
-                                       "leaves_towards_adapting): the engines step differently and part")
 def test_engines_agree_on_the_relay_plant_saturated_at_2_with_hold():
     _assert_agree(*_pair("relay-sat2-hold"))
 
@@ -338,15 +341,23 @@ def test_sigma_gains_settle_at_the_leakage_equilibrium(sigma):
 def test_hold_freezes_the_gains_while_the_command_is_beyond_the_limit(engine):
     limit = 0.3
     traj = _pair("hardening-sat0.3-hold")[engine]
-    beyond = np.abs(traj["u"]) > limit + 1e-6
-    pairs = np.flatnonzero(beyond[:-1] & beyond[1:])
-    assert pairs.size > 100
+    ev = traj.events
+    # the last slide ends on the held side: the command stays beyond the limit, the gains frozen
+    t_last, _, m_from, m_to = ev[-1]
+    assert (m_from, m_to) == (0, -1)
+    after = traj.t > t_last + 1e-9
+    assert after.sum() > 100
+    assert np.all(np.abs(traj["u"][after]) > limit)
     for col in ("K1", "K2", "phi"):
-        assert np.max(np.abs(traj[col][pairs + 1] - traj[col][pairs])) < 1e-12, col
-    # while sliding (between the slide's entry and exit) the command is held at the limit
-    (t_in, _, m_in, m_slide), (t_out, _, _, m_out) = traj.events
-    assert (m_in, m_slide, m_out) == (1, 0, -1)
-    sliding = (traj.t > t_in + 1e-9) & (traj.t < t_out - 1e-9)
+        assert np.max(np.abs(np.diff(traj[col][after]))) < 1e-12, col
+    # while sliding (between each entry 1 -> 0 and its exit) the command is held at the limit
+    # (a slide still on at t = 20 ends there: the step of r_des moves u off the surface)
+    slides = [(a[0], min(b[0], 20.0) if a[0] < 20.0 else b[0])
+              for a, b in zip(ev[:-1], ev[1:]) if a[3] == 0]
+    assert len(slides) >= 10
+    sliding = np.zeros(traj.t.size, dtype=bool)
+    for t_in, t_out in slides:
+        sliding |= (traj.t > t_in + 1e-9) & (traj.t < t_out - 1e-9)
     assert sliding.sum() > 10
     np.testing.assert_allclose(np.abs(traj["u"][sliding]), limit, atol=1e-7)
     # without the hold the same loop keeps adapting beyond the limit
@@ -357,10 +368,6 @@ def test_hold_freezes_the_gains_while_the_command_is_beyond_the_limit(engine):
 
 
 @pytest.mark.parametrize("engine", [0, 1], ids=["fast", "reference"])
-@pytest.mark.xfail(strict=True, reason="the slide's exit is found as a sign change of alpha -+ 1 at "
-                   "step ends; alpha = -1 + 2a/(a - b) has a pole just after its exit at alpha = +1, so a "
-                   "step holding both shows alpha < -1 at its end: the engine leaves the slide at the pole "
-                   "(0.9 ms late, output (1 + alpha)/2 > 1 meanwhile) towards -1, and -1 is left at once to +1")
 def test_hold_slide_leaves_towards_adapting(engine):
     """input-relay, saturation limit 2 with hold: the command enters the slide at |u| = 2 and
     adaptation later pulls it back inside (the reference engine with max_step 1e-3 leaves the
@@ -412,9 +419,6 @@ def test_bad_robust_input_names_the_key(overrides, error, text):
 
 
 @pytest.mark.parametrize("value", ["a", {"a": 1.0}, [1.0, "b"]], ids=["string", "table", "mixed"])
-@pytest.mark.xfail(strict=True, reason="robust._centre converts K0/phi0 with np.asarray(value, float) "
-                   "outside a try: a non-numeric centre raises numpy's ValueError/TypeError, not a "
-                   "ParameterError naming controller.robust.K0")
 def test_non_numeric_leakage_centre_names_the_key(value):
     with pytest.raises(ParameterError, match=r"controller\.robust\.K0"):
         hardening(**{"controller.robust": {"kind": "sigma", "sigma": 0.1, "K0": value}})
@@ -430,3 +434,22 @@ def test_robust_law_from_python_names_its_parameters():
         robust_law("e", 2, 1, sigma=1.0, K0=[1.0, 2.0, 3.0])
     with pytest.raises(ParameterError, match=r"^width = "):
         robust_law("deadzone", 2, 1, width=0.0)
+
+
+def test_the_compiled_engine_shares_the_sliding_constants():
+    """The integrator is compiled on its own, so its copies of SLIDE and SLIDE_KEPT are checked
+    against the hybrid-element protocol's."""
+    from oscadapt.nonlinear import base
+    from oscadapt.sim.fast import integrator
+
+    assert (integrator.SLIDE, integrator.SLIDE_KEPT) == (base.SLIDE, base.SLIDE_KEPT)
+
+
+def test_a_step_of_the_command_leaves_the_holds_slide():
+    """At t = 20 r_des steps from 0.5 to 3 while the hold slides on |u| = 0.3: u jumps off
+    the surface, so both engines leave the slide at the change (not at a later guard)."""
+    for traj in _pair("hardening-sat0.3-hold"):
+        before = [e for e in traj.events if e[0] < 20.0]
+        after = [e for e in traj.events if 20.0 <= e[0] < 20.1]
+        assert before[-1][3] == 0           # sliding when the command steps
+        assert after and after[0][2] != 0   # the next switch starts from a non-sliding mode

@@ -13,6 +13,9 @@ The layout is ``scenario.data["plot"]["layout"]`` (``"gains"`` when a scenario h
   and without it, the adaptive controller (c) u (d) r; any further variant (input-relay's M = 1)
   adds (e) r (f) u of that run, marked where it diverged.
 - ``quadratic`` (Fig. 16): (a) u (b) r with a linear input, (c) u (d) r with the odd quadratic.
+- ``overlay`` (the scenarios beyond the paper): every run on the same axes, one colour each:
+  (a) r and r_des (b) K1 (c) K2 (d) phi (e) u, and (f) the disturbance or the Nussbaum gain k
+  where the runs have one; a run that diverged ends where it stopped.
 
 Figures are drawn on a :class:`matplotlib.figure.Figure` (no pyplot state) and written whole or
 not at all.
@@ -233,6 +236,27 @@ def _draw_quadratic(fig, sc, runs):
         _panel(axes[2 * row + 1], "bd"[row], what, [_line(run, "r"), _line(run, "r_des", style=THIN)], "$r$")
 
 
+def _draw_overlay(fig, sc, runs):
+    names = ["main", *sc.variant_names]
+    _require(runs, names)
+    label = {"main": "plain" if "robust" not in sc.data.get("controller", {}) else "main"}
+    m = runs["main"]
+    extra = next((k for k in ("d", "k") if all(k in runs[n] for n in names)), None)
+    keys = ["r", "K1", "K2", "phi", "u"] + ([extra] if extra else [])
+    axes = _grid(fig, 3, 2)
+    titles = {"r": "position (thin: r_des)", "K1": "$K_1$", "K2": "$K_2$", "phi": r"$\phi$",
+              "u": "control", "d": "disturbance", "k": "Nussbaum gain $k$"}
+    for ax, letter, key in zip(axes, "abcdef", keys):
+        lines = [_line(runs[n], key, label.get(n, n), SOLID, f"C{j}") for j, n in enumerate(names)]
+        if key == "r":
+            lines.append(_line(m, "r_des", "$r_{des}$", THIN))
+        _panel(ax, letter, titles[key], lines, LABELS.get(key, key))
+        if any(len(runs[n].t) and np.ptp(runs[n][key]) > 1e3 for n in names):
+            ax.set_yscale("symlog", linthresh=10.0)
+    for ax in axes[len(keys):]:
+        ax.set_axis_off()
+
+
 def _require(runs, names):
     missing = [n for n in names if n not in runs]
     if missing:
@@ -241,7 +265,7 @@ def _require(runs, names):
 
 
 DRAW = {"gains": _draw_gains, "phase": _draw_phase, "comparison": _draw_comparison,
-        "quadratic": _draw_quadratic, "statespace": _draw_statespace,
+        "quadratic": _draw_quadratic, "statespace": _draw_statespace, "overlay": _draw_overlay,
         "stick-slip": lambda fig, sc, runs: _draw_gains(fig, sc, runs, stick_slip=True)}
 
 

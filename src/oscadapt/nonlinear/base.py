@@ -47,6 +47,9 @@ from ..parts import Part
 
 #: The sliding mode of elements with ``slides = True``.
 SLIDE = 0
+#: A slide is kept across a scheduled change while its switching value is within this distance
+#: (relative to max(1, |v|)) of its surface (the compiled engine has the same constant).
+SLIDE_KEPT = 1e-9
 
 
 @dataclass(frozen=True)
@@ -196,8 +199,15 @@ class HybridElement(Part):
         """The state after the element's parameters change at a scheduled time.
 
         Memoryless elements recompute their mode from the input; elements with memory keep it.
+        A slide is kept while its switching value stays on the surface (within
+        :data:`SLIDE_KEPT`, relative); a change that moves it off (a step of the command under
+        a gate on u) leaves the slide to the side the value is on.
         """
-        if self.has_memory or (self.slides and mode == SLIDE):
+        if self.slides and mode == SLIDE:
+            if abs(self.switching_value(v, vdot)) <= SLIDE_KEPT * max(1.0, abs(v)):
+                return mode, memory
+            return self.initial_state(v, vdot)
+        if self.has_memory:
             return mode, memory
         return self.initial_state(v, vdot)
 

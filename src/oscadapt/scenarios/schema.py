@@ -44,7 +44,7 @@ MEASURES = ("err", "max", "min", "max_abs", "abs_error_at", "phi_static_force_er
 OPS = ("<", ">")
 WINDOWS = ("final10", "held")
 #: The figure layouts of :mod:`oscadapt.plot`, the values of ``plot.layout``.
-LAYOUTS = ("gains", "phase", "stick-slip", "comparison", "quadratic", "statespace")
+LAYOUTS = ("gains", "phase", "stick-slip", "comparison", "quadratic", "statespace", "overlay")
 PLOT_KEYS = {"layout"}
 #: Arrays and tables nest at most this deep (a matrix is 2 levels).
 MAX_DEPTH = 16

@@ -114,8 +114,8 @@ class _Events:
         for i, slot in enumerate(loop.slots):
             el = slot.element
             if el.slides and modes[i] == SLIDE:
-                for target, offset, direction in ((1, -1.0, 1), (-1, 1.0, -1)):
-                    funcs.append(self._alpha_event(loop, i, modes, mems, offset, direction))
+                for target in (1, -1):
+                    funcs.append(self._exit_event(loop, i, modes, mems, target))
                     self.actions.append((i, target, None))
                 continue
             for guard in el.guards(modes[i]):
@@ -139,11 +139,17 @@ class _Events:
         return g
 
     @staticmethod
-    def _alpha_event(loop, i, modes, mems, offset, direction):
+    def _exit_event(loop, i, modes, mems, target):
+        """The end of slot ``i``'s slide towards ``target``: the rate of its switching value in
+        mode ``target`` crossing 0 (+1: rising, alpha reaching +1; -1: falling, alpha reaching
+        -1). Unlike alpha = -1 + 2a/(a - b) these rates have no pole."""
+        side = list(modes)
+        side[i] = target
+
         def g(t, y):
-            return loop.equivalent_unit(i, t, y, modes, mems) + offset
+            return loop.switching_rate(i, t, y, side, mems)
         g.terminal = True
-        g.direction = direction
+        g.direction = target
         return g
 
 

@@ -125,6 +125,9 @@ _hot = njit(cache=True, _nrt=False, error_model="numpy")
 
 #: The sliding mode of sign switches (oscadapt.nonlinear.SLIDE).
 SLIDE = 0
+#: A slide is kept across a scheduled change while its switching value is within this
+#: (relative) distance of its surface (oscadapt.nonlinear.base.SLIDE_KEPT).
+SLIDE_KEPT = 1e-9
 #: Relative step of the central differences for equivalent values (as in closedloop._FD_STEP).
 FD_STEP = 1e-7
 #: Kinds of event functions.
@@ -321,11 +324,17 @@ def _initial_discrete(t, y, modes, mems, ctx, p, ad, wk):
 
 @_hot
 def _reconcile(t, y, modes, mems, ctx, p, ad, wk):
-    """The discrete state after a scheduled change: memory and sliding are kept."""
+    """The discrete state after a scheduled change: memory is kept, and a slide while its
+    surface is still reached (a change that moves the switching value off it, e.g. a step of
+    the command under a gate on u, leaves the slide; see HybridElement.reconcile)."""
     fns, slot, s = ctx
     fns[2](t, y, modes, mems, p, ad, wk[3], s)
     for i in range(slot[0, META_NSLOT]):
-        if slot[1 + i, SL_MEMORY] or (slot[1 + i, SL_SLIDES] and modes[i] == SLIDE):
+        if slot[1 + i, SL_SLIDES] and modes[i] == SLIDE:
+            value = s[R_VD, i] if slot[1 + i, SL_RATE] else s[R_V, i]
+            if abs(value) <= SLIDE_KEPT * max(1.0, abs(s[R_V, i])):
+                continue
+        elif slot[1 + i, SL_MEMORY]:
             continue
         modes[i] = fns[7](i, s[R_V, i], s[R_VD, i], mems, p)
 
@@ -374,8 +383,14 @@ def _event_value(e, evs, t, y, modes, mems, ctx, p, ad, wk, bound, band):
         return bound - big
     i = evs[e, 0]
     if kind == EV_ALPHA:
-        alpha = _equivalent_unit(i, t, y, modes, mems, ctx, p, ad, wk)
-        return alpha - 1.0 if evs[e, 4] == 1 else alpha + 1.0
+        # a slide ends where the field of the side it leaves to turns tangent: the rate of the
+        # switching value in mode +1 rises through 0 (alpha reaches +1) or in mode -1 falls
+        # through 0 (alpha reaches -1); these rates have no pole, alpha = -1 + 2a/(a - b) has
+        mode = modes[i]
+        modes[i] = evs[e, 4]
+        rate = _rate_along_flow(i, -1, t, y, modes, mems, ctx, p, ad, wk)
+        modes[i] = mode
+        return rate
     g = _guard_value(i, evs[e, 1], modes[i], evs[e, 5] != 0, t, y, modes, mems, ctx, p, ad, wk[3])
     if ctx[1][1 + i, SL_SLIDES]:
         return g
