@@ -437,12 +437,15 @@ def test_robust_law_from_python_names_its_parameters():
 
 
 def test_the_compiled_engine_shares_the_sliding_constants():
-    """The integrator is compiled on its own, so its copies of SLIDE and SLIDE_KEPT are checked
-    against the hybrid-element protocol's."""
+    """The integrator is compiled on its own, so its copies of the sliding and crossing
+    constants are checked against the hybrid-element protocol's and the reference engine's."""
     from oscadapt.nonlinear import base
+    from oscadapt.sim import reference
     from oscadapt.sim.fast import integrator
 
     assert (integrator.SLIDE, integrator.SLIDE_KEPT) == (base.SLIDE, base.SLIDE_KEPT)
+    assert (integrator.ON_SURFACE, integrator.CROSSING_RATE) == (reference.ON_SURFACE,
+                                                                 reference.CROSSING_RATE)
 
 
 def test_a_step_of_the_command_leaves_the_holds_slide():

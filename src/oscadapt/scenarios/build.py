@@ -108,7 +108,8 @@ def build_general_controller(table: dict, path: str, plant):
     kind = _kind(table, path, GENERAL_CONTROLLERS)
     if kind == "corollary2" and isinstance(table.get("sign_b"), str):
         return build_nussbaum_controller(table, path)
-    _check_keys(table, path, *GENERAL_CONTROLLERS[kind])
+    required, optional = GENERAL_CONTROLLERS[kind]
+    _check_keys(table, path, required, optional | {"robust"})
     try:
         if kind == "theorem1":
             ctrl = theorem1(table["M"], table["Gamma"], table["Lambda"], table["lambda"])
@@ -317,7 +318,8 @@ def build_loop(data: dict, t: float) -> ClosedLoop | StateSpaceLoop:
                           disturbance_enters=enters)
     controller, t_on = build_general_controller(ctable, "controller", plant)
     try:
-        loop = StateSpaceLoop(plant, controller, command=command, adapting=t >= t_on)
+        loop = StateSpaceLoop(plant, controller, command=command, adapting=t >= t_on,
+                              robust=build_robust(ctable, "controller", controller))
     except ParameterError as exc:
         raise ScenarioError(f"the controller does not fit the plant: {exc}") from None
     if "model" in data:

@@ -254,6 +254,15 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                     modes, mems = _switch(loop, t, y, cur_modes, cur_mems, i, target, guard, diag)
                     event_log.append((t, loop.slots[i].name, cur_modes[i], modes[i]))
                     diag["events"] += 1
+                    for _ in range(2 * len(loop.slots)):  # guards crossed at the same instant
+                        found = _coincident(loop, t, y, modes, mems)
+                        if found is None:
+                            break
+                        k, guard_k = found
+                        before = list(modes)
+                        modes, mems = _switch(loop, t, y, modes, mems, k, guard_k.target, guard_k, diag)
+                        event_log.append((t, loop.slots[k].name, before[k], modes[k]))
+                        diag["events"] += 1
                     if t - last_event_t < 1e-12 * max(1.0, abs(t)):
                         same_time_events += 1
                         if same_time_events > 50:
@@ -349,6 +358,32 @@ def _switch(loop, t, y, modes, mems, i, target, guard, diag):
     return list(modes), list(mems)
 
 
+#: A guard is on its surface within this distance (relative to max(1, |y|)) ...
+ON_SURFACE = 1e-9
+#: ... and crosses it at once when moving across at least this fast (relative to max(1, |y|)):
+#: a guard entered where its surface's rate is itself zero (a projection released as its
+#: update changes sign) is not crossed at once, whatever the rounding of that rate.
+CROSSING_RATE = 1e-8
+
+
+def _coincident(loop, t, y, modes, mems):
+    """(slot, guard) of a guard that another switch at (t, y) put on its surface and that
+    crosses it at once (two gains whose updates change sign together), or None. The solver
+    would find it only as a root at the restart point, on whichever side rounding put it."""
+    big = max(1.0, float(np.max(np.abs(y))))
+    for k, slot in enumerate(loop.slots):
+        if slot.element.slides and modes[k] == SLIDE:
+            continue
+        for guard in slot.element.guards(modes[k]):
+            def g(tt, yy, k=k, guard=guard):
+                return loop.guard_value(k, guard, tt, yy, modes, mems)
+            if abs(g(t, y)) > ON_SURFACE * big:
+                continue
+            if loop.rate_along_flow(g, t, y, modes, mems) * guard.direction > CROSSING_RATE * big:
+                return k, guard
+    return None
+
+
 def _fires_at_once(loop, i, t, y, modes, mems, back_to) -> bool:
     """True when slot ``i``'s guard back to mode ``back_to`` is on its surface at (t, y) and
     moving across it (guards to other modes, e.g. of another play of a Prandtl-Ishlinskii
@@ -359,9 +394,10 @@ def _fires_at_once(loop, i, t, y, modes, mems, back_to) -> bool:
         def g(tt, yy, guard=guard):
             return loop.guard_value(i, guard, tt, yy, modes, mems)
         value = g(t, y)
-        if abs(value) > 1e-9 * max(1.0, float(np.max(np.abs(y)))):
+        big = max(1.0, float(np.max(np.abs(y))))
+        if abs(value) > ON_SURFACE * big:
             continue
-        if loop.rate_along_flow(g, t, y, modes, mems) * guard.direction > 0:
+        if loop.rate_along_flow(g, t, y, modes, mems) * guard.direction > CROSSING_RATE * big:
             return True
     return False
 

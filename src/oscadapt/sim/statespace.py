@@ -1,7 +1,8 @@
 """The closed loop of a state-space plant with the general adaptive controller (Theorem 1).
 
-Same engine-facing interface as :class:`~oscadapt.sim.closedloop.ClosedLoop`, with no hybrid
-slots: ``y = [plant states..., K (row by row), phi]``.
+Same engine-facing interface as :class:`~oscadapt.sim.closedloop.ClosedLoop`:
+``y = [plant states..., K (row by row), phi]``; its only hybrid slots are the gates of a robust
+law (:mod:`oscadapt.control.robust`), which adapts on the performance variable z.
 """
 
 from __future__ import annotations
@@ -13,20 +14,24 @@ import numpy as np
 from ..control.command import Constant
 from ..control.theorem1 import OutputFeedbackAdaptive, as_vector
 from ..errors import ParameterError
+from .closedloop import HybridLoop
 
 
 @dataclass(frozen=True, eq=False)
-class StateSpaceLoop:
-    """A state-space plant (LinearPlant, CanonicalPlant, CallablePlant) under Theorem 1's law."""
+class StateSpaceLoop(HybridLoop):
+    """A state-space plant (LinearPlant, CanonicalPlant, CallablePlant) under Theorem 1's law,
+    with an optional robust modification of its update (``robust``)."""
 
     plant: object
     controller: OutputFeedbackAdaptive
     command: object = Constant(0.0)
     adapting: bool = True
-
-    slots = ()
+    robust: object = None
 
     def __post_init__(self):
+        object.__setattr__(self, "robust_slots", self._robust_gates())
+        object.__setattr__(self, "gate_slots", self.robust_slots)
+        object.__setattr__(self, "slots", self.robust_slots)
         ctrl = self.controller
         if not isinstance(ctrl, OutputFeedbackAdaptive):
             raise ParameterError("controller", type(ctrl).__name__, "a Theorem 1 controller (theorem1, corollary1, corollary2)")
@@ -72,20 +77,40 @@ class StateSpaceLoop:
         extra = {name: initial[name] for name in self.extra_state_names if name in initial}
         return np.concatenate([x0, self.controller.initial_state(initial.get("K"), initial.get("phi"), **extra)])
 
-    def derivative(self, t, y, modes=(), mems=()) -> np.ndarray:
+    @property
+    def _element_offset(self) -> int:
+        return len(self.state_names)
+
+    def _slot_values(self, t, y):
+        """The gates' inputs at (t, y)."""
         n = self.n_plant
-        x, c = y[:n], y[n:]
+        yy, zz = self.plant.measured(t, y[:n], self.command)
+        return self._robust_values(zz, y[n:])
+
+    def evaluate(self, t, y, modes=(), mems=()):
+        """(dy, the gates' inputs, their input rates) at (t, y) in the discrete state."""
+        n = self.n_plant
+        x, c = y[:n], np.asarray(y[n:], dtype=float)
         yy, zz = self.plant.measured(t, x, self.command)
         u = self.controller.control(yy, c)
         dx = self.plant.derivative(t, x, u)
-        dc = self.controller.derivative(yy, zz, c) if self.adapting else np.zeros(c.size)
-        return np.concatenate([dx, dc])
+        v = self._robust_values(zz, c)
+        vd = np.zeros(len(self.slots))
+        if self.adapting:
+            dc = np.array(self.controller.derivative(yy, zz, c), dtype=float)
+            w = [s.element.output(modes[i], v[i], mems[i]) for i, s in enumerate(self.slots)]
+            self._robust_update(zz, c, dc, w, vd)
+        else:
+            dc = np.zeros(c.size)
+        return np.concatenate([dx, dc]), v, vd
+
+    def derivative(self, t, y, modes=(), mems=()) -> np.ndarray:
+        return self.evaluate(t, y, modes, mems)[0]
 
     def slot_inputs(self, t, y, modes, mems):
-        return [], []
-
-    def with_sliding(self, t, y, modes, mems):
-        return list(mems)
+        """(v, vdot) of the gates."""
+        dy, v, vd = self.evaluate(t, y, modes, mems)
+        return v, vd.tolist()
 
     def outputs(self, t, y, modes=(), mems=()) -> dict[str, float]:
         n = self.n_plant

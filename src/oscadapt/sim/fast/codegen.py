@@ -361,8 +361,10 @@ def loop_values(t, y, modes, mems, p, wk):
             for i, s in enumerate(all_slots)]
     auxs = [f"    wk[R_AUX, {k}] = " + w.method(sp, f"S{k}", "law", [yp], sub_args[k])
             for k, sp in enumerate(subs)]
-    adapt = _adaptation(w, loop, x, cs, f"dy[{c0}:{c1}]", f"wk[R_VD, {nps}:{nr}]",
-                        f"wk[R_W, {nps}:{nr}]", f"wk[R_W, {ns - 1}]", ctrl_args, robust_args) if nc else ""
+    dc = f"dy[{c0}:{c1}]"
+    adapt = _adaptation(w, loop, w.method(ctrl, "P1", "adapt", [x, cs, dc], ctrl_args), x, cs, dc,
+                        f"wk[R_VD, {nps}:{nr}]", f"wk[R_W, {nps}:{nr}]", f"wk[R_W, {ns - 1}]",
+                        robust_args) if nc else ""
     rates = [w.method(s.element, f"P{2 + i}", "rates",
                       [f"modes[{i}]", f"mems[{mem_lo[i]}:{mem_hi[i]}]", f"y[{z_lo[i]}:{z_hi[i]}]",
                        f"wk[R_V, {i}]", f"wk[R_VD, {i}]", f"dy[{z_lo[i]}:{z_hi[i]}]"], el_args[i])
@@ -424,7 +426,8 @@ def loop_record(t, y, modes, mems, p, ad, dy, wk, row):
 
 
 def _generate_statespace(loop: StateSpaceLoop, w: "_Writer") -> LoopCode:
-    """The loop functions of a state-space plant under Theorem 1's law (no slots)."""
+    """The loop functions of a state-space plant under Theorem 1's law (its slots: the robust
+    law's gates, if any)."""
     plant, ctrl, cmd = loop.plant, loop.controller, loop.command
     npl, nc = len(plant.state_names), len(ctrl.state_names)
     nu, ny_, nz = ctrl.nu, ctrl.ny, ctrl.nz
@@ -441,13 +444,30 @@ def _generate_statespace(loop: StateSpaceLoop, w: "_Writer") -> LoopCode:
                               "with numba.njit functions; use engine='reference'")
     ctrl_args = w.part(ctrl, "P1", "controller")
     cmd_args = w.part(cmd, "C0", "command")
+    robust, gates = loop.robust, loop.slots
+    ng = len(gates)
+    robust_args = w.part(robust, "R0", "robust") if robust is not None else []
+    gate_alias = {type(s.element): f"G{k}" for k, s in enumerate(gates)}
+    aliases = [gate_alias[type(s.element)] for s in gates]
+    el_args = [w.part(s.element, aliases[k], s.name) for k, s in enumerate(gates)]
     nrd = max(2, npl)
     c0, c1 = npl, npl + nc
+    cs = f"y[{c0}:{c1}]"
+    ny = npl + nc  # gates have no internal states
+    gate_values = (f"    {w.method(robust, 'R0', 'values', [zv, cs, f'wk[R_V, 0:{ng}]'], robust_args)}\n"
+                   if gates else "")
+    gate_outputs = "".join(
+        f"    wk[R_W, {i}] = " + w.method(s.element, aliases[i], "map",
+                                             [f"modes[{i}]", f"mems[{i}:{i + 1}]", f"y[{ny}:{ny}]",
+                                              f"wk[R_V, {i}]"], el_args[i]) + "\n"
+        for i, s in enumerate(gates))
+    dc = f"dy[{c0}:{c1}]"
+    adapt = _adaptation(w, loop, w.method(ctrl, "P1", "adapt", [yv, zv, cs, dc], ctrl_args), zv,
+                        cs, dc, f"wk[R_VD, 0:{ng}]", f"wk[R_W, 0:{ng}]", "", robust_args)
     following = plant.state_names[0] == "r"
     meas = tuple(f"x{i + 1}" for i in range(ny_)) if following else tuple(f"y{i + 1}" for i in range(ny_))
     columns = (tuple(loop.state_names) + (("r_des", "rdot_des") if following else ()) + meas
                + (("u",) if nu == 1 else tuple(f"u{i + 1}" for i in range(nu))))
-    cs = f"y[{c0}:{c1}]"
     levels = "\n".join(f"    rd[{k}] = " + w.method(cmd, "C0", "level", ["t", str(k)], cmd_args)
                        for k in range(nrd))
     w.emit(f"""@_hot
@@ -457,7 +477,7 @@ def loop_values(t, y, modes, mems, p, wk):
 {levels}
     {measure_code}
     {w.method(ctrl, "P1", "feedback", [yv, cs, uv], ctrl_args)}
-    return wk[R_U, 0]
+{gate_values}    return wk[R_U, 0]
 
 
 @_hot
@@ -465,11 +485,7 @@ def loop_eval(t, y, modes, mems, p, ad, dy, wk):
     \"\"\"dy/dt at (t, y).\"\"\"
     loop_values(t, y, modes, mems, p, wk)
     {field_code}
-    if ad:
-        {w.method(ctrl, "P1", "adapt", [yv, zv, cs, f"dy[{c0}:{c1}]"], ctrl_args)}
-    else:
-        for k in range({c0}, {c1}):
-            dy[k] = 0.0
+{gate_outputs}{adapt}
 
 
 @_hot
@@ -502,8 +518,9 @@ def loop_record(t, y, modes, mems, p, ad, dy, wk, row):
 
 
 """)
-    _slot_functions(w, (), [], [], [], [], [], [])
-    slot = _slot_array(npl + nc, (), 0, len(columns), [npl, nu, ny_, nz, nrd], c0, c0 + nu * ny_)
+    _slot_functions(w, gates, aliases, el_args, list(range(ng)), list(range(1, ng + 1)),
+                    [ny] * ng, [ny] * ng)
+    slot = _slot_array(ny, gates, ng, len(columns), [npl, nu, ny_, nz, nrd], c0, c0 + nu * ny_)
     return LoopCode(w.source(slot, columns), columns, w.offset, slot)
 
 
@@ -529,17 +546,17 @@ def _callable_plant(w: "_Writer", plant: CallablePlant, x: str, uv: str, npl: in
     return field, "\n    ".join(measure)
 
 
-def _adaptation(w: "_Writer", loop, e: str, cs: str, dc: str, vd_gates: str, w_gates: str,
-                w_hold: str, ctrl_args: list[str], robust_args: list[str]) -> str:
+def _adaptation(w: "_Writer", loop, adapt_call: str, e: str, cs: str, dc: str, vd_gates: str,
+                w_gates: str, w_hold: str, robust_args: list[str]) -> str:
     """The adaptive update into ``dc``: the controller's law, then the robust law's gate rates
     and modification, then the hold gate's factor; zero while adaptation is off."""
-    ctrl, robust = loop.controller, loop.robust
-    lines = ["    if ad:", f"        {w.method(ctrl, 'P1', 'adapt', [e, cs, dc], ctrl_args)}"]
+    robust = loop.robust
+    lines = ["    if ad:", f"        {adapt_call}"]
     if loop.robust_slots and robust.declares("rates"):
         lines.append(f"        {w.method(robust, 'R0', 'rates', [e, cs, dc, vd_gates], robust_args)}")
     if robust is not None:
         lines.append(f"        {w.method(robust, 'R0', 'modify', [e, cs, dc, w_gates], robust_args)}")
-    if loop.hold_when_saturated:
+    if getattr(loop, "hold_when_saturated", False):
         lines += [f"        for k in range({dc}.shape[0]):", f"            {dc}[k] *= {w_hold}"]
     lines += ["    else:", f"        {dc}[:] = 0.0"]
     if loop.robust_slots:
@@ -582,7 +599,8 @@ def parts_of(loop) -> list:
                 *(s.element for s in loop.gate_slots),
                 *(part for part in (loop.noise, loop.disturbance) if part is not None)]
     if isinstance(loop, StateSpaceLoop):
-        return [loop.plant, loop.controller, loop.command]
+        return [loop.plant, loop.controller, loop.command,
+                *([loop.robust] if loop.robust is not None else []), *(s.element for s in loop.slots)]
     return []
 
 

@@ -141,6 +141,10 @@ T_TOL = 1e-12
 GUARD_BAND = 1e-12
 #: A guard within this (relative) distance of its surface counts as on it (reference._fires_at_once).
 ON_SURFACE = 1e-9
+#: ... and moving across it at least this fast (relative to max(1, |y|)): a guard entered where
+#: its surface's rate is itself zero (a projection released as its update changes sign) is
+#: not crossed at once (as reference.CROSSING_RATE).
+CROSSING_RATE = 1e-8
 EPS = np.finfo(np.float64).eps
 #: The error below which a run counts as settled (the claims' converged threshold).
 SETTLE_TOL = 0.01
@@ -412,9 +416,33 @@ def _fires_at_once(i, back_to, t, y, modes, mems, ctx, p, ad, wk):
         value = _guard_value(i, j, modes[i], on_rate, t, y, modes, mems, ctx, p, ad, wk[3])
         if abs(value) > ON_SURFACE * big:
             continue
-        if _rate_along_flow(i, j, t, y, modes, mems, ctx, p, ad, wk) * direction > 0:
+        if _rate_along_flow(i, j, t, y, modes, mems, ctx, p, ad, wk) * direction > CROSSING_RATE * big:
             return True
     return False
+
+
+@_hot
+def _coincident(t, y, modes, mems, ctx, p, ad, wk):
+    """(slot, guard, target) of a guard that another switch at (t, y) put on its surface and
+    that crosses it at once (two gains whose updates change sign together), or (-1, 0, 0)
+    (as reference._coincident)."""
+    fns, slot, s = ctx
+    big = 1.0
+    for k in range(y.shape[0]):
+        big = max(big, abs(y[k]))
+    for i in range(slot[0, META_NSLOT]):
+        if slot[1 + i, SL_SLIDES] and modes[i] == SLIDE:
+            continue
+        for j in range(slot[1 + i, SL_NGUARDS]):
+            direction, target, on_rate = fns[4](i, j, modes[i], p)
+            if direction == 0:
+                continue
+            value = _guard_value(i, j, modes[i], on_rate, t, y, modes, mems, ctx, p, ad, wk[3])
+            if abs(value) > ON_SURFACE * big:
+                continue
+            if _rate_along_flow(i, j, t, y, modes, mems, ctx, p, ad, wk) * direction > CROSSING_RATE * big:
+                return i, j, target
+    return -1, 0, 0
 
 
 @_hot
@@ -1160,6 +1188,20 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                 evlog[r, nev, 2] = old
                 evlog[r, nev, 3] = modes[i]
             nev += 1
+            for _ in range(2 * ctx[1][0, META_NSLOT]):  # guards crossed at the same instant
+                k, jk, target = _coincident(t, y, modes, mems, ctx, p, ad, wk)
+                if k < 0:
+                    break
+                old_k = modes[k]
+                entered, grazed = _switch(k, jk, target, True, t, y, modes, mems, ctx, p, ad, wk)
+                entries += entered
+                grazings += grazed
+                if nev < cap:
+                    evlog[r, nev, 0] = t
+                    evlog[r, nev, 1] = k
+                    evlog[r, nev, 2] = old_k
+                    evlog[r, nev, 3] = modes[k]
+                nev += 1
             if t - last_event_t < 1e-12 * max(1.0, abs(t)):
                 same_time += 1
                 if same_time > 50:
