@@ -40,11 +40,17 @@ def simulate(scenario: Scenario | str, engine: str = "reference") -> Trajectory:
     scenario = _scenario(scenario)
     if not isinstance(engine, str) or engine not in ENGINES:
         raise ParameterError("engine", engine, "one of " + ", ".join(ENGINES))
+    from .control.lyapunov import attach_monitor
+
+    schedule = scenario.schedule()
     if engine == "fast":
         from .sim.fast import simulate_fast
 
-        return simulate_fast(scenario.schedule(), name=scenario.name)
-    return simulate_reference(scenario.schedule(), name=scenario.name)
+        traj = simulate_fast(schedule, name=scenario.name)
+    else:
+        traj = simulate_reference(schedule, name=scenario.name)
+    attach_monitor(schedule, traj)
+    return traj
 
 
 def _check_batch(scenario: Scenario, overrides, summary: bool = False) -> dict[str, list[float]]:

@@ -123,6 +123,10 @@ def _cmd_run(args) -> int:
     print(f"{scenario.name}: {traj.status} in {seconds:.2f} s ({d.get('steps', 0)} steps, "
           f"{d.get('nfev', 0)} evaluations, {d.get('events', 0)} switches); final "
           + ", ".join(f"{k} = {traj[k][-1]:.6g}" for k in traj.columns[1:4]))
+    if "lyapunov" in d:
+        from .control.lyapunov import LyapunovReport
+
+        print(LyapunovReport(**{k: v for k, v in d["lyapunov"].items() if k != "holds"}).describe())
     print(f"wrote {csv_path} and {png_path}")
     if traj.stopped:
         print(f"oscadapt: {traj.message}; the trajectory up to there is in {csv_path}", file=sys.stderr)

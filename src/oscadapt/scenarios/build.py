@@ -14,6 +14,7 @@ import numpy as np
 
 from ..control import COMMANDS, AdaptiveStateFeedback, LinearStateFeedback
 from ..control.design import DesignError, check_theorem1
+from ..control.lyapunov import LyapunovFunction
 from ..control.nussbaum import NussbaumStateFeedback, nussbaum_corollary2
 from ..control.robust import ROBUST, robust_law
 from ..control.signals import band_limited_noise, disturbance
@@ -323,15 +324,17 @@ def build_loop(data: dict, t: float) -> ClosedLoop | StateSpaceLoop:
     except ParameterError as exc:
         raise ScenarioError(f"the controller does not fit the plant: {exc}") from None
     if "model" in data:
-        check_model(_table(data["model"], "model"), plant, ctable, controller)
+        loop = dataclasses.replace(loop, lyapunov=check_model(_table(data["model"], "model"), plant,
+                                                               ctable, controller))
     return loop
 
 
 MODEL_KEYS = {"A", "B", "C", "E", "d", "K_s", "R"}
 
 
-def check_model(table: dict, plant, ctable: dict, controller) -> None:
-    """Run Theorem 1's design checks against the ``[model]`` table (defaults from the plant)."""
+def check_model(table: dict, plant, ctable: dict, controller):
+    """Run Theorem 1's design checks against the ``[model]`` table (defaults from the plant);
+    returns the run's :class:`~oscadapt.control.lyapunov.LyapunovFunction`."""
     for key in table:
         if key not in MODEL_KEYS:
             raise ScenarioError(f"model.{key} is not a known key: expected one of " + ", ".join(sorted(MODEL_KEYS)))
@@ -352,9 +355,16 @@ def check_model(table: dict, plant, ctable: dict, controller) -> None:
     try:
         B = np.asarray(given["B"], dtype=float)
         # Corollary 2 updates with B0 = B / |b|, so its M is B^T P / |b| (proof of Corollary 2)
-        M = controller.M * (np.abs(B).max() if ctable.get("kind") == "corollary2" else 1.0)
-        check_theorem1(given["A"], B, given["C"], given["E"], M, table["K_s"], R=R, d=given["d"])
+        scale = np.abs(B).max() if ctable.get("kind") == "corollary2" else 1.0
+        report = check_theorem1(given["A"], B, given["C"], given["E"], controller.M * scale,
+                                table["K_s"], R=R, d=given["d"])
     except ParameterError as exc:
         raise exc.prefixed("model") from None
     except DesignError as exc:
         raise ScenarioError(f"model: {exc}") from None
+    # Theorem 1's Lambda and lambda for the updates the controller runs with M / scale
+    return LyapunovFunction(P=report.P, K_s=np.atleast_2d(np.asarray(table["K_s"], dtype=float)),
+                            phi_s=np.atleast_1d(report.phi_s), Gamma=np.atleast_2d(controller.Gamma),
+                            Lambda=np.atleast_2d(controller.Lambda) / scale, lam=controller.lam / scale,
+                            A=np.asarray(given["A"], dtype=float), B=B,
+                            d=np.zeros(B.shape[0]) if given["d"] is None else np.asarray(given["d"], dtype=float))

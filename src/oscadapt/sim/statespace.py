@@ -27,6 +27,7 @@ class StateSpaceLoop(HybridLoop):
     command: object = Constant(0.0)
     adapting: bool = True
     robust: object = None
+    lyapunov: object = None  # Theorem 1's V when the scenario has a [model] (control.lyapunov)
 
     def __post_init__(self):
         object.__setattr__(self, "robust_slots", self._robust_gates())
