@@ -85,7 +85,7 @@ def test_mimo_example_phi_cancels_the_matched_disturbance():
     for k in (1, 2, 3):
         assert abs(traj[f"x{k}"][-1]) < 1e-4
     assert traj.columns == ["t", "x1", "x2", "x3", "y1", "y2", "K1_1", "K1_2", "K2_1", "K2_2",
-                            "phi1", "phi2", "u1", "u2"]
+                            "phi1", "phi2", "u1", "u2", "V"]  # V: the [model]'s Lyapunov monitor
 
 
 # --------------------------------------------------------------------------------------------
