@@ -9,7 +9,24 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from numba.extending import register_jitable
+
 from ..parts import Part, param
+
+
+@register_jitable
+def sine_derivative(omega, arg, k):
+    """The k-th time derivative of sin(omega t + phase) at arg = omega t + phase."""
+    quarter = k % 4
+    if quarter == 0:
+        wave = math.sin(arg)
+    elif quarter == 1:
+        wave = math.cos(arg)
+    elif quarter == 2:
+        wave = -math.sin(arg)
+    else:
+        wave = -math.cos(arg)
+    return omega ** k * wave
 
 
 @dataclass(frozen=True)
@@ -47,17 +64,7 @@ class Sine(Command):
 
     @staticmethod
     def level(t, k, amplitude, omega, phase, offset):
-        arg = omega * t + phase
-        quarter = k % 4
-        if quarter == 0:
-            wave = math.sin(arg)
-        elif quarter == 1:
-            wave = math.cos(arg)
-        elif quarter == 2:
-            wave = -math.sin(arg)
-        else:
-            wave = -math.cos(arg)
-        out = amplitude * omega ** k * wave
+        out = amplitude * sine_derivative(omega, omega * t + phase, k)
         return out + offset if k == 0 else out
 
 

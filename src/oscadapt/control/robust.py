@@ -30,10 +30,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba.extending import register_jitable
 
 from ..errors import ParameterError
 from ..nonlinear.base import HybridElement
-from ..nonlinear.catalogue import _SignSwitch
+from ..nonlinear.catalogue import Play, _SignSwitch
 from ..parts import Part, param
 
 
@@ -75,6 +76,16 @@ def _centre(name: str, value, size: int) -> tuple[float, ...]:
     return tuple(float(v) for v in arr)
 
 
+@register_jitable
+def leak(c, dc, rate, K0, phi0):
+    """dc -= rate (c - c0), with c0 = [K0, phi0]: the leakage of sigma- and e-modification."""
+    nk = K0.shape[0]
+    for i in range(nk):
+        dc[i] -= rate * (c[i] - K0[i])
+    for i in range(phi0.shape[0]):
+        dc[nk + i] -= rate * (c[nk + i] - phi0[i])
+
+
 @dataclass(frozen=True)
 class SigmaModification(RobustLaw):
     """Leakage towards a centre: c' = g - sigma (c - c0) (Ioannou & Kokotovic 1983)."""
@@ -85,11 +96,7 @@ class SigmaModification(RobustLaw):
 
     @staticmethod
     def modify(e, c, dc, w, sigma, K0, phi0):
-        nk = K0.shape[0]
-        for i in range(nk):
-            dc[i] -= sigma * (c[i] - K0[i])
-        for i in range(phi0.shape[0]):
-            dc[nk + i] -= sigma * (c[nk + i] - phi0[i])
+        leak(c, dc, sigma, K0, phi0)
 
 
 @dataclass(frozen=True)
@@ -105,12 +112,7 @@ class EModification(RobustLaw):
         size = 0.0
         for i in range(e.shape[0]):
             size += e[i] * e[i]
-        leak = sigma * math.sqrt(size)
-        nk = K0.shape[0]
-        for i in range(nk):
-            dc[i] -= leak * (c[i] - K0[i])
-        for i in range(phi0.shape[0]):
-            dc[nk + i] -= leak * (c[nk + i] - phi0[i])
+        leak(c, dc, sigma * math.sqrt(size), K0, phi0)
 
 
 @dataclass(frozen=True)
@@ -149,13 +151,8 @@ class ProjectionGate(HybridElement):
             return -1
         return 0
 
-    @staticmethod
-    def switch(mode, j, bound):
-        if mode == 0:
-            return (1, 1, False) if j == 0 else (-1, -1, False)
-        if j == 0:
-            return -mode, 0, True
-        return 0, mode, False
+    #: the play's modes and guards: 0 leaves through either bound, a bound leaves on the rate
+    switch = staticmethod(Play.switch)
 
     @staticmethod
     def surface(mode, j, mem, z, v, vd, bound):

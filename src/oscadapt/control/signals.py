@@ -21,6 +21,7 @@ import numpy as np
 
 from ..errors import ParameterError, check_real
 from ..parts import Part, param
+from .command import sine_derivative
 
 
 @dataclass(frozen=True)
@@ -51,18 +52,7 @@ class SineSum(Part):
         n = amplitudes.shape[0] // nch
         out = 0.0
         for j in range(ch * n, (ch + 1) * n):
-            w = frequencies[j]
-            arg = w * t + phases[j]
-            quarter = k % 4
-            if quarter == 0:
-                wave = math.sin(arg)
-            elif quarter == 1:
-                wave = math.cos(arg)
-            elif quarter == 2:
-                wave = -math.sin(arg)
-            else:
-                wave = -math.cos(arg)
-            out += amplitudes[j] * w ** k * wave
+            out += amplitudes[j] * sine_derivative(frequencies[j], frequencies[j] * t + phases[j], k)
         return out
 
     def value(self, t: float, k: int = 0) -> np.ndarray:

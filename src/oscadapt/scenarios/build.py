@@ -169,6 +169,8 @@ DISTURBANCE_KEYS = {"sines": {"amplitudes", "frequencies", "phases"}, "constant"
 
 
 def _known(table: dict, path: str, allowed: set, required: set) -> None:
+    """A table's keys: each one of ``allowed`` (else an error naming it and listing them), and
+    every one of ``required`` present."""
     for key in table:
         if key not in allowed:
             raise ScenarioError(f"{path}.{key} is not a known key: expected one of " + ", ".join(sorted(allowed)))
@@ -222,13 +224,7 @@ def hold_when_saturated(table: dict, path: str) -> bool:
 
 def _check_keys(table: dict, path: str, required: set, optional: set) -> None:
     """Unknown and missing keys of a controller table (``kind`` and ``adapt_from`` always allowed)."""
-    allowed = required | optional | {"kind", "adapt_from"}
-    for key in table:
-        if key not in allowed:
-            raise ScenarioError(f"{path}.{key} is not a known key: expected one of " + ", ".join(sorted(allowed)))
-    for key in sorted(required):
-        if key not in table:
-            raise ScenarioError(f"{path}.{key} is missing")
+    _known(table, path, required | optional | {"kind", "adapt_from"}, required)
 
 
 def adapt_from(table: dict, path: str) -> float:
