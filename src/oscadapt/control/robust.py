@@ -86,13 +86,27 @@ def leak(c, dc, rate, K0, phi0):
         dc[nk + i] -= rate * (c[nk + i] - phi0[i])
 
 
-@dataclass(frozen=True)
-class SigmaModification(RobustLaw):
-    """Leakage towards a centre: c' = g - sigma (c - c0) (Ioannou & Kokotovic 1983)."""
+@register_jitable
+def norm(e):
+    """|e|, the Euclidean norm of the error the law adapts on."""
+    size = 0.0
+    for i in range(e.shape[0]):
+        size += e[i] * e[i]
+    return math.sqrt(size)
 
-    sigma: float = param(check="positive", doc="the leakage rate sigma")
+
+@dataclass(frozen=True)
+class _Leakage(RobustLaw):
+    """The parameters of the leakage laws: the gain sigma and the centre c0 = [K0, phi0]."""
+
+    sigma: float = param(check="positive", doc="the leakage gain sigma")
     K0: tuple = param(check="custom", shape="vector", doc="the gains' centre (row by row)")
     phi0: tuple = param(check="custom", shape="vector", doc="phi's centre")
+
+
+@dataclass(frozen=True)
+class SigmaModification(_Leakage):
+    """Leakage towards a centre: c' = g - sigma (c - c0) (Ioannou & Kokotovic 1983)."""
 
     @staticmethod
     def modify(e, c, dc, w, sigma, K0, phi0):
@@ -100,19 +114,12 @@ class SigmaModification(RobustLaw):
 
 
 @dataclass(frozen=True)
-class EModification(RobustLaw):
+class EModification(_Leakage):
     """Leakage scaled by the error: c' = g - sigma |e| (c - c0) (Narendra & Annaswamy 1987)."""
-
-    sigma: float = param(check="positive", doc="the leakage gain sigma")
-    K0: tuple = param(check="custom", shape="vector", doc="the gains' centre (row by row)")
-    phi0: tuple = param(check="custom", shape="vector", doc="phi's centre")
 
     @staticmethod
     def modify(e, c, dc, w, sigma, K0, phi0):
-        size = 0.0
-        for i in range(e.shape[0]):
-            size += e[i] * e[i]
-        leak(c, dc, sigma * math.sqrt(size), K0, phi0)
+        leak(c, dc, sigma * norm(e), K0, phi0)
 
 
 @dataclass(frozen=True)
@@ -232,10 +239,7 @@ class AdaptationDeadzone(RobustLaw):
 
     @staticmethod
     def values(e, c, v, width):
-        size = 0.0
-        for i in range(e.shape[0]):
-            size += e[i] * e[i]
-        v[0] = math.sqrt(size)
+        v[0] = norm(e)
 
     @staticmethod
     def modify(e, c, dc, w, width):
@@ -289,7 +293,7 @@ def robust_law(kind: str, n_gains: int, n_phi: int, **values) -> RobustLaw:
     """The robust law ``kind`` for a controller with ``n_gains`` gains and ``n_phi`` phi's
     (the leakage centres K0, phi0 default to 0 and may be one number for all)."""
     cls = ROBUST[kind]
-    if cls in (SigmaModification, EModification):
+    if issubclass(cls, _Leakage):
         values["K0"] = _centre("K0", values.get("K0", 0.0), n_gains)
         values["phi0"] = _centre("phi0", values.get("phi0", 0.0), n_phi)
     return cls(**values)
