@@ -85,7 +85,10 @@ def _fmt(x: float) -> str:
 
 def claims_markdown(results: list[ClaimResult]) -> str:
     """The claims table: the paper's words, the number measured, the check and the verdict."""
-    lines = ["# Claims of Hong & Bernstein (2001), checked by simulation", "",
+    beyond = any(r.scenario not in paper_ids() for r in results)
+    title = ("Claims of Hong & Bernstein (2001) and of the scenarios beyond the paper" if beyond
+             else "Claims of Hong & Bernstein (2001)")
+    lines = [f"# {title}, checked by simulation", "",
              "| scenario | run | the paper says | measured | check | holds | expected | verdict |",
              "|---|---|---|---|---|---|---|---|"]
     for r in results:
