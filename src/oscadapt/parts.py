@@ -122,14 +122,25 @@ class Part:
 
     def param_layout(self) -> tuple[tuple[str, int, str], ...]:
         """(name, size, shape) of each parameter, in the order of :meth:`packed`."""
+        return self._layout
+
+    @functools.cached_property
+    def _layout(self) -> tuple[tuple[str, int, str], ...]:
         return tuple((f.name, 1 if f.metadata["shape"] == "scalar"
                       else int(np.asarray(getattr(self, f.name), dtype=float).size),
                       f.metadata["shape"]) for f in params_of(type(self)))
 
     def packed(self) -> np.ndarray:
-        """Every parameter in one flat float vector (the compiled engine's layout)."""
+        """Every parameter in one flat float vector (the compiled engine's layout; read-only,
+        made once per part)."""
+        return self._packed
+
+    @functools.cached_property
+    def _packed(self) -> np.ndarray:
         parts = [np.atleast_1d(np.asarray(a, dtype=float)).ravel() for a in self.args()]
-        return np.concatenate(parts) if parts else np.zeros(0)
+        out = np.concatenate(parts) if parts else np.zeros(0)
+        out.flags.writeable = False
+        return out
 
     def call(self, name: str, *fixed):
         """Call the declared static method ``name`` as plain Python (the reference engine).
@@ -147,6 +158,10 @@ class Part:
     def structure(self) -> tuple:
         """What the compiled code of this part depends on besides parameter values: its class
         and the sizes of its array parameters."""
+        return self._structure
+
+    @functools.cached_property
+    def _structure(self) -> tuple:
         return (type(self), tuple(size for _, size, shape in self.param_layout() if shape != "scalar"))
 
 
