@@ -60,6 +60,10 @@ class ParameterError(OscadaptError, ValueError):
         return ParameterError(f"{prefix}.{self.name}" if prefix else self.name, self.value, self.allowed)
 
 
+class DesignError(OscadaptError, ValueError):
+    """A plant violates an assumption of Theorem 1 (the message says which, with numbers)."""
+
+
 class ScenarioError(OscadaptError, ValueError):
     """A scenario file or scenario id cannot be used (unknown id, malformed TOML, unknown key)."""
 

@@ -10,12 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import OscadaptError
-from .theorem1 import as_matrix, as_vector, eigenvalues_text, lyapunov_P
-
-
-class DesignError(OscadaptError, ValueError):
-    """A plant violates an assumption of Theorem 1 (the message says which, with numbers)."""
+from ..errors import DesignError
+from .theorem1 import as_matrix, as_vector, check_controllable, eigenvalues_text, lyapunov_P
 
 
 @dataclass(frozen=True)
@@ -27,18 +23,6 @@ class DesignReport:
     P: np.ndarray
     kyp_residual: float
     phi_s: np.ndarray
-
-
-def check_controllable(A_s, R) -> None:
-    """(A_s, R) controllable: rank [R, A_s R, ..., A_s^(n-1) R] = n."""
-    n = A_s.shape[0]
-    blocks, block = [], np.asarray(R, dtype=float)
-    for _ in range(n):
-        blocks.append(block)
-        block = A_s @ block
-    rank = np.linalg.matrix_rank(np.hstack(blocks))
-    if rank < n:
-        raise DesignError(f"(A_s, R) is not controllable: the controllability matrix has rank {rank} < {n}")
 
 
 def check_theorem1(A, B, C, E, M, K_s, R=None, d=None, tol: float = 1e-8) -> DesignReport:

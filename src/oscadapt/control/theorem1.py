@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import solve_continuous_lyapunov
 
-from ..errors import ParameterError, check_real
+from ..errors import DesignError, ParameterError, check_real
 from ..parts import Part, param
 
 
@@ -204,6 +204,18 @@ def theorem1(M, Gamma, Lambda, lam: float) -> OutputFeedbackAdaptive:
     return OutputFeedbackAdaptive(M=M, Gamma=Gamma, Lambda=Lambda, lam=lam)
 
 
+def check_controllable(A_s, R) -> None:
+    """(A_s, R) controllable: rank [R, A_s R, ..., A_s^(n-1) R] = n."""
+    n = A_s.shape[0]
+    blocks, block = [], np.asarray(R, dtype=float)
+    for _ in range(n):
+        blocks.append(block)
+        block = A_s @ block
+    rank = np.linalg.matrix_rank(np.hstack(blocks))
+    if rank < n:
+        raise DesignError(f"(A_s, R) is not controllable: the controllability matrix has rank {rank} < {n}")
+
+
 def lyapunov_P(A_s, R) -> np.ndarray:
     """The solution P of 0 = A_s^T P + P A_s + R (scipy.linalg)."""
     A_s = as_matrix("A_s", A_s)
@@ -303,8 +315,6 @@ def corollary2(sign_b: int, Lambda, lam: float, *, a_s=None, poles=None, R=None,
                              f"{eigenvalues_text(eig)})")
     n = a_s.size
     R = np.eye(n) if R is None else check_positive_semidefinite("R", R, n)
-    from .design import check_controllable
-
     check_controllable(A_s, R)
     P = lyapunov_P(A_s, R)
     M = sign_b * P[-1:, :]
