@@ -16,10 +16,14 @@ It mirrors the reference engine's hybrid loop:
   Rodas4 with a forward-difference Jacobian per step, the same step control (exponent 1/4 of
   its order-3 error estimate) and a cubic Hermite dense output;
 * every guard of the current discrete state (and, while sliding, the equivalent value reaching
-  -1 or +1, and the divergence bound) is evaluated at each step end, and each guard also at
-  ``solver.guard_samples`` points inside the step on the dense output (so an excursion across
-  its surface and back within one step is not missed); the earliest sign change in the
-  guard's direction is located by Brent's method on the dense output, the mode
+  -1 or +1, and the divergence bound) is evaluated at each step end, with its rate along the
+  flow (central differences along the known field there); a guard on the same side of its
+  surface at both ends whose cubic Hermite model over the step bumps towards the surface is
+  evaluated on the dense output at the top of the bump, refined around the true top while it
+  has not crossed (:func:`_excursion`), so an excursion across its surface and back within one
+  step is found whatever the step's length; each guard is also evaluated at
+  ``solver.guard_samples`` points inside the step (0 by default); the earliest sign change in
+  the guard's direction is located by Brent's method on the dense output, the mode
   (and latched memory) changes there and integration restarts from that point with the step
   size of the step that contained it;
 * as in the reference engine, a non-sliding guard fires a band of 1e-12 max(1, |y|) beyond its
@@ -865,6 +869,170 @@ def _brent(e, xa, xb, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound
 
 
 
+@_hot
+def _guard_rates(ne, evs, t, y, f, modes, mems, ctx, p, ad, wk, out):
+    """d/dt along the field ``f`` at (t, y) of every guard event's value, into ``out`` (central
+    differences as :func:`_rate_along_flow`, with ``f`` given: the step ends' fields are known,
+    so this costs two evaluations of the slots' inputs, shared by all guards)."""
+    fns, slot, s = ctx
+    n = y.shape[0]
+    scale = max(1.0, abs(t))
+    fmax = 0.0
+    on_rate = False
+    for k in range(n):
+        scale = max(scale, abs(y[k]))
+        fmax = max(fmax, abs(f[k]))
+    for e in range(ne):
+        if evs[e, 2] == EV_GUARD and evs[e, 5] != 0:
+            on_rate = True
+    eps = FD_STEP * scale / max(fmax, 1.0)
+    yp = wk[1]
+    for side in range(2):
+        sgn = 1.0 if side == 0 else -1.0
+        for k in range(n):
+            yp[k] = y[k] + sgn * eps * f[k]
+        if on_rate:
+            fns[2](t + sgn * eps, yp, modes, mems, p, ad, wk[3], s)
+        else:
+            fns[1](t + sgn * eps, yp, modes, mems, p, s)
+        for e in range(ne):
+            if evs[e, 2] != EV_GUARD:
+                out[e] = 0.0
+                continue
+            i = evs[e, 0]
+            vd = s[R_VD, i] if evs[e, 5] != 0 else 0.0
+            g = fns[5](i, evs[e, 1], modes[i], mems, yp, s[R_V, i], vd, p)
+            out[e] = g if side == 0 else (out[e] - g) / (2.0 * eps)
+
+
+#: The cubic model of a guard over a step (or part of it) is checked on the dense output where
+#: its bump towards the surface, grown by this factor, would reach the surface (the model is
+#: only a model), and refined at most EXCURSION_ITERATIONS times around the guard's true top.
+BUMP_REACH = 2.0
+EXCURSION_ITERATIONS = 8
+
+
+@_hot
+def _hermite(x, g0, g1, d0, d1):
+    """The cubic Hermite interpolant on [0, 1] of values g0, g1 and slopes d0, d1 at x."""
+    x2 = x * x
+    x3 = x2 * x
+    return ((2.0 * x3 - 3.0 * x2 + 1.0) * g0 + (x3 - 2.0 * x2 + x) * d0
+            + (3.0 * x2 - 2.0 * x3) * g1 + (x3 - x2) * d1)
+
+
+@_hot
+def _bump(G0, G1, D0, D1):
+    """The top in (0, 1) of a bump towards 0 of the cubic Hermite model of values ``G0``, ``G1``
+    < 0 and slopes ``D0``, ``D1`` (per unit interval) at 0 and 1: its highest interior maximum,
+    if that rises above the ends by at least 1 / BUMP_REACH of the way to 0; else -1."""
+    # p'(x) = a x^2 + b x + c
+    a = 6.0 * (G0 - G1) + 3.0 * (D0 + D1)
+    b = 6.0 * (G1 - G0) - 4.0 * D0 - 2.0 * D1
+    c = D0
+    best_x = -1.0
+    best_p = -np.inf
+    for k in range(2):
+        if a == 0.0:
+            if k == 1 or b == 0.0:
+                break
+            x = -c / b
+        else:
+            disc = b * b - 4.0 * a * c
+            if disc < 0.0:
+                break
+            q = -0.5 * (b + math.copysign(math.sqrt(disc), b))
+            if q == 0.0:
+                break
+            x = q / a if k == 0 else c / q
+        if not (0.0 < x < 1.0) or 2.0 * a * x + b >= 0.0:
+            continue  # outside the interval, or a minimum
+        px = _hermite(x, G0, G1, D0, D1)
+        if px > best_p:
+            best_p = px
+            best_x = x
+    if best_x < 0.0:
+        return -1.0
+    rise = best_p - max(G0, G1)
+    if rise <= 0.0 or best_p + (BUMP_REACH - 1.0) * rise < 0.0:
+        return -1.0
+    return best_x
+
+
+@_hot
+def _event_rate(e, evs, t, y, f, modes, mems, ctx, p, ad, wk):
+    """d/dt of guard event ``e``'s value at (t, y) along the field ``f`` (central differences as
+    :func:`_rate_along_flow`; wk[1] and wk[3] are scratch)."""
+    fns, slot, s = ctx
+    n = y.shape[0]
+    scale = max(1.0, abs(t))
+    fmax = 0.0
+    for k in range(n):
+        scale = max(scale, abs(y[k]))
+        fmax = max(fmax, abs(f[k]))
+    eps = FD_STEP * scale / max(fmax, 1.0)
+    yp = wk[1]
+    i = evs[e, 0]
+    for k in range(n):
+        yp[k] = y[k] + eps * f[k]
+    up = _guard_value(i, evs[e, 1], modes[i], evs[e, 5] != 0, t + eps, yp, modes, mems, ctx, p, ad,
+                      wk[3])
+    for k in range(n):
+        yp[k] = y[k] - eps * f[k]
+    down = _guard_value(i, evs[e, 1], modes[i], evs[e, 5] != 0, t - eps, yp, modes, mems, ctx, p, ad,
+                        wk[3])
+    return (up - down) / (2.0 * eps)
+
+
+@_hot
+def _excursion(e, g0, g1, r0, r1, t0, h, y0, Q, dop, evs, modes, mems, ctx, sliding, p, ad, wk,
+               bound, band):
+    """An excursion of guard event ``e`` across its surface and back within the step [t0, t0 + h],
+    on the same side of its surface at both ends (values ``g0``, ``g1``, rates ``r0``, ``r1``).
+
+    The cubic Hermite model of the guard over the step says whether and where it bumps towards
+    the surface; the guard is evaluated on the dense output at the top of that bump, and while
+    it has not crossed there, the model is rebuilt (with the true value and rate there) on the
+    part of the step that holds the true top, and checked again. Returns ``(found, xa, xb)``,
+    the guard before its surface at xa and beyond it at xb (a bracket for Brent's method).
+    Costs nothing more than the step-end rates for a guard that does not bump towards its
+    surface; each check costs a guard evaluation, each refinement a field evaluation and two
+    guard evaluations more."""
+    d = evs[e, 3]
+    xa = t0
+    xb = t0 + h
+    ga = d * g0
+    gb = d * g1
+    ra = d * r0
+    rb = d * r1
+    yd = wk[4]
+    f = wk[5]
+    for _ in range(EXCURSION_ITERATIONS):
+        w = xb - xa
+        if w <= 4.0 * EPS * max(1.0, abs(xa)):
+            break
+        x = _bump(ga, gb, w * ra, w * rb)
+        if x < 0.0:
+            break
+        xq = xa + w * x
+        gq = d * _event_on_dense(e, xq, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound,
+                                 band)
+        if gq >= 0.0:
+            return True, xa, xq
+        # yd holds the dense output at xq (from _event_on_dense)
+        _rhs(xq, yd, modes, mems, ctx, sliding, p, ad, f, wk)
+        rq = d * _event_rate(e, evs, xq, yd, f, modes, mems, ctx, p, ad, wk)
+        if rq > 0.0:  # still rising: the top is after xq
+            xa = xq
+            ga = gq
+            ra = rq
+        else:
+            xb = xq
+            gb = gq
+            rb = rq
+    return False, xa, xb
+
+
 # --------------------------------------------------------------------------------------------
 # output samples
 # --------------------------------------------------------------------------------------------
@@ -937,7 +1105,7 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
     """Integrate run ``r`` over all segments (see the module docstring).
 
     ``vec`` (3, n), ``K`` (8, n), ``Q`` (n, 4), ``mats`` (2, n, n), ``piv`` (n,), ``evs``
-    (MAX_EV, 6), ``gbuf`` (2, MAX_EV), ``modes`` (NSLOT + 1,), ``mems`` (NMEM + 1,), ``wk``
+    (MAX_EV, 6), ``gbuf`` (4, MAX_EV: values and rates of the events at both step ends), ``modes`` (NSLOT + 1,), ``mems`` (NMEM + 1,), ``wk``
     (6, n) and the loop functions' ``ctx[2]`` (N_ROWS, WIDTH) are the run's work arrays,
     allocated by the caller so that this loop runs without reference counting.
     """
@@ -966,6 +1134,9 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
     G = mats[1]
     g_old = gbuf[0]
     g_new = gbuf[1]
+    r_old = gbuf[2]
+    r_new = gbuf[3]
+    n_guards = 0
     finite0 = True
     big0 = 0.0
     for k in range(n):
@@ -1031,8 +1202,12 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                 t_piece = t
                 _rhs(t, y, modes, mems, ctx, sliding, p, ad, K[0], wk)
                 nfev += 1
+                n_guards = 0
                 for e in range(ne):
                     g_old[e] = _event_value(e, evs, t, y, modes, mems, ctx, p, ad, wk, bound, band)
+                    n_guards += evs[e, 2] == EV_GUARD
+                if n_guards > 0:
+                    _guard_rates(ne, evs, t, y, K[0], modes, mems, ctx, p, ad, wk, r_old)
                 if h < 0.0:
                     h = _initial_step(t, y, K[0], tb, max_step, rtol, atol, order, modes, mems,
                                       ctx, sliding, p, ad, wk)
@@ -1102,6 +1277,8 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
             have_q = False
             ie = -1
             te = t_new
+            if n_guards > 0:
+                _guard_rates(ne, evs, t_new, y_new, K[fsal], modes, mems, ctx, p, ad, wk, r_new)
             for e in range(ne):
                 g_new[e] = _event_value(e, evs, t_new, y_new, modes, mems, ctx, p, ad, wk, bound, band)
                 d = evs[e, 3]
@@ -1110,6 +1287,22 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                 xa = t
                 xb = t_new
                 crossed = (d > 0 and up) or (d < 0 and down)
+                if (not crossed and evs[e, 2] == EV_GUARD and d * g_old[e] < 0.0
+                        and d * g_new[e] < 0.0):
+                    # the guard's cubic model from its values and rates at the step ends: a bump
+                    # towards the surface is checked on the dense output at its top
+                    if _bump(d * g_old[e], d * g_new[e], d * hh * r_old[e], d * hh * r_new[e]) > 0.0:
+                        if not have_q:
+                            nfev += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, hh, modes,
+                                                        mems, ctx, sliding, p, ad, wk)
+                            have_q = True
+                        found, xq, xr = _excursion(e, g_old[e], g_new[e], r_old[e], r_new[e], t, hh, y,
+                                                   Q, dop, evs, modes, mems, ctx, sliding, p, ad, wk,
+                                                   bound, band)
+                        if found and xr < te:
+                            xa = xq
+                            xb = xr
+                            crossed = True
                 if not crossed and n_inside > 0 and evs[e, 2] == EV_GUARD:
                     # an excursion across the surface and back within the step
                     if not have_q:
@@ -1153,6 +1346,7 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                     K[0, k] = K[fsal, k]
                 for e in range(ne):
                     g_old[e] = g_new[e]
+                    r_old[e] = r_new[e]
                 h = h_next
                 continue
             ks = _record(r, ks, te, False, t, hh, y, Q, dop, modes, mems, ctx, sliding, p, ad, wk, ts, out,
@@ -1245,7 +1439,7 @@ def _run_with_work(r, fns, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, dia
     mats = np.empty((2, n, n))
     piv = np.empty(n, dtype=np.int64)
     evs = np.zeros((max_ev, 6), dtype=np.int64)
-    gbuf = np.empty((2, max_ev))
+    gbuf = np.empty((4, max_ev))
     modes = np.zeros(slot[0, META_NSLOT] + 1, dtype=np.int64)
     mems = np.zeros(slot[0, META_NMEM] + 1)
     wk = np.zeros((6, n))
