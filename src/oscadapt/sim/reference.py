@@ -222,7 +222,7 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                 if len(sol.t) > 2:
                     first_step = sol.t[-1] - sol.t[-2]
                 t_new = float(sol.t[-1])
-                inside = _inside_crossing(events, sol, opts.guard_samples) if sol.status >= 0 else None
+                inside = _inside_crossing(events, sol, opts.guard_samples, fun) if sol.status >= 0 else None
                 if inside is not None:  # an excursion within a step that scipy stepped over
                     t_new, fired_inside = inside
                 t_piece = t
@@ -292,18 +292,114 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                       diagnostics=diag, events=event_log, name=name)
 
 
-def _inside_crossing(events: _Events, sol, n_inside: int):
-    """The earliest crossing of a guard's surface in its direction at ``n_inside`` evenly spaced
-    points inside each step of ``sol`` (between the step ends scipy checks), located by Brent's
-    method on the dense output: ``(t, event index)``, or None.
+#: Relative step of the central differences of a guard along the flow (closedloop._FD_STEP).
+_FD_STEP = 1e-7
+#: The cubic model of a guard over a step (or part of it) is checked on the dense output where
+#: its bump towards the surface, grown by this factor, would reach the surface (the model is only
+#: a model), and refined at most EXCURSION_ITERATIONS times around the guard's true top (as the
+#: compiled engine's).
+BUMP_REACH = 2.0
+EXCURSION_ITERATIONS = 8
+
+
+def _guard_rate(fn, t, y, f):
+    """d/dt of ``fn(t, y)`` along the field ``f`` at (t, y), by central differences (the step
+    ends' fields are known: this costs two guard evaluations)."""
+    scale = max(1.0, abs(t), float(np.max(np.abs(y))))
+    eps = _FD_STEP * scale / max(float(np.max(np.abs(f))), 1.0)
+    return (fn(t + eps, y + eps * f) - fn(t - eps, y - eps * f)) / (2.0 * eps)
+
+
+def _hermite(x, g0, g1, d0, d1):
+    """The cubic Hermite interpolant on [0, 1] of values g0, g1 and slopes d0, d1 at x."""
+    x2 = x * x
+    x3 = x2 * x
+    return ((2.0 * x3 - 3.0 * x2 + 1.0) * g0 + (x3 - 2.0 * x2 + x) * d0
+            + (3.0 * x2 - 2.0 * x3) * g1 + (x3 - x2) * d1)
+
+
+def _bump(G0, G1, D0, D1):
+    """The top in (0, 1) of a bump towards 0 of the cubic Hermite model of values ``G0``, ``G1``
+    < 0 and slopes ``D0``, ``D1`` (per unit interval) at 0 and 1: its highest interior maximum,
+    if that rises above the ends by at least 1 / BUMP_REACH of the way to 0; else None."""
+    a = 6.0 * (G0 - G1) + 3.0 * (D0 + D1)  # p'(x) = a x^2 + b x + c
+    b = 6.0 * (G1 - G0) - 4.0 * D0 - 2.0 * D1
+    c = D0
+    if a == 0.0:
+        xs = [-c / b] if b != 0.0 else []
+    else:
+        disc = b * b - 4.0 * a * c
+        q = -0.5 * (b + math.copysign(math.sqrt(disc), b)) if disc >= 0.0 else 0.0
+        xs = [q / a, c / q] if q != 0.0 else []
+    best_x, best_p = None, -math.inf
+    for x in xs:
+        if not 0.0 < x < 1.0 or 2.0 * a * x + b >= 0.0:
+            continue  # outside the interval, or a minimum
+        px = _hermite(x, G0, G1, D0, D1)
+        if px > best_p:
+            best_x, best_p = x, px
+    if best_x is None:
+        return None
+    rise = best_p - max(G0, G1)
+    if rise <= 0.0 or best_p + (BUMP_REACH - 1.0) * rise < 0.0:
+        return None
+    return best_x
+
+
+def _excursion(g, fn, d, ta, tb, ga, gb, ra, rb, sol, fun):
+    """An excursion of a guard (``g(t)`` on the dense output, ``fn(t, y)``, direction ``d``)
+    across its surface and back within the step [ta, tb], on the same side at both ends (values
+    ``ga``, ``gb``, rates ``ra``, ``rb``): the cubic Hermite model of the guard says whether and
+    where it bumps towards the surface; the guard is evaluated at the top of that bump, and
+    while it has not crossed there, the model is rebuilt (with the true value and rate there)
+    on the part of the step that holds the true top, and checked again. Returns a bracket
+    ``(xa, xb, g(xa), g(xb))`` of a crossing for Brent's method, or None (as the compiled
+    engine's ``_excursion``)."""
+    xa, xb = ta, tb
+    ga, gb, ra, rb = d * ga, d * gb, d * ra, d * rb
+    for _ in range(EXCURSION_ITERATIONS):
+        w = xb - xa
+        if w <= 4.0 * np.finfo(float).eps * max(1.0, abs(xa)):
+            return None
+        x = _bump(ga, gb, w * ra, w * rb)
+        if x is None:
+            return None
+        xq = xa + w * x
+        yq = np.asarray(sol.sol(xq), dtype=float)
+        gq = d * fn(xq, yq)
+        if gq >= 0.0:
+            return xa, xq, d * ga, d * gq
+        rq = d * _guard_rate(fn, xq, yq, np.asarray(fun(xq, yq), dtype=float))
+        if rq > 0.0:  # still rising: the top is after xq
+            xa, ga, ra = xq, gq, rq
+        else:
+            xb, gb, rb = xq, gq, rq
+    return None
+
+
+def _inside_crossing(events: _Events, sol, n_inside: int, fun):
+    """The earliest crossing of a guard's surface in its direction inside a step of ``sol``
+    (between the step ends scipy checks), located by Brent's method on the dense output:
+    ``(t, event index)``, or None.
 
     scipy (like most solvers) looks for sign changes at step ends only, so an excursion across a
-    surface and back within one step would be missed whatever the tolerance; this finds those
-    longer than about a step / (n_inside + 1), as the compiled engine does.
+    surface and back within one step would be missed whatever the tolerance. For each guard on
+    the same side of its surface at both ends of a step, a cubic Hermite model of it over the
+    step (its values and its rates along the flow ``fun`` at the ends) says whether and where it
+    bumps towards the surface; the guard is evaluated on the dense output at the top of that
+    bump, the model refined around the true top while it has not crossed (:func:`_excursion`),
+    and a crossing found is located on the rising side of the bump. With
+    ``n_inside`` > 0 every guard is also evaluated at that many evenly spaced points inside each
+    step. The compiled engine does the same.
     """
-    if n_inside == 0 or len(sol.t) < 2:
+    if len(sol.t) < 2:
         return None
     guards = [j for j, a in enumerate(events.actions) if a is not None and a[2] is not None]
+    if not guards:
+        return None
+    ts = sol.t
+    ys = [np.asarray(sol.y[:, k], dtype=float) for k in range(len(ts))]
+    fs = [None] * len(ts)
     best = None
     for j in guards:
         fn, d = events.funcs[j], events.funcs[j].direction
@@ -311,24 +407,38 @@ def _inside_crossing(events: _Events, sol, n_inside: int):
         def g(tt, fn=fn):
             return fn(tt, sol.sol(tt))
 
-        for ta, tb in zip(sol.t[:-1], sol.t[1:]):
+        def rate(k, fn=fn):
+            if fs[k] is None:
+                fs[k] = np.asarray(fun(ts[k], ys[k]), dtype=float)
+            return _guard_rate(fn, ts[k], ys[k], fs[k])
+
+        g_prev, r_prev = fn(ts[0], ys[0]), None
+        for k in range(1, len(ts)):
+            ta, tb = ts[k - 1], ts[k]
             if best is not None and ta >= best[0]:
                 break
-            xs = ta + (tb - ta) * np.arange(n_inside + 1) / (n_inside + 1)
-            gs = [g(x) for x in xs]
+            g_end, r_end = fn(tb, ys[k]), None
             found = None
-            for k in range(1, len(xs)):
-                if (d > 0 and gs[k - 1] <= 0.0 <= gs[k]) or (d < 0 and gs[k - 1] >= 0.0 >= gs[k]):
-                    found = (xs[k - 1], xs[k], gs[k - 1], gs[k])
-                    break
+            if d * g_prev < 0.0 and d * g_end < 0.0:
+                r_prev = rate(k - 1) if r_prev is None else r_prev
+                r_end = rate(k)
+                found = _excursion(g, fn, d, ta, tb, g_prev, g_end, r_prev, r_end, sol, fun)
+            if found is None and n_inside > 0:
+                xs = ta + (tb - ta) * np.arange(n_inside + 1) / (n_inside + 1)
+                gs = [g_prev] + [g(x) for x in xs[1:]]
+                for q in range(1, len(xs)):
+                    if (d > 0 and gs[q - 1] <= 0.0 <= gs[q]) or (d < 0 and gs[q - 1] >= 0.0 >= gs[q]):
+                        found = (xs[q - 1], xs[q], gs[q - 1], gs[q])
+                        break
+            g_prev, r_prev = g_end, r_end
             if found is None:
                 continue
             xa, xb, ga, gb = found
             tc = xb if gb == 0.0 else (xa if ga == 0.0 else brentq(g, xa, xb, xtol=4 * np.finfo(float).eps))
-            if tc > sol.t[0] and (best is None or tc < best[0]):
+            if tc > ts[0] and (best is None or tc < best[0]):
                 best = (float(tc), j)
             break
-    if best is not None and best[0] >= sol.t[-1]:
+    if best is not None and best[0] >= ts[-1]:
         return None
     return best
 
