@@ -40,13 +40,14 @@ class SolverOptions:
     max_events
         A run stops with an error after this many switching events (Zeno protection).
     max_step
-        The longest step. Guards are checked at step ends (and at ``guard_samples`` points
-        inside), so an excursion across a switching surface and back shorter than the spacing
-        of those points can be missed; no excursion longer than ``max_step`` is.
+        The longest step. Not needed for switching: both engines find a guard's excursion
+        across its surface and back within a step (a cubic model of the guard from its values
+        and rates at the step ends, checked and refined on the dense output), down to
+        excursions whose depth is of the order of the integration error.
     guard_samples
-        Besides at each step's end, every guard is evaluated at this many evenly spaced points
-        inside each step on the dense output (0, the default: step ends only, as scipy's and
-        most solvers' event location), finding excursions longer than a step / (n + 1).
+        Besides that, every guard is evaluated at this many evenly spaced points inside each
+        step on the dense output (0, the default), an extra check that finds excursions longer
+        than a step / (n + 1) whatever their shape.
     min_step
         A run stops (status ``"failed"``, trajectory kept) when its steps stay shorter than
         this (0: only when they reach the spacing of floating-point numbers).
