@@ -1,6 +1,7 @@
-"""The reference engine converges (SPEC section 7): the default accuracy (rtol 1e-6, atol 1e-8,
-max_step 0.05) against a tighter solution (rtol 1e-10, atol 1e-12, max_step 0.005) changes r by
-< 1e-4 and K1, K2, phi by < 1e-3 relative (to each signal's largest magnitude) at every sample."""
+"""The reference engine converges (SPEC section 7): a loose accuracy (rtol 1e-6, atol 1e-8, the
+scenario's max_step: none but input-deadzone's 0.05) against a tighter solution (rtol 1e-10,
+atol 1e-12, max_step 0.005) changes r by < 1e-4 and K1, K2, phi by < 1e-3 relative (to each
+signal's largest magnitude) at every sample."""
 
 from __future__ import annotations
 

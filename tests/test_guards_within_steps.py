@@ -7,7 +7,8 @@ the reference engine with max_step = 1e-3, whose steps are shorter than half of 
 here, so that each excursion holds a step end.
 
 "Max_step unset" is ``solver.max_step = 1e3``: longer than every run (the option's default is
-0.05, which is what these tests take away).
+unlimited; input-deadzone's TOML sets 0.05 for its rest on the deadzone's edge, which is what
+these tests take away).
 """
 
 from __future__ import annotations

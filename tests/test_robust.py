@@ -293,9 +293,6 @@ def test_projection_keeps_the_gains_in_the_box(engine):
     assert np.abs(traj["phi"]).max() > 1.0 - 1e-9 and abs(traj["r"][-1] - 3.0) > 1.0
 
 
-@pytest.mark.xfail(strict=True, reason="with the default solver.guard_samples = 0 the fast engine steps "
-                   "over phi's excursion across phi_max near t = 6.08 (about 7 ms, inside one step) and phi "
-                   "reaches 1.0028: the box is only as good as the guard sampling")
 def test_projection_keeps_the_box_with_default_solver_options_in_the_fast_engine():
     traj = _pair("hardening-projection-default")[0]
     assert np.abs(traj["phi"]).max() <= 1.0 + 1e-9

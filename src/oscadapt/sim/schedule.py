@@ -66,7 +66,7 @@ class SolverOptions:
     atol: float = 1e-10
     divergence_bound: float = 1e6
     max_events: int = 200_000
-    max_step: float = 0.05
+    max_step: float = math.inf
     min_step: float = 0.0
     max_steps: int = 10_000_000
     max_samples: int = 1_000_000
@@ -85,7 +85,8 @@ class SolverOptions:
         object.__setattr__(self, "atol", check_real("atol", self.atol, positive=True))
         object.__setattr__(self, "divergence_bound",
                            check_real("divergence_bound", self.divergence_bound, positive=True))
-        object.__setattr__(self, "max_step", check_real("max_step", self.max_step, positive=True))
+        if self.max_step != math.inf:  # the default: no limit
+            object.__setattr__(self, "max_step", check_real("max_step", self.max_step, positive=True))
         min_step = check_real("min_step", self.min_step, nonnegative=True)
         if min_step > self.max_step:
             raise ParameterError("min_step", min_step, f"a step <= max_step = {self.max_step:g}")
