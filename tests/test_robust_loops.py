@@ -150,3 +150,37 @@ def test_bad_noise_and_disturbance_tables_name_the_key(overrides, error, text):
     with pytest.raises(error, match=text):
         sc = oa.load_scenario("hardening-spring").with_overrides(overrides)
         sc.schedule()
+
+
+NOISE = {"measured": {"kind": "band_limited", "amplitude": 0.05, "bandwidth": 10.0, "seed": 3}}
+
+
+@pytest.mark.parametrize("overrides", [
+    {"noise": NOISE},
+    {"noise": NOISE, "controller.robust": {"kind": "sigma", "sigma": 0.1}},
+    {"disturbance": {"kind": "sines", "amplitudes": [0.2], "frequencies": [1.5], "enters": "rddot"}},
+    {"disturbance": {"kind": "constant", "value": 0.3}},
+], ids=["noise", "noise-sigma", "state-disturbance", "input-disturbance"])
+def test_noise_and_disturbances_on_a_state_space_loop(overrides):
+    base = oa.load_scenario(str(EXAMPLES / "third-order-canonical.toml"))
+    sc = base.with_overrides(overrides)
+    fast, ref = oa.simulate(sc, engine="fast"), oa.simulate(sc, engine="reference")
+    plain = oa.simulate(base, engine="fast")
+    for col in ref.columns[1:]:
+        np.testing.assert_allclose(fast[col], ref[col], rtol=0, atol=1e-6 * max(1.0, np.abs(ref[col]).max()))
+    assert np.abs(fast["u"] - plain["u"]).max() > 1e-3  # it acts
+    np.testing.assert_allclose(fast["x1"], fast["r"] - 1.0, atol=1e-12)  # recorded: the true error
+    assert "lyapunov" not in fast.diagnostics  # the [model]'s V does not hold with them
+
+
+def test_a_constant_input_disturbance_is_absorbed_by_phi_on_a_state_space_loop():
+    base = oa.load_scenario(str(EXAMPLES / "third-order-canonical.toml"))
+    plain = oa.simulate(base, engine="fast")
+    dist = oa.simulate(base.with_overrides({"disturbance": {"kind": "constant", "value": 0.3}}), engine="fast")
+    assert dist["phi"][-1] == pytest.approx(plain["phi"][-1] - 0.3, abs=1e-3)
+
+
+def test_a_matched_disturbance_needs_a_single_input():
+    with pytest.raises(ParameterError, match=r"disturbance\.enters = 'input' is not allowed"):
+        oa.load_scenario(str(EXAMPLES / "mimo-theorem1.toml")).with_overrides(
+            {"disturbance": {"kind": "constant", "value": 0.3}})

@@ -98,7 +98,8 @@ def attach_monitor(schedule, traj) -> None:
     run of a state-space loop whose scenario has a ``[model]`` (V of the loop at t = 0, checked
     from the time adaptation starts). A loop following a command uses its error x - x_des and
     needs the command to be constant (the theorem's V is for a fixed equilibrium); with any
-    other command, or events that change the loop, nothing is added."""
+    other command, events that change the loop, or measurement noise or a disturbance (which
+    the [model]'s V does not account for), nothing is added."""
     from .command import Constant
 
     loops = {id(seg.loop): seg.loop for seg in schedule.segments}
@@ -106,6 +107,8 @@ def attach_monitor(schedule, traj) -> None:
     V_of = getattr(loop, "lyapunov", None)
     if V_of is None or not len(traj.t) or len({(lp.plant, lp.controller, lp.command)
                                                 for lp in loops.values()}) > 1:
+        return
+    if loop.noise is not None or loop.disturbance is not None:
         return
     n, (nu, ny) = loop.n_plant, V_of.K_s.shape
     Y = np.column_stack([traj[name] for name in loop.state_names])

@@ -314,11 +314,15 @@ def build_loop(data: dict, t: float) -> ClosedLoop | StateSpaceLoop:
                           noise=build_noise(data.get("noise"), 2), disturbance=dist,
                           disturbance_enters=enters)
     controller, t_on = build_general_controller(ctable, "controller", plant)
+    robust = build_robust(ctable, "controller", controller)
     try:
-        loop = StateSpaceLoop(plant, controller, command=command, adapting=t >= t_on,
-                              robust=build_robust(ctable, "controller", controller))
+        loop = StateSpaceLoop(plant, controller, command=command, adapting=t >= t_on, robust=robust)
     except ParameterError as exc:
         raise ScenarioError(f"the controller does not fit the plant: {exc}") from None
+    dist, enters = build_disturbance(data.get("disturbance"))
+    noise = build_noise(data.get("noise"), len(plant.state_names))
+    if dist is not None or noise is not None:
+        loop = dataclasses.replace(loop, noise=noise, disturbance=dist, disturbance_enters=enters)
     if "model" in data:
         loop = dataclasses.replace(loop, lyapunov=check_model(_table(data["model"], "model"), plant,
                                                                ctable, controller))

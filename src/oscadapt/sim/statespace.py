@@ -28,11 +28,24 @@ class StateSpaceLoop(HybridLoop):
     adapting: bool = True
     robust: object = None
     lyapunov: object = None  # Theorem 1's V when the scenario has a [model] (control.lyapunov)
+    noise: object = None  # a SineSum, one channel per plant state: the controller measures x + n
+    disturbance: object = None  # a one-channel SineSum, into the input or a state's derivative
+    disturbance_enters: str = "input"
 
     def __post_init__(self):
         object.__setattr__(self, "robust_slots", self._robust_gates())
         object.__setattr__(self, "gate_slots", self.robust_slots)
         object.__setattr__(self, "slots", self.robust_slots)
+        n = len(self.plant.state_names)
+        if self.noise is not None and self.noise.channels != n:
+            raise ParameterError("noise", f"{self.noise.channels} channel(s)", f"{n}, one per plant state")
+        enters = self.disturbance_enters
+        if enters == "input" and self.disturbance is not None and self.plant.nu != 1:
+            raise ParameterError("disturbance.enters", enters, "the name of a plant state (a plant with "
+                                 f"{self.plant.nu} inputs has no single matched input)")
+        if enters != "input" and enters not in self.plant.state_names:
+            raise ParameterError("disturbance.enters", enters,
+                                 "\"input\" or a state of the plant: " + ", ".join(self.plant.state_names))
         ctrl = self.controller
         if not isinstance(ctrl, OutputFeedbackAdaptive):
             raise ParameterError("controller", type(ctrl).__name__, "a Theorem 1 controller (theorem1, corollary1, corollary2)")
@@ -82,19 +95,31 @@ class StateSpaceLoop(HybridLoop):
     def _element_offset(self) -> int:
         return len(self.state_names)
 
+    def _measured(self, t, x):
+        """(y, z) as the controller measures them: of the state plus the noise."""
+        if self.noise is not None:
+            x = np.asarray(x, dtype=float) + self.noise.value(t)
+        return self.plant.measured(t, x, self.command)
+
+    def _disturbance(self, t) -> float:
+        return float(self.disturbance.value(t)[0]) if self.disturbance is not None else 0.0
+
     def _slot_values(self, t, y):
         """The gates' inputs at (t, y)."""
         n = self.n_plant
-        yy, zz = self.plant.measured(t, y[:n], self.command)
+        yy, zz = self._measured(t, y[:n])
         return self._robust_values(zz, y[n:])
 
     def evaluate(self, t, y, modes=(), mems=()):
         """(dy, the gates' inputs, their input rates) at (t, y) in the discrete state."""
         n = self.n_plant
         x, c = y[:n], np.asarray(y[n:], dtype=float)
-        yy, zz = self.plant.measured(t, x, self.command)
+        yy, zz = self._measured(t, x)
         u = self.controller.control(yy, c)
-        dx = self.plant.derivative(t, x, u)
+        matched = self.disturbance is not None and self.disturbance_enters == "input"
+        dx = np.array(self.plant.derivative(t, x, u + self._disturbance(t) if matched else u), dtype=float)
+        if self.disturbance is not None and not matched:
+            dx[self.plant.state_names.index(self.disturbance_enters)] += self._disturbance(t)
         v = self._robust_values(zz, c)
         vd = np.zeros(len(self.slots))
         if self.adapting:
@@ -116,8 +141,8 @@ class StateSpaceLoop(HybridLoop):
     def outputs(self, t, y, modes=(), mems=()) -> dict[str, float]:
         n = self.n_plant
         x, c = y[:n], y[n:]
-        yy, zz = self.plant.measured(t, x, self.command)
-        u = self.controller.control(yy, c)
+        yy, zz = self.plant.measured(t, x, self.command)  # the true outputs are recorded
+        u = self.controller.control(self._measured(t, x)[0], c)  # the input the loop applied
         row = {}
         if self.plant.state_names[0] == "r":  # command following: the error and the command
             rd = self.command.derivatives(t, 1)
@@ -126,4 +151,6 @@ class StateSpaceLoop(HybridLoop):
         else:
             row.update({f"y{i + 1}": v for i, v in enumerate(yy)})
         row.update({"u": u[0]} if u.size == 1 else {f"u{i + 1}": v for i, v in enumerate(u)})
+        if self.disturbance is not None:
+            row["d"] = self._disturbance(t)
         return row

@@ -432,12 +432,16 @@ def _generate_statespace(loop: StateSpaceLoop, w: "_Writer") -> LoopCode:
     npl, nc = len(plant.state_names), len(ctrl.state_names)
     nu, ny_, nz = ctrl.nu, ctrl.ny, ctrl.nz
     x, rd, yv, zv, uv = f"y[0:{npl}]", f"rd[0:{npl}]", f"wk[R_Y, 0:{ny_}]", f"wk[R_Z, 0:{nz}]", f"wk[R_U, 0:{nu}]"
+    noise, dist = loop.noise, loop.disturbance
+    matched = dist is not None and loop.disturbance_enters == "input"
+    xm = f"wk[R_X, 0:{npl}]" if noise is not None else x  # the state as the controller measures it
+    up = f"wk[R_AUX, 0:{nu}]" if matched else uv  # the plant's input: u plus a matched disturbance
     if isinstance(plant, CallablePlant):
-        field_code, measure_code = _callable_plant(w, plant, x, uv, npl, ny_, nz)
+        field_code, measure = _callable_plant(w, plant, x, up, npl, ny_, nz)
     elif type(plant).__dict__.get("field") and type(plant).__dict__.get("measure"):
         plant_args = w.part(plant, "P0", "plant")
-        field_code = w.method(plant, "P0", "field", ["t", x, uv, f"dy[0:{npl}]"], plant_args)
-        measure_code = w.method(plant, "P0", "measure", ["t", x, rd, yv, zv], plant_args)
+        field_code = w.method(plant, "P0", "field", ["t", x, up, f"dy[0:{npl}]"], plant_args)
+        measure = lambda state: w.method(plant, "P0", "measure", ["t", state, rd, yv, zv], plant_args)  # noqa: E731
     else:
         raise SimulationError(f"the fast engine cannot compile the plant {type(plant).__name__}: "
                               "it runs declared plants (see docs/extending.md) and CallablePlant "
@@ -450,6 +454,17 @@ def _generate_statespace(loop: StateSpaceLoop, w: "_Writer") -> LoopCode:
     gate_alias = {type(s.element): f"G{k}" for k, s in enumerate(gates)}
     aliases = [gate_alias[type(s.element)] for s in gates]
     el_args = [w.part(s.element, aliases[k], s.name) for k, s in enumerate(gates)]
+    noise_args = w.part(noise, "N0", "noise") if noise is not None else []
+    dist_args = w.part(dist, "D0", "disturbance") if dist is not None else []
+    sig = lambda part, alias, args, ch, nch: w.method(  # noqa: E731
+        part, alias, "level", ["t", "0", str(ch), str(nch)], args)
+    noisy = "".join(f"    wk[R_X, {k}] = y[{k}] + {sig(noise, 'N0', noise_args, k, npl)}\n"
+                    for k in range(npl)) if noise is not None else ""
+    plant_input = (f"    for k in range({nu}):\n        wk[R_AUX, k] = wk[R_U, k] + "
+                   f"{sig(dist, 'D0', dist_args, 0, 1)}\n") if matched else ""
+    state_dist = (f"    dy[{plant.state_names.index(loop.disturbance_enters)}] += "
+                  f"{sig(dist, 'D0', dist_args, 0, 1)}\n") if dist is not None and not matched else ""
+    true_measure = f"    rd = wk[R_RD]\n    {measure(x)}\n" if noise is not None else ""
     nrd = max(2, npl)
     c0, c1 = npl, npl + nc
     cs = f"y[{c0}:{c1}]"
@@ -464,10 +479,13 @@ def _generate_statespace(loop: StateSpaceLoop, w: "_Writer") -> LoopCode:
     dc = f"dy[{c0}:{c1}]"
     adapt = _adaptation(w, loop, w.method(ctrl, "P1", "adapt", [yv, zv, cs, dc], ctrl_args), zv,
                         cs, dc, f"wk[R_VD, 0:{ng}]", f"wk[R_W, 0:{ng}]", "", robust_args)
+    dist_column = (f"    row[{npl + nc + (2 if plant.state_names[0] == 'r' else 0) + ny_ + nu}] = "
+                   f"{sig(dist, 'D0', dist_args, 0, 1)}\n") if dist is not None else ""
     following = plant.state_names[0] == "r"
     meas = tuple(f"x{i + 1}" for i in range(ny_)) if following else tuple(f"y{i + 1}" for i in range(ny_))
     columns = (tuple(loop.state_names) + (("r_des", "rdot_des") if following else ()) + meas
-               + (("u",) if nu == 1 else tuple(f"u{i + 1}" for i in range(nu))))
+               + (("u",) if nu == 1 else tuple(f"u{i + 1}" for i in range(nu)))
+               + (("d",) if dist is not None else ()))
     levels = "\n".join(f"    rd[{k}] = " + w.method(cmd, "C0", "level", ["t", str(k)], cmd_args)
                        for k in range(nrd))
     w.emit(f"""@_hot
@@ -475,7 +493,7 @@ def loop_values(t, y, modes, mems, p, wk):
     \"\"\"Command derivatives, y, z and u (wk[R_RD], wk[R_Y], wk[R_Z], wk[R_U]).\"\"\"
     rd = wk[R_RD]
 {levels}
-    {measure_code}
+{noisy}    {measure(xm)}
     {w.method(ctrl, "P1", "feedback", [yv, cs, uv], ctrl_args)}
 {gate_values}    return wk[R_U, 0]
 
@@ -484,8 +502,8 @@ def loop_values(t, y, modes, mems, p, wk):
 def loop_eval(t, y, modes, mems, p, ad, dy, wk):
     \"\"\"dy/dt at (t, y).\"\"\"
     loop_values(t, y, modes, mems, p, wk)
-    {field_code}
-{gate_outputs}{adapt}
+{plant_input}    {field_code}
+{state_dist}{gate_outputs}{adapt}
 
 
 @_hot
@@ -496,9 +514,9 @@ def loop_inputs(t, y, modes, mems, p, ad, dy, wk):
 @_hot
 def loop_record(t, y, modes, mems, p, ad, dy, wk, row):
     \"\"\"One output row; returns (max |z|, |z1|, |z2| (nan if none), max |u|). Only the
-    outputs are evaluated (command, y, z, u), not the field.\"\"\"
+    outputs are evaluated (command, y, z, u), not the field; y and z are the true ones.\"\"\"
     loop_values(t, y, modes, mems, p, wk)
-    for k in range({npl + nc}):
+{true_measure}    for k in range({npl + nc}):
         row[k] = y[k]
     col = {npl + nc}
 """ + ("""    row[col] = wk[R_RD, 0]
@@ -514,7 +532,7 @@ def loop_record(t, y, modes, mems, p, ad, dy, wk, row):
     err = 0.0
     for k in range({nz}):
         err = max(err, abs(wk[R_Z, k]))
-    return err, abs(wk[R_Z, 0]), {"abs(wk[R_Z, 1])" if nz > 1 else "np.nan"}, umax
+{dist_column}    return err, abs(wk[R_Z, 0]), {"abs(wk[R_Z, 1])" if nz > 1 else "np.nan"}, umax
 
 
 """)
@@ -525,9 +543,10 @@ def loop_record(t, y, modes, mems, p, ad, dy, wk, row):
 
 
 def _callable_plant(w: "_Writer", plant: CallablePlant, x: str, uv: str, npl: int, ny: int,
-                    nz: int) -> tuple[str, str]:
-    """The field and measure code of a plant given as numba-compiled functions (python-control's
-    ``f(t, x, u, params)``, params as the array of the dict's values)."""
+                    nz: int):
+    """The field code of a plant given as numba-compiled functions (python-control's
+    ``f(t, x, u, params)``, params as the array of the dict's values), and a function giving its
+    measure code for a state expression."""
     if not plant.compiled:
         raise SimulationError("the fast engine runs a CallablePlant only when f (and output, "
                               "performance) are numba.njit functions; use engine='reference'")
@@ -536,14 +555,19 @@ def _callable_plant(w: "_Writer", plant: CallablePlant, x: str, uv: str, npl: in
     w.nrt = True  # the user's functions return new arrays
     field = (f"dx = {w.function(plant.f, 'F0')}(t, {x}, {uv}, {params})\n"
              f"    for k in range({npl}):\n        dy[k] = dx[k]")
-    measure = []
-    for fn, alias, row, size in ((plant.output, "F1", "R_Y", ny), (plant.performance, "F2", "R_Z", nz)):
-        if fn is None:
-            measure.append(f"for k in range({size}):\n        wk[{row}, k] = y[k]")
-        else:
-            measure.append(f"got = {w.function(fn, alias)}(t, {x}, {params})\n"
-                           f"    for k in range({size}):\n        wk[{row}, k] = got[k]")
-    return field, "\n    ".join(measure)
+    names = {alias: w.function(fn, alias) for fn, alias in ((plant.output, "F1"), (plant.performance, "F2"))
+             if fn is not None}
+
+    def measure(state: str) -> str:
+        code = []
+        for alias, row, size in (("F1", "R_Y", ny), ("F2", "R_Z", nz)):
+            if alias not in names:
+                code.append(f"for k in range({size}):\n        wk[{row}, k] = {state}[k]")
+            else:
+                code.append(f"got = {names[alias]}(t, {state}, {params})\n"
+                            f"    for k in range({size}):\n        wk[{row}, k] = got[k]")
+        return "\n    ".join(code)
+    return field, measure
 
 
 def _adaptation(w: "_Writer", loop, adapt_call: str, e: str, cs: str, dc: str, vd_gates: str,
@@ -600,7 +624,8 @@ def parts_of(loop) -> list:
                 *(part for part in (loop.noise, loop.disturbance) if part is not None)]
     if isinstance(loop, StateSpaceLoop):
         return [loop.plant, loop.controller, loop.command,
-                *([loop.robust] if loop.robust is not None else []), *(s.element for s in loop.slots)]
+                *([loop.robust] if loop.robust is not None else []), *(s.element for s in loop.slots),
+                *(part for part in (loop.noise, loop.disturbance) if part is not None)]
     return []
 
 
@@ -612,7 +637,7 @@ def structure_of(loop) -> tuple:
                        s.element.provisional_mode()) for s in loop.slots) + (loop.disturbance_enters,)
     elif isinstance(loop, StateSpaceLoop):
         extra = (tuple(loop.plant.state_names), loop.controller.nu, loop.controller.ny,
-                 loop.controller.nz)
+                 loop.controller.nz, loop.disturbance_enters)
     else:
         return (type(loop).__qualname__, id(loop))
     return (type(loop).__qualname__, tuple(p.structure() for p in parts), extra)
