@@ -258,7 +258,7 @@ def test_api_budget_stop_is_status_failed():
     assert traj.status == "failed" and traj.stopped and not traj.diverged and traj.t_stop < 40
 
 
-@pytest.mark.parametrize("sets, key", [(["solver.min_step=0.1"], "solver.min_step"),
+@pytest.mark.parametrize("sets, key", [(["solver.max_step=0.05", "solver.min_step=0.1"], "solver.min_step"),
                                        (["solver.min_step=-1"], "solver.min_step"),
                                        (["solver.max_steps=1.5"], "solver.max_steps"),
                                        (["solver.max_memory_mb=0"], "solver.max_memory_mb")])

@@ -443,6 +443,8 @@ def test_the_compiled_engine_shares_the_sliding_constants():
     assert (integrator.SLIDE, integrator.SLIDE_KEPT) == (base.SLIDE, base.SLIDE_KEPT)
     assert (integrator.ON_SURFACE, integrator.CROSSING_RATE) == (reference.ON_SURFACE,
                                                                  reference.CROSSING_RATE)
+    assert (integrator.GUARD_BAND, integrator.SLIDE_BAND) == (reference._GUARD_BAND,
+                                                              reference.SLIDE_BAND)
 
 
 def test_a_step_of_the_command_leaves_the_holds_slide():

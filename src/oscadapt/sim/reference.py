@@ -102,6 +102,11 @@ def _reconcile(loop: ClosedLoop, t, y, modes, mems):
 #: otherwise switch back and forth without time advancing. The maps are continuous or have
 #: hysteresis there, so firing this late costs an error of the same (rounding) order.
 _GUARD_BAND = 1e-12
+#: The same for a sign switch that can slide, much narrower (it enters its slide at the
+#: crossing): at a restart just after a crossing its new guard sits on the surface at rounding
+#: level, and without a band that rounding could put it on the far side already, so that its
+#: next crossing within the first step would not be a sign change and be missed.
+SLIDE_BAND = 1e-13
 
 
 class _Events:
@@ -111,6 +116,7 @@ class _Events:
         self.actions = []
         funcs = []
         band = _GUARD_BAND * scale
+        slide_band = SLIDE_BAND * scale
         for i, slot in enumerate(loop.slots):
             el = slot.element
             if el.slides and modes[i] == SLIDE:
@@ -119,7 +125,7 @@ class _Events:
                     self.actions.append((i, target, None))
                 continue
             for guard in el.guards(modes[i]):
-                offset = 0.0 if el.slides else guard.direction * band
+                offset = guard.direction * (slide_band if el.slides else band)
                 funcs.append(self._guard_event(loop, i, guard, modes, mems, offset))
                 self.actions.append((i, guard.target, guard))
         def diverge(t, y):
@@ -331,16 +337,22 @@ def _bump(G0, G1, D0, D1):
         disc = b * b - 4.0 * a * c
         q = -0.5 * (b + math.copysign(math.sqrt(disc), b)) if disc >= 0.0 else 0.0
         xs = [q / a, c / q] if q != 0.0 else []
-    best_x, best_p = None, -math.inf
+    best_x, best_p, dip = None, -math.inf, None
     for x in xs:
-        if not 0.0 < x < 1.0 or 2.0 * a * x + b >= 0.0:
-            continue  # outside the interval, or a minimum
+        if not 0.0 < x < 1.0:
+            continue
+        if 2.0 * a * x + b >= 0.0:  # a minimum
+            dip = x
+            continue
         px = _hermite(x, G0, G1, D0, D1)
         if px > best_p:
             best_x, best_p = x, px
     if best_x is None:
         return None
-    rise = best_p - max(G0, G1)
+    # the rise is measured from the model's dip before its top where it has one (a guard that
+    # starts on its surface after a switch, moves away and comes back), else from its start
+    left = _hermite(dip, G0, G1, D0, D1) if dip is not None and dip < best_x else G0
+    rise = best_p - max(left, G1)
     if rise <= 0.0 or best_p + (BUMP_REACH - 1.0) * rise < 0.0:
         return None
     return best_x

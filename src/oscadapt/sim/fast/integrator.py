@@ -143,6 +143,8 @@ T_TOL = 1e-12
 #: Half-width of the band around a surface within which a non-sliding guard does not fire,
 #: relative to max(1, |y|) at the restart (as reference._GUARD_BAND).
 GUARD_BAND = 1e-12
+#: The same for a sign switch that can slide, much narrower (as reference.SLIDE_BAND).
+SLIDE_BAND = 1e-13
 #: A guard within this (relative) distance of its surface counts as on it (reference._fires_at_once).
 ON_SURFACE = 1e-9
 #: ... and moving across it at least this fast (relative to max(1, |y|)): a guard entered where
@@ -401,7 +403,7 @@ def _event_value(e, evs, t, y, modes, mems, ctx, p, ad, wk, bound, band):
         return rate
     g = _guard_value(i, evs[e, 1], modes[i], evs[e, 5] != 0, t, y, modes, mems, ctx, p, ad, wk[3])
     if ctx[1][1 + i, SL_SLIDES]:
-        return g
+        return g - evs[e, 3] * band * (SLIDE_BAND / GUARD_BAND)
     return g - evs[e, 3] * band
 
 
@@ -932,6 +934,7 @@ def _bump(G0, G1, D0, D1):
     c = D0
     best_x = -1.0
     best_p = -np.inf
+    dip = -1.0
     for k in range(2):
         if a == 0.0:
             if k == 1 or b == 0.0:
@@ -945,15 +948,21 @@ def _bump(G0, G1, D0, D1):
             if q == 0.0:
                 break
             x = q / a if k == 0 else c / q
-        if not (0.0 < x < 1.0) or 2.0 * a * x + b >= 0.0:
-            continue  # outside the interval, or a minimum
+        if not (0.0 < x < 1.0):
+            continue
+        if 2.0 * a * x + b >= 0.0:  # a minimum
+            dip = x
+            continue
         px = _hermite(x, G0, G1, D0, D1)
         if px > best_p:
             best_p = px
             best_x = x
     if best_x < 0.0:
         return -1.0
-    rise = best_p - max(G0, G1)
+    # the rise is measured from the model's dip before its top where it has one (a guard that
+    # starts on its surface after a switch, moves away and comes back), else from its start
+    left = _hermite(dip, G0, G1, D0, D1) if 0.0 < dip < best_x else G0
+    rise = best_p - max(left, G1)
     if rise <= 0.0 or best_p + (BUMP_REACH - 1.0) * rise < 0.0:
         return -1.0
     return best_x
