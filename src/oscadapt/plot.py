@@ -15,7 +15,8 @@ The layout is ``scenario.data["plot"]["layout"]`` (``"gains"`` when a scenario h
 - ``quadratic`` (Fig. 16): (a) u (b) r with a linear input, (c) u (d) r with the odd quadratic.
 - ``overlay`` (the scenarios beyond the paper): every run on the same axes, one colour each:
   (a) r and r_des (b) K1 (c) K2 (d) phi (e) u, and (f) the disturbance or the Nussbaum gain k
-  where the runs have one; a run that diverged ends where it stopped.
+  where the runs have one; the runs that finished set the scale, and a run that diverged leaves
+  the axes and ends where it stopped.
 
 Figures are drawn on a :class:`matplotlib.figure.Figure` (no pyplot state) and written whole or
 not at all.
@@ -251,7 +252,13 @@ def _draw_overlay(fig, sc, runs):
         if key == "r":
             lines.append(_line(m, "r_des", "$r_{des}$", THIN))
         _panel(ax, letter, titles[key], lines, LABELS.get(key, key))
-        if any(len(runs[n].t) and np.ptp(runs[n][key]) > 1e3 for n in names):
+        finished = [runs[n][key] for n in names if runs[n].status == "ok" and len(runs[n].t)]
+        if finished and len(finished) < len(names):  # the runs that finished set the scale;
+            lo = min(float(np.min(v)) for v in finished)  # a diverging one leaves the axes
+            hi = max(float(np.max(v)) for v in finished)
+            pad = 0.1 * max(hi - lo, 1e-12)
+            ax.set_ylim(lo - pad, hi + pad)
+        elif any(len(runs[n].t) and np.ptp(runs[n][key]) > 1e3 for n in names):
             ax.set_yscale("symlog", linthresh=10.0)
     for ax in axes[len(keys):]:
         ax.set_axis_off()
