@@ -16,7 +16,7 @@ The layout is ``scenario.data["plot"]["layout"]`` (``"gains"`` when a scenario h
 - ``overlay`` (the scenarios beyond the paper): every run on the same axes, one colour each:
   (a) r and r_des (b) K1 (c) K2 (d) phi (e) u, and (f) the disturbance or the Nussbaum gain k
   where the runs have one; the runs that finished set the scale, and a run that diverged leaves
-  the axes and ends where it stopped.
+  the axes and ends where it stopped. ``plot.main_label`` names the main run in the legend.
 
 Figures are drawn on a :class:`matplotlib.figure.Figure` (no pyplot state) and written whole or
 not at all.
@@ -240,20 +240,21 @@ def _draw_quadratic(fig, sc, runs):
 def _draw_overlay(fig, sc, runs):
     names = ["main", *sc.variant_names]
     _require(runs, names)
-    label = {"main": "plain" if "robust" not in sc.data.get("controller", {}) else "main"}
+    label = {"main": sc.data.get("plot", {}).get("main_label", "main")}
     m = runs["main"]
-    extra = next((k for k in ("d", "k") if all(k in runs[n] for n in names)), None)
+    extra = next((k for k in ("d", "k") if any(k in runs[n] for n in names)), None)
     keys = ["r", "K1", "K2", "phi", "u"] + ([extra] if extra else [])
     axes = _grid(fig, 3, 2)
     titles = {"r": "position (thin: r_des)", "K1": "$K_1$", "K2": "$K_2$", "phi": r"$\phi$",
               "u": "control", "d": "disturbance", "k": "Nussbaum gain $k$"}
     for ax, letter, key in zip(axes, "abcdef", keys):
-        lines = [_line(runs[n], key, label.get(n, n), SOLID, f"C{j}") for j, n in enumerate(names)]
+        lines = [_line(runs[n], key, label.get(n, n), SOLID, f"C{j}") for j, n in enumerate(names)
+                 if key in runs[n]]
         if key == "r":
             lines.append(_line(m, "r_des", "$r_{des}$", THIN))
         _panel(ax, letter, titles[key], lines, LABELS.get(key, key))
-        finished = [runs[n][key] for n in names if runs[n].status == "ok" and len(runs[n].t)]
-        if finished and len(finished) < len(names):  # the runs that finished set the scale;
+        finished = [runs[n][key] for n in names if runs[n].status == "ok" and len(runs[n].t) and key in runs[n]]
+        if finished and any(runs[n].status != "ok" for n in names):  # the runs that finished set the scale;
             lo = min(float(np.min(v)) for v in finished)  # a diverging one leaves the axes
             hi = max(float(np.max(v)) for v in finished)
             pad = 0.1 * max(hi - lo, 1e-12)

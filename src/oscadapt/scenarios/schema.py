@@ -45,7 +45,7 @@ OPS = ("<", ">")
 WINDOWS = ("final10", "held")
 #: The figure layouts of :mod:`oscadapt.plot`, the values of ``plot.layout``.
 LAYOUTS = ("gains", "phase", "stick-slip", "comparison", "quadratic", "statespace", "overlay")
-PLOT_KEYS = {"layout"}
+PLOT_KEYS = {"layout", "main_label"}
 #: Arrays and tables nest at most this deep (a matrix is 2 levels).
 MAX_DEPTH = 16
 
@@ -147,6 +147,8 @@ def check_document(d: dict) -> None:
     _known(plot, "plot", PLOT_KEYS)
     if "layout" in plot and plot["layout"] not in LAYOUTS:
         raise ParameterError("plot.layout", plot["layout"], "one of " + ", ".join(LAYOUTS))
+    if "main_label" in plot and (not isinstance(plot["main_label"], str) or not 0 < len(plot["main_label"]) <= 80):
+        raise ParameterError("plot.main_label", plot["main_label"], "a text of 1 to 80 characters")
 
 
 def _check_events(events: Any, t_end: float) -> None:
