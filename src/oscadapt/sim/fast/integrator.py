@@ -248,6 +248,18 @@ def _flow_value(i, j, t, y, modes, mems, ctx, p, ad, dy):
 
 
 @_hot
+def _fd_step(t, y, f):
+    """The step along the field ``f`` of the central differences of a rate along the flow:
+    FD_STEP relative to max(1, |t|, |y|), divided by max(1, |f|)."""
+    scale = max(1.0, abs(t))
+    fmax = 0.0
+    for k in range(y.shape[0]):
+        scale = max(scale, abs(y[k]))
+        fmax = max(fmax, abs(f[k]))
+    return FD_STEP * scale / max(fmax, 1.0)
+
+
+@_hot
 def _rate_along_flow(i, j, t, y, modes, mems, ctx, p, ad, wk):
     """d/dt of :func:`_flow_value` along the flow, by central differences."""
     fns, slot, s = ctx
@@ -255,12 +267,7 @@ def _rate_along_flow(i, j, t, y, modes, mems, ctx, p, ad, wk):
     yp = wk[1]
     fns[0](t, y, modes, mems, p, ad, f, s)
     n = y.shape[0]
-    scale = max(1.0, abs(t))
-    fmax = 0.0
-    for k in range(n):
-        scale = max(scale, abs(y[k]))
-        fmax = max(fmax, abs(f[k]))
-    eps = FD_STEP * scale / max(fmax, 1.0)
+    eps = _fd_step(t, y, f)
     for k in range(n):
         yp[k] = y[k] + eps * f[k]
     up = _flow_value(i, j, t + eps, yp, modes, mems, ctx, p, ad, wk[2])
@@ -425,6 +432,18 @@ def _fires_at_once(i, back_to, t, y, modes, mems, ctx, p, ad, wk):
         if _rate_along_flow(i, j, t, y, modes, mems, ctx, p, ad, wk) * direction > CROSSING_RATE * big:
             return True
     return False
+
+
+@_hot
+def _log_event(evlog, r, nev, cap, t, i, old, new):
+    """Event ``nev`` of run ``r`` (slot ``i`` from mode ``old`` to ``new`` at t) into the log,
+    while it has room; returns the number of events."""
+    if nev < cap:
+        evlog[r, nev, 0] = t
+        evlog[r, nev, 1] = i
+        evlog[r, nev, 2] = old
+        evlog[r, nev, 3] = new
+    return nev + 1
 
 
 @_hot
@@ -878,16 +897,11 @@ def _guard_rates(ne, evs, t, y, f, modes, mems, ctx, p, ad, wk, out):
     so this costs two evaluations of the slots' inputs, shared by all guards)."""
     fns, slot, s = ctx
     n = y.shape[0]
-    scale = max(1.0, abs(t))
-    fmax = 0.0
     on_rate = False
-    for k in range(n):
-        scale = max(scale, abs(y[k]))
-        fmax = max(fmax, abs(f[k]))
     for e in range(ne):
         if evs[e, 2] == EV_GUARD and evs[e, 5] != 0:
             on_rate = True
-    eps = FD_STEP * scale / max(fmax, 1.0)
+    eps = _fd_step(t, y, f)
     yp = wk[1]
     for side in range(2):
         sgn = 1.0 if side == 0 else -1.0
@@ -974,12 +988,7 @@ def _event_rate(e, evs, t, y, f, modes, mems, ctx, p, ad, wk):
     :func:`_rate_along_flow`; wk[1] and wk[3] are scratch)."""
     fns, slot, s = ctx
     n = y.shape[0]
-    scale = max(1.0, abs(t))
-    fmax = 0.0
-    for k in range(n):
-        scale = max(scale, abs(y[k]))
-        fmax = max(fmax, abs(f[k]))
-    eps = FD_STEP * scale / max(fmax, 1.0)
+    eps = _fd_step(t, y, f)
     yp = wk[1]
     i = evs[e, 0]
     for k in range(n):
@@ -1385,12 +1394,7 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                                       mems, ctx, p, ad, wk)
             entries += entered
             grazings += grazed
-            if nev < cap:
-                evlog[r, nev, 0] = t
-                evlog[r, nev, 1] = i
-                evlog[r, nev, 2] = old
-                evlog[r, nev, 3] = modes[i]
-            nev += 1
+            nev = _log_event(evlog, r, nev, cap, t, i, old, modes[i])
             for _ in range(2 * ctx[1][0, META_NSLOT]):  # guards crossed at the same instant
                 k, jk, target = _coincident(t, y, modes, mems, ctx, p, ad, wk)
                 if k < 0:
@@ -1399,12 +1403,7 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                 entered, grazed = _switch(k, jk, target, True, t, y, modes, mems, ctx, p, ad, wk)
                 entries += entered
                 grazings += grazed
-                if nev < cap:
-                    evlog[r, nev, 0] = t
-                    evlog[r, nev, 1] = k
-                    evlog[r, nev, 2] = old_k
-                    evlog[r, nev, 3] = modes[k]
-                nev += 1
+                nev = _log_event(evlog, r, nev, cap, t, k, old_k, modes[k])
             if t - last_event_t < 1e-12 * max(1.0, abs(t)):
                 same_time += 1
                 if same_time > 50:
