@@ -9,6 +9,7 @@ traceback); 130 interrupted (Ctrl-C; no partial file is left).
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import time
 import tomllib
@@ -141,7 +142,11 @@ def _cmd_reproduce(args) -> int:
         raise ScenarioError(f"--engine {args.engine!r} is not allowed: expected one of {', '.join(ENGINES)}")
     t0 = time.perf_counter()
     ids = all_ids() if args.all else None
-    rep = reproduce(args.out, engine=args.engine, ids=ids, progress=lambda line: print(line, file=sys.stderr, flush=True))
+    def progress(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+        _Interrupt.check()
+
+    rep = reproduce(args.out, engine=args.engine, ids=ids, progress=progress)
     bad = [r for r in rep.results if not r.as_expected]
     print(f"{len(rep.results) - len(bad)} of {len(rep.results)} claims have the expected verdict "
           f"({time.perf_counter() - t0:.1f} s); figures, CSVs and claims.md in {args.out}")
@@ -214,11 +219,37 @@ COMMANDS = {"list": _cmd_list, "show": _cmd_show, "run": _cmd_run, "reproduce": 
             "sweep": _cmd_sweep}
 
 
+class _Interrupt:
+    """Ctrl-C, remembered: Python prints and ignores a KeyboardInterrupt raised inside a
+    ``__del__`` or weakref callback (the garbage collector runs them at any moment), so the
+    handler also sets a flag that the long commands check between runs and main checks last."""
+
+    seen = False
+
+    @classmethod
+    def handler(cls, signum, frame):
+        cls.seen = True
+        raise KeyboardInterrupt
+
+    @classmethod
+    def check(cls) -> None:
+        """Raise KeyboardInterrupt if Ctrl-C was pressed (even if its exception was swallowed)."""
+        if cls.seen:
+            raise KeyboardInterrupt
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``oscadapt`` console script; returns the exit status."""
     args = _build_parser().parse_args(argv)
+    _Interrupt.seen = False
     try:
-        return COMMANDS[args.command](args)
+        previous = signal.signal(signal.SIGINT, _Interrupt.handler)
+    except ValueError:  # not the main thread: keep Python's handler
+        previous = None
+    try:
+        status = COMMANDS[args.command](args)
+        _Interrupt.check()
+        return status
     except OscadaptError as exc:
         _error(str(exc))
         return EXIT_USAGE
@@ -228,6 +259,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("oscadapt: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
 
 
 def _error(message: str) -> None:
