@@ -592,3 +592,23 @@ def _assert_whole_file(p: Path):
         assert text.endswith("\n") and all(len(r.split(",")) == len(rows[0].split(",")) for r in rows)
     elif p.suffix == ".png":
         assert p.read_bytes().endswith(b"IEND\xaeB`\x82")
+
+
+def test_a_folder_left_with_only_the_markers_temporary_is_still_oscadapts(tmp_path):
+    """A process killed while it wrote the marker of a new folder leaves only the marker's
+    temporary (of a dead pid): the next run takes the folder; with any other file it refuses."""
+    from oscadapt.output import MARKER, prepare_output_dir
+
+    dead = 2**22 + 12345  # above Linux's default pid_max: nobody's
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / f".{MARKER}.{dead}.abc123.tmp").write_text("partial")
+    prepare_output_dir(out)
+    assert sorted(p.name for p in out.iterdir()) == [MARKER]
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / f".{MARKER}.{dead}.abc123.tmp").write_text("partial")
+    (other / "notes.txt").write_text("mine")
+    with pytest.raises(oa.OscadaptError, match="holds files oscadapt did not write"):
+        prepare_output_dir(other)
+    assert (other / "notes.txt").read_text() == "mine"

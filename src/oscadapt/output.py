@@ -74,9 +74,15 @@ def prepare_output_dir(path: str | os.PathLike) -> OutputDir:
     try:
         if out.exists() and not out.is_dir():
             raise OscadaptError(f"--out {str(out)!r} is a file, not a folder")
-        if out.is_dir() and any(out.iterdir()) and not (out / MARKER).is_file():
-            raise OscadaptError(f"--out {str(out)!r} holds files oscadapt did not write; "
-                                "choose an empty or new folder")
+        if out.is_dir() and not (out / MARKER).is_file():
+            # a process killed while writing the marker of a new folder leaves only the marker's
+            # temporary: the folder is still oscadapt's, and empty
+            stale = [e for e in out.iterdir() if _stale_marker_temporary(e)]
+            if any(e not in stale for e in out.iterdir()):
+                raise OscadaptError(f"--out {str(out)!r} holds files oscadapt did not write; "
+                                    "choose an empty or new folder")
+            for entry in stale:
+                entry.unlink(missing_ok=True)
         out.mkdir(parents=True, exist_ok=True)
         if not (out / MARKER).is_file():
             write_text_atomic(out / MARKER, _MARKER_HEADER)
@@ -94,6 +100,12 @@ def _remove_stale_temporaries(out: Path) -> None:
         match = _TEMPORARY.fullmatch(entry.name)
         if match and entry.is_file() and not _running(int(match["pid"])):
             entry.unlink(missing_ok=True)
+
+
+def _stale_marker_temporary(entry: Path) -> bool:
+    """True for a temporary of the marker file whose writer is no longer running."""
+    match = _TEMPORARY.fullmatch(entry.name)
+    return bool(match and match["name"] == MARKER and entry.is_file() and not _running(int(match["pid"])))
 
 
 def _running(pid: int) -> bool:
