@@ -145,6 +145,14 @@ def test_a_constant_disturbance_is_absorbed_by_phi():
     ({"disturbance": {"kind": "constant", "value": 1.0, "enters": "zeta"}}, ParameterError,
      r"disturbance\.enters = 'zeta' is not allowed: expected \"input\" or a state of the plant: r, rdot"),
     ({"disturbance": {"kind": "step", "value": 1.0}}, ScenarioError, r"disturbance\.kind = 'step'"),
+    ({"noise": {"measured": {"kind": "band_limited", "amplitude": 0.1, "bandwidth": 1e300, "seed": 1}}},
+     ParameterError, r"noise\.measured\.bandwidth = 1e\+300 is not allowed: expected a frequency in \(0, 10000\]"),
+    ({"disturbance": {"kind": "sines", "amplitudes": [1.0], "frequencies": [1e5]}}, ParameterError,
+     r"disturbance\.frequencies = \[100000\.0\] is not allowed: expected angular frequencies in \[0, 10000\]"),
+    ({"disturbance": {"kind": "sines", "amplitudes": [1.0] * 1001, "frequencies": [1.0] * 1001}},
+     ParameterError, r"disturbance\.amplitudes = .* expected at most 1000 sines"),
+    ({"disturbance": {"kind": "constant", "value": float("nan")}}, ParameterError,
+     r"disturbance\.value = nan is not allowed"),
 ], ids=lambda v: None)
 def test_bad_noise_and_disturbance_tables_name_the_key(overrides, error, text):
     with pytest.raises(error, match=text):

@@ -67,16 +67,25 @@ def band_limited_noise(amplitude, bandwidth, seed, channels: int, components=16)
     summing to ``amplitude`` (so |n(t)| <= amplitude). The same seed gives the same noise."""
     amplitude = check_real("amplitude", amplitude, nonnegative=True)
     bandwidth = check_real("bandwidth", bandwidth, positive=True)
+    if bandwidth > MAX_FREQUENCY:
+        raise ParameterError("bandwidth", bandwidth, f"a frequency in (0, {MAX_FREQUENCY:g}] rad/s")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ParameterError("seed", seed, "an integer >= 0")
-    if isinstance(components, bool) or not isinstance(components, int) or not 1 <= components <= 1000:
-        raise ParameterError("components", components, "an integer from 1 to 1000")
+    if isinstance(components, bool) or not isinstance(components, int) or not 1 <= components <= MAX_SINES:
+        raise ParameterError("components", components, f"an integer from 1 to {MAX_SINES}")
     rng = np.random.default_rng(seed)
     weights = rng.uniform(0.1, 1.0, (channels, components))
     amps = amplitude * weights / weights.sum(axis=1, keepdims=True)
     freqs = bandwidth * (1.0 - rng.uniform(0.0, 1.0, (channels, components)))
     phases = rng.uniform(0.0, 2.0 * math.pi, (channels, components))
     return SineSum(amps.tolist(), freqs.tolist(), phases.tolist())
+
+
+#: The highest angular frequency (rad/s) of a noise or disturbance: beyond it the integrator's
+#: steps cannot follow the signal within any sensible step budget.
+MAX_FREQUENCY = 1e4
+#: The most sines one signal may have (each is evaluated at every right-hand side).
+MAX_SINES = 1000
 
 
 def _row(name: str, value) -> np.ndarray:
@@ -98,7 +107,12 @@ def disturbance(kind: str, **values) -> SineSum:
     amps = _row("amplitudes", values.get("amplitudes"))
     freqs = _row("frequencies", values.get("frequencies"))
     phases = _row("phases", values.get("phases", [0.0] * amps.size))
+    if amps.size > MAX_SINES:
+        raise ParameterError("amplitudes", values.get("amplitudes"), f"at most {MAX_SINES} sines")
     for name, arr in (("frequencies", freqs), ("phases", phases)):
         if arr.size != amps.size:
             raise ParameterError(name, values.get(name), f"{amps.size} numbers, one per amplitude")
+    if np.any(np.abs(freqs) > MAX_FREQUENCY):
+        raise ParameterError("frequencies", values.get("frequencies"),
+                             f"angular frequencies in [0, {MAX_FREQUENCY:g}] rad/s")
     return SineSum([amps.tolist()], [freqs.tolist()], [phases.tolist()])
