@@ -45,12 +45,29 @@ class LyapunovFunction:
 
     def values(self, x: np.ndarray, K: np.ndarray, phi: np.ndarray) -> np.ndarray:
         """V at each sample: ``x`` (T, n), ``K`` (T, nu, ny), ``phi`` (T, nu)."""
-        Kh = K - self.K_s
-        ph = phi + self.phi_s
-        gi, li = np.linalg.inv(self.Gamma), np.linalg.inv(self.Lambda)
-        return (np.einsum("ti,ij,tj->t", x, self.P, x)
-                + np.einsum("ij,tjk,kl,til->t", gi, Kh, li, Kh)
-                + np.einsum("ti,ti->t", ph, ph) / self.lam)
+        return self.values_of_columns(x.T, K.reshape(K.shape[0], -1).T, phi.T)
+
+    def values_of_columns(self, x: np.ndarray, k: np.ndarray, phi: np.ndarray) -> np.ndarray:
+        """V at each sample from the signals as rows: ``x`` (n, T), ``k`` (nu ny, T) (K's
+        entries by rows), ``phi`` (nu, T)."""
+        kh = k - self.K_s.reshape(-1, 1)
+        ph = phi + self.phi_s.reshape(-1, 1)
+        # tr(Gamma^-1 Kh Lambda^-1 Kh^T) = vec(Kh)^T (Gamma^-1 kron Lambda^-T) vec(Kh), vec by rows
+        gain_form = np.kron(np.linalg.inv(self.Gamma), np.linalg.inv(self.Lambda).T)
+        return (_quadratic(self.P, x) + _quadratic(gain_form, kh)
+                + _quadratic(np.eye(ph.shape[0]) / self.lam, ph))
+
+
+def _quadratic(M: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """z_t^T M z_t for every column z_t of ``z`` (m, T), summed over the entries of M: the
+    matrices are small and the samples many, where a matrix product per sample is slower."""
+    total = np.zeros(z.shape[1])
+    for i in range(M.shape[0]):
+        for j in range(i, M.shape[0]):
+            weight = M[i, i] if i == j else M[i, j] + M[j, i]
+            if weight != 0.0:
+                total += weight * (z[i] * z[j])
+    return total
 
 
 @dataclass(frozen=True)
@@ -111,15 +128,15 @@ def attach_monitor(schedule, traj) -> None:
     if loop.noise is not None or loop.disturbance is not None:
         return
     n, (nu, ny) = loop.n_plant, V_of.K_s.shape
-    Y = np.column_stack([traj[name] for name in loop.state_names])
-    x = Y[:, :n]
+    Y = np.array([traj[name] for name in loop.state_names])  # one row per state
+    x = Y[:n]
     if loop.plant.state_names[0] == "r":  # command following: the error, about x_des
         if not isinstance(loop.command, Constant):
             return
         x_des = np.zeros(n)
         x_des[0] = loop.command.value
-        V_of, x = V_of.following(x_des), x - x_des
-    V = V_of.values(x, Y[:, n:n + nu * ny].reshape(-1, nu, ny), Y[:, n + nu * ny:n + nu * ny + nu])
+        V_of, x = V_of.following(x_des), x - x_des.reshape(-1, 1)
+    V = V_of.values_of_columns(x, Y[n:n + nu * ny], Y[n + nu * ny:n + nu * ny + nu])
     t_from = next((seg.t_start for seg in schedule.segments if seg.loop.adapting), np.inf)
     traj.data["V"] = V
     traj.diagnostics["lyapunov"] = monitor(traj.t, V, schedule.options.rtol, t_from).to_dict()

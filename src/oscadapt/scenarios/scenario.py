@@ -63,7 +63,9 @@ class Scenario:
     """A validated experiment: the closed loop, its schedule, variants and claims.
 
     Build one with :func:`load_scenario`; derive others with :meth:`with_overrides` and
-    :meth:`variant`. The data is kept as the nested dict of the TOML file.
+    :meth:`variant`. The data is kept as the nested dict of the TOML file. The schedule built
+    when the scenario is validated is kept and returned by :meth:`schedule` while the data is
+    unchanged (an edit of ``data`` in place is seen, validated and rebuilt on the next call).
     """
 
     def __init__(self, data: dict, source: str | None = None, path: Path | None = None,
@@ -72,6 +74,7 @@ class Scenario:
         self.source = source
         self.path = path
         self.variant_name = variant_name
+        self._schedule: tuple[dict, Schedule] | None = None
         self._validate()
 
     # -- identity -----------------------------------------------------------------------------
@@ -141,7 +144,21 @@ class Scenario:
 
     # -- what the engines run -----------------------------------------------------------------
     def schedule(self) -> Schedule:
-        """The segments between scheduled changes, each with its closed loop."""
+        """The segments between scheduled changes, each with its closed loop (the schedule is
+        immutable: one built for the same data is returned again)."""
+        if self._schedule is not None:
+            data, sched = self._schedule
+            if data == self.data:
+                return sched
+            self._schedule = None  # data edited in place: clean and validate it as a file is
+            self.data = schema.clean(schema.table(self.data, "the scenario"), "")
+            self._validate()
+            return self._schedule[1]
+        sched = self._build_schedule()
+        self._schedule = (copy.deepcopy(self.data), sched)
+        return sched
+
+    def _build_schedule(self) -> Schedule:
         t_end = self.t_end
         events = sorted(self.data.get("events", []), key=lambda e: e["t"])
         cuts = {0.0, t_end, *[float(e["t"]) for e in events]}

@@ -125,6 +125,9 @@ class Schedule:
     initial: dict
     output_dt: float = 0.01
     options: SolverOptions = field(default_factory=SolverOptions)
+    #: What an engine derived from this (immutable) schedule, by engine: the compiled engine's
+    #: arrays are encoded once per schedule (see :func:`oscadapt.sim.fast.encode.encode_schedule`).
+    memo: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self):
         self.check_budget()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -21,6 +22,47 @@ def _column_rank(name: str) -> tuple[int, int, str]:
         if pattern.match(name):
             return rank, int(digits[0]) if digits else 0, name
     return len(_PATTERNS), 0, name
+
+
+class EventLog(Sequence):
+    """The switching events of a run as a read-only sequence of (time, slot, mode before, mode
+    after) tuples, kept as the compiled engine's array and made into tuples only when read: a
+    run can switch hundreds of thousands of times, and building the tuples would cost more
+    than integrating.
+
+    Parameters
+    ----------
+    log
+        Rows (time, slot index, mode before, mode after), shape (n, 4).
+    slot_names
+        The slots' names by index.
+    """
+
+    def __init__(self, log: np.ndarray, slot_names: tuple[str, ...]):
+        self._log = log
+        self._names = slot_names
+
+    def __len__(self) -> int:
+        return self._log.shape[0]
+
+    def __getitem__(self, index):
+        if isinstance(index, slice):
+            return [self._row(r) for r in self._log[index].tolist()]
+        return self._row(self._log[index].tolist())
+
+    def __iter__(self):
+        return (self._row(r) for r in self._log.tolist())
+
+    def _row(self, row: list) -> tuple[float, str, int, int]:
+        return row[0], self._names[int(row[1])], int(row[2]), int(row[3])
+
+    def __eq__(self, other) -> bool:
+        if isinstance(other, EventLog):
+            return self._names == other._names and np.array_equal(self._log, other._log)
+        return isinstance(other, Sequence) and list(self) == list(other)
+
+    def __repr__(self) -> str:
+        return repr(list(self))
 
 
 @dataclass(eq=False)
@@ -41,7 +83,7 @@ class Trajectory:
     message: str = ""
     t_stop: float = float("nan")
     diagnostics: dict[str, float] = field(default_factory=dict)
-    events: list[tuple[float, str, int, int]] = field(default_factory=list)
+    events: Sequence[tuple[float, str, int, int]] = field(default_factory=list)
     name: str = ""
 
     def __getitem__(self, key: str) -> np.ndarray:

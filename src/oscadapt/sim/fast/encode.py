@@ -57,13 +57,21 @@ class Encoded:
 
 
 def encode_schedule(schedule: Schedule) -> Encoded:
-    """The compiled engine's arrays for ``schedule``.
+    """The compiled engine's arrays for ``schedule`` (made once per schedule and kept in its
+    ``memo``: the engine only reads them).
 
     Raises
     ------
     SimulationError
         When the segments' loops differ in structure, or a loop cannot be compiled.
     """
+    enc = schedule.memo.get("fast")
+    if enc is None:
+        enc = schedule.memo["fast"] = _encode(schedule)
+    return enc
+
+
+def _encode(schedule: Schedule) -> Encoded:
     segs = schedule.segments
     code = generate(segs[0].loop)
     ip = np.zeros((len(segs), C.N_IP), dtype=np.int64)

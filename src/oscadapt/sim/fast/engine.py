@@ -10,7 +10,7 @@ import numpy as np
 
 from ...errors import DivergenceWarning
 from ..schedule import Schedule
-from ..trajectory import Trajectory
+from ..trajectory import EventLog, Trajectory
 from . import codes as C
 from .encode import Encoded, encode_schedule
 from .integrator import run_serial
@@ -36,7 +36,7 @@ TRAJECTORY_STATUS = {C.STATUS_OK: "ok", C.STATUS_DIVERGED: "diverged", C.STATUS_
 def allocate(n_runs: int, enc: Encoded, samples: bool, event_capacity: int):
     """Output arrays of the integrator for ``n_runs`` runs."""
     ns = enc.ts.size if samples else 0
-    out = np.empty((n_runs, ns, len(enc.columns)))
+    out = np.empty((n_runs, len(enc.columns), ns))  # a column's samples are contiguous
     res = np.empty((n_runs, C.N_RES))
     evlog = np.empty((n_runs, event_capacity, 4))
     diag = np.empty((n_runs, C.N_DIAG), dtype=np.int64)
@@ -95,20 +95,20 @@ def stop_message(enc: Encoded, res_row: np.ndarray, opt_row: np.ndarray) -> str:
 
 def build_trajectory(enc: Encoded, out: np.ndarray, res_row: np.ndarray, evlog: np.ndarray,
                      diag_row: np.ndarray, opt_row: np.ndarray, name: str,
-                     warn: bool = True) -> Trajectory:
+                     warn: bool = True, own: bool = False) -> Trajectory:
     """The :class:`Trajectory` of one run from the integrator's output.
 
     A run that stopped early (diverged, or failed a budget) keeps its samples up to there and
     says why in its message; ``warn`` emits a :class:`DivergenceWarning` for it (single runs
-    do, batches report it in the trajectories' status instead).
+    do, batches report it in the trajectories' status instead). With ``own`` the signals are
+    views of ``out`` (a single run's array, used by nothing else), else copies (a batch's rows:
+    a trajectory kept alone must not keep the whole batch in memory).
     """
     status = int(res_row[C.RES_STATUS])
     message = stop_message(enc, res_row, opt_row)
     ns = int(res_row[C.RES_N_SAMPLES])
-    data = {col: out[:ns, j].copy() for j, col in enumerate(enc.columns)}
-    n_events = int(diag_row[C.D_EVENTS])
-    events = [(float(t), enc.slot_names[int(i)], int(a), int(b))
-              for t, i, a, b in evlog[:min(n_events, evlog.shape[0])]]
+    data = {col: out[j, :ns] if own else out[j, :ns].copy() for j, col in enumerate(enc.columns)}
+    events = EventLog(evlog[:min(int(diag_row[C.D_EVENTS]), evlog.shape[0])].copy(), enc.slot_names)
     diagnostics = {key: int(v) for key, v in zip(C.DIAG_KEYS, diag_row)}
     traj = Trajectory(t=enc.ts[:ns].copy(), data=data, status=TRAJECTORY_STATUS[status],
                       message=message, t_stop=float(res_row[C.RES_T_STOP]),
@@ -176,4 +176,4 @@ def simulate_fast(schedule: Schedule, name: str = "") -> Trajectory:
     """
     enc = encode_schedule(schedule)
     out, res, evlog, diag = run_encoded(enc, enc.fp[None], enc.y0[None], enc.opt[None], True)
-    return build_trajectory(enc, out[0], res[0], evlog[0], diag[0], enc.opt, name)
+    return build_trajectory(enc, out[0], res[0], evlog[0], diag[0], enc.opt, name, own=True)

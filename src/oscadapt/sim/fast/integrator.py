@@ -72,17 +72,77 @@ warnings.filterwarnings("ignore", category=NumbaExperimentalFeatureWarning)
 
 _f8, _i8, _b1 = types.float64, types.int64, types.boolean
 _vec, _ivec, _mat = types.float64[::1], types.int64[::1], types.float64[:, ::1]
-#: The signatures of the eight loop functions (see :mod:`oscadapt.sim.fast.codegen`).
-SIG_EVAL = types.void(_f8, _vec, _ivec, _vec, _vec, _i8, _vec, _mat)
-SIG_VALUES = _f8(_f8, _vec, _ivec, _vec, _vec, _mat)
+_fp, _ip = types.CPointer(types.float64), types.CPointer(types.int64)
+#: The signatures of the eight loop functions (see :mod:`oscadapt.sim.fast.codegen`). Their
+#: arrays travel as data pointers: each generated function knows its loop's sizes and views
+#: the memory with :func:`view1` / :func:`view2`, so a call passes 8 words instead of about 50
+#: (numba passes an array as 7 to 9 words), which made the call cost more than the field.
+SIG_EVAL = types.void(_f8, _fp, _ip, _fp, _fp, _i8, _fp, _fp)
+SIG_VALUES = _f8(_f8, _fp, _ip, _fp, _fp, _fp)
 SIG_INPUTS = SIG_EVAL
-SIG_RECORD = types.UniTuple(_f8, 4)(_f8, _vec, _ivec, _vec, _vec, _i8, _vec, _mat, _vec)
-SIG_SWITCH = types.Tuple((_i8, _i8, _b1))(_i8, _i8, _i8, _vec)
-SIG_SURFACE = _f8(_i8, _i8, _i8, _vec, _vec, _f8, _f8, _vec)
-SIG_LATCH = types.void(_i8, _i8, _i8, _vec, _vec, _f8, _f8, _vec)
-SIG_START = _i8(_i8, _f8, _f8, _vec, _vec)
+SIG_RECORD = types.UniTuple(_f8, 4)(_f8, _fp, _ip, _fp, _fp, _i8, _fp, _fp, _fp)
+SIG_SWITCH = types.Tuple((_i8, _i8, _b1))(_i8, _i8, _i8, _fp)
+SIG_SURFACE = _f8(_i8, _i8, _i8, _fp, _fp, _f8, _f8, _fp)
+SIG_LATCH = types.void(_i8, _i8, _i8, _fp, _fp, _f8, _f8, _fp)
+SIG_START = _i8(_i8, _f8, _f8, _fp, _fp)
 SIGNATURES = (SIG_EVAL, SIG_VALUES, SIG_INPUTS, SIG_RECORD, SIG_SWITCH, SIG_SURFACE, SIG_LATCH,
               SIG_START)
+
+
+@intrinsic
+def _ptr(typingctx, arr):
+    """The data pointer of a C-contiguous array (typing fails for any other layout, so a
+    strided view can never reach a loop function)."""
+    if not isinstance(arr, types.Array) or arr.layout != "C":
+        return None
+
+    def codegen(context, builder, signature, args):
+        return cgutils.create_struct_proxy(signature.args[0])(context, builder, value=args[0]).data
+
+    return types.CPointer(arr.dtype)(arr), codegen
+
+
+def _populate(context, builder, arrty, data, dims):
+    """An array of type ``arrty`` over ``data`` with shape ``dims`` (C order, no owner)."""
+    ary = context.make_array(arrty)(context, builder)
+    itemsize = context.get_constant(types.intp, context.get_abi_sizeof(
+        context.get_data_type(arrty.dtype)))
+    strides = [itemsize]
+    for d in reversed(dims[1:]):
+        strides.insert(0, builder.mul(strides[0], d))
+    context.populate_array(ary, data=data, shape=cgutils.pack_array(builder, dims),
+                           strides=cgutils.pack_array(builder, strides), itemsize=itemsize,
+                           meminfo=None)
+    return ary._getvalue()
+
+
+@intrinsic
+def view1(typingctx, ptr, n):
+    """The memory at ``ptr`` as a 1-d array of length ``n`` (the integrator owns it)."""
+    if not isinstance(ptr, types.CPointer):
+        return None
+    arrty = types.Array(ptr.dtype, 1, "C")
+
+    def codegen(context, builder, signature, args):
+        dims = [context.cast(builder, args[1], signature.args[1], types.intp)]
+        return _populate(context, builder, arrty, args[0], dims)
+
+    return arrty(ptr, n), codegen
+
+
+@intrinsic
+def view2(typingctx, ptr, n, m):
+    """The memory at ``ptr`` as an (n, m) C-ordered array (the integrator owns it)."""
+    if not isinstance(ptr, types.CPointer):
+        return None
+    arrty = types.Array(ptr.dtype, 2, "C")
+
+    def codegen(context, builder, signature, args):
+        dims = [context.cast(builder, a, t, types.intp) for a, t in zip(args[1:], signature.args[1:])]
+        return _populate(context, builder, arrty, args[0], dims)
+
+    return arrty(ptr, n, m), codegen
+
 
 
 def _function_at(sig):
@@ -120,6 +180,50 @@ def _functions(addresses):
     return (_eval_at(a[0, 0], a[0, 1]), _values_at(a[1, 0], a[1, 1]), _inputs_at(a[2, 0], a[2, 1]),
             _record_at(a[3, 0], a[3, 1]), _switch_at(a[4, 0], a[4, 1]),
             _surface_at(a[5, 0], a[5, 1]), _latch_at(a[6, 0], a[6, 1]), _start_at(a[7, 0], a[7, 1]))
+
+#: The loop functions called with arrays (inlined: each passes its arrays' data pointers).
+_inline = njit(cache=True, _nrt=False, error_model="numpy", inline="always")
+
+
+@_inline
+def _eval(fns, t, y, modes, mems, p, ad, dy, s):
+    fns[0](t, _ptr(y), _ptr(modes), _ptr(mems), _ptr(p), ad, _ptr(dy), _ptr(s))
+
+
+@_inline
+def _values(fns, t, y, modes, mems, p, s):
+    return fns[1](t, _ptr(y), _ptr(modes), _ptr(mems), _ptr(p), _ptr(s))
+
+
+@_inline
+def _inputs(fns, t, y, modes, mems, p, ad, dy, s):
+    fns[2](t, _ptr(y), _ptr(modes), _ptr(mems), _ptr(p), ad, _ptr(dy), _ptr(s))
+
+
+@_inline
+def _record_row(fns, t, y, modes, mems, p, ad, dy, s, row):
+    return fns[3](t, _ptr(y), _ptr(modes), _ptr(mems), _ptr(p), ad, _ptr(dy), _ptr(s), _ptr(row))
+
+
+@_inline
+def _switch_of(fns, i, j, mode, p):
+    return fns[4](i, j, mode, _ptr(p))
+
+
+@_inline
+def _surface(fns, i, j, mode, mems, y, v, vd, p):
+    return fns[5](i, j, mode, _ptr(mems), _ptr(y), v, vd, _ptr(p))
+
+
+@_inline
+def _latch(fns, i, j, mode, mems, y, v, vd, p):
+    fns[6](i, j, mode, _ptr(mems), _ptr(y), v, vd, _ptr(p))
+
+
+@_inline
+def _start(fns, i, v, vd, mems, p):
+    return fns[7](i, v, vd, _ptr(mems), _ptr(p))
+
 
 #: The helpers allocate nothing, so they are compiled without numba's reference counting: with it,
 #: every call that passes arrays through a branch costs several atomic increments (10x slower).
@@ -226,11 +330,11 @@ def _guard_value(i, j, mode, on_rate, t, y, modes, mems, ctx, p, ad, dy):
     """The value of guard ``j`` of slot ``i`` in ``mode`` at (t, y)."""
     fns, slot, s = ctx
     if on_rate:
-        fns[2](t, y, modes, mems, p, ad, dy, s)
+        _inputs(fns, t, y, modes, mems, p, ad, dy, s)
     else:
-        fns[1](t, y, modes, mems, p, s)
+        _values(fns, t, y, modes, mems, p, s)
         s[R_VD, i] = 0.0
-    return fns[5](i, j, mode, mems, y, s[R_V, i], s[R_VD, i], p)
+    return _surface(fns, i, j, mode, mems, y, s[R_V, i], s[R_VD, i], p)
 
 
 @_hot
@@ -239,11 +343,11 @@ def _flow_value(i, j, t, y, modes, mems, ctx, p, ad, dy):
     fns, slot, s = ctx
     if j < 0:
         if slot[1 + i, SL_RATE]:
-            fns[2](t, y, modes, mems, p, ad, dy, s)
+            _inputs(fns, t, y, modes, mems, p, ad, dy, s)
             return s[R_VD, i]
-        fns[1](t, y, modes, mems, p, s)
+        _values(fns, t, y, modes, mems, p, s)
         return s[R_V, i]
-    direction, target, on_rate = fns[4](i, j, modes[i], p)
+    direction, target, on_rate = _switch_of(fns, i, j, modes[i], p)
     return _guard_value(i, j, modes[i], on_rate, t, y, modes, mems, ctx, p, ad, dy)
 
 
@@ -265,7 +369,7 @@ def _rate_along_flow(i, j, t, y, modes, mems, ctx, p, ad, wk):
     fns, slot, s = ctx
     f = wk[0]
     yp = wk[1]
-    fns[0](t, y, modes, mems, p, ad, f, s)
+    _eval(fns, t, y, modes, mems, p, ad, f, s)
     n = y.shape[0]
     eps = _fd_step(t, y, f)
     for k in range(n):
@@ -310,16 +414,16 @@ def _with_sliding(t, y, modes, mems, ctx, p, ad, wk, out):
             out[slot[1 + i, SL_MEM_LO]] = _equivalent_unit(i, t, y, modes, out, ctx, p, ad, wk)
 
 
-@_hot
+@_inline
 def _rhs(t, y, modes, mems, ctx, sliding, p, ad, dy, wk):
     """The vector field integrated in the discrete state (with equivalent values when sliding)."""
     fns, slot, s = ctx
     if sliding:
         ms = s[R_MS]
         _with_sliding(t, y, modes, mems, ctx, p, ad, wk, ms)
-        fns[0](t, y, modes, ms, p, ad, dy, s)
+        _eval(fns, t, y, modes, ms, p, ad, dy, s)
     else:
-        fns[0](t, y, modes, mems, p, ad, dy, s)
+        _eval(fns, t, y, modes, mems, p, ad, dy, s)
 
 
 @_hot
@@ -331,12 +435,12 @@ def _initial_discrete(t, y, modes, mems, ctx, p, ad, wk):
         modes[i] = slot[1 + i, SL_PROVISIONAL]
     for k in range(slot[0, META_NMEM]):
         mems[k] = 0.0
-    fns[2](t, y, modes, mems, p, ad, wk[3], s)
+    _inputs(fns, t, y, modes, mems, p, ad, wk[3], s)
     for i in range(nslot):
-        modes[i] = fns[7](i, s[R_V, i], 0.0, mems, p)
-    fns[2](t, y, modes, mems, p, ad, wk[3], s)
+        modes[i] = _start(fns, i, s[R_V, i], 0.0, mems, p)
+    _inputs(fns, t, y, modes, mems, p, ad, wk[3], s)
     for i in range(nslot):
-        modes[i] = fns[7](i, s[R_V, i], s[R_VD, i], mems, p)
+        modes[i] = _start(fns, i, s[R_V, i], s[R_VD, i], mems, p)
 
 
 @_hot
@@ -345,7 +449,7 @@ def _reconcile(t, y, modes, mems, ctx, p, ad, wk):
     surface is still reached (a change that moves the switching value off it, e.g. a step of
     the command under a gate on u, leaves the slide; see HybridElement.reconcile)."""
     fns, slot, s = ctx
-    fns[2](t, y, modes, mems, p, ad, wk[3], s)
+    _inputs(fns, t, y, modes, mems, p, ad, wk[3], s)
     for i in range(slot[0, META_NSLOT]):
         if slot[1 + i, SL_SLIDES] and modes[i] == SLIDE:
             value = s[R_VD, i] if slot[1 + i, SL_RATE] else s[R_V, i]
@@ -353,7 +457,7 @@ def _reconcile(t, y, modes, mems, ctx, p, ad, wk):
                 continue
         elif slot[1 + i, SL_MEMORY]:
             continue
-        modes[i] = fns[7](i, s[R_V, i], s[R_VD, i], mems, p)
+        modes[i] = _start(fns, i, s[R_V, i], s[R_VD, i], mems, p)
 
 
 @_hot
@@ -373,7 +477,7 @@ def _build_events(modes, ctx, p, evs):
                 ne += 1
             continue
         for j in range(slot[1 + i, SL_NGUARDS]):
-            direction, target, on_rate = fns[4](i, j, modes[i], p)
+            direction, target, on_rate = _switch_of(fns, i, j, modes[i], p)
             if direction == 0:
                 continue
             evs[ne, 0] = i
@@ -423,7 +527,7 @@ def _fires_at_once(i, back_to, t, y, modes, mems, ctx, p, ad, wk):
     for k in range(y.shape[0]):
         big = max(big, abs(y[k]))
     for j in range(slot[1 + i, SL_NGUARDS]):
-        direction, target, on_rate = fns[4](i, j, modes[i], p)
+        direction, target, on_rate = _switch_of(fns, i, j, modes[i], p)
         if direction == 0 or target != back_to:
             continue
         value = _guard_value(i, j, modes[i], on_rate, t, y, modes, mems, ctx, p, ad, wk[3])
@@ -459,7 +563,7 @@ def _coincident(t, y, modes, mems, ctx, p, ad, wk):
         if slot[1 + i, SL_SLIDES] and modes[i] == SLIDE:
             continue
         for j in range(slot[1 + i, SL_NGUARDS]):
-            direction, target, on_rate = fns[4](i, j, modes[i], p)
+            direction, target, on_rate = _switch_of(fns, i, j, modes[i], p)
             if direction == 0:
                 continue
             value = _guard_value(i, j, modes[i], on_rate, t, y, modes, mems, ctx, p, ad, wk[3])
@@ -482,8 +586,8 @@ def _switch(i, j, target, is_guard, t, y, modes, mems, ctx, p, ad, wk):
     for k in range(lo, hi):
         saved[k] = mems[k]
     if is_guard and slot[1 + i, SL_MEMORY]:
-        fns[2](t, y, modes, mems, p, ad, wk[3], s)
-        fns[6](i, j, old, mems, y, s[R_V, i], s[R_VD, i], p)
+        _inputs(fns, t, y, modes, mems, p, ad, wk[3], s)
+        _latch(fns, i, j, old, mems, y, s[R_V, i], s[R_VD, i], p)
     modes[i] = target
     if (slot[1 + i, SL_SLIDES] and old == SLIDE) or not _fires_at_once(i, old, t, y, modes, mems,
                                                                        ctx, p, ad, wk):
@@ -908,16 +1012,16 @@ def _guard_rates(ne, evs, t, y, f, modes, mems, ctx, p, ad, wk, out):
         for k in range(n):
             yp[k] = y[k] + sgn * eps * f[k]
         if on_rate:
-            fns[2](t + sgn * eps, yp, modes, mems, p, ad, wk[3], s)
+            _inputs(fns, t + sgn * eps, yp, modes, mems, p, ad, wk[3], s)
         else:
-            fns[1](t + sgn * eps, yp, modes, mems, p, s)
+            _values(fns, t + sgn * eps, yp, modes, mems, p, s)
         for e in range(ne):
             if evs[e, 2] != EV_GUARD:
                 out[e] = 0.0
                 continue
             i = evs[e, 0]
             vd = s[R_VD, i] if evs[e, 5] != 0 else 0.0
-            g = fns[5](i, evs[e, 1], modes[i], mems, yp, s[R_V, i], vd, p)
+            g = _surface(fns, i, evs[e, 1], modes[i], mems, yp, s[R_V, i], vd, p)
             out[e] = g if side == 0 else (out[e] - g) / (2.0 * eps)
 
 
@@ -1054,16 +1158,16 @@ def _excursion(e, g0, g1, r0, r1, t0, h, y0, Q, dop, evs, modes, mems, ctx, slid
 # --------------------------------------------------------------------------------------------
 # output samples
 # --------------------------------------------------------------------------------------------
-@_hot
+@_inline
 def _store(r, ks, tk, yk, modes, mems, ctx, p, ad, wk, t_final, out, res):
     """Sample ``ks`` at (tk, yk) (mems with the equivalent values of sliding slots): its row
     in ``out`` (if kept) and the run's summary."""
     fns, slot, s = ctx
     row = s[R_ROW]
-    err, perf0, perf1, uabs = fns[3](tk, yk, modes, mems, p, ad, wk[3], s, row)
-    if out.shape[1] > 0:
+    err, perf0, perf1, uabs = _record_row(fns, tk, yk, modes, mems, p, ad, wk[3], s, row)
+    if out.shape[2] > 0:
         for k in range(slot[0, META_NCOL]):
-            out[r, ks, k] = row[k]
+            out[r, k, ks] = row[k]
     res[r, RES_FINAL_X1] = perf0
     res[r, RES_FINAL_X2] = perf1
     res[r, RES_ERR_LAST] = err
@@ -1122,7 +1226,7 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
          gbuf, modes, mems, wk, signals):
     """Integrate run ``r`` over all segments (see the module docstring).
 
-    ``vec`` (3, n), ``K`` (8, n), ``Q`` (n, 4), ``mats`` (2, n, n), ``piv`` (n,), ``evs``
+    ``vec`` (3, n), ``K`` (16, n), ``Q`` (n, DOP_POWER), ``mats`` (2, n, n), ``piv`` (n,), ``evs``
     (MAX_EV, 6), ``gbuf`` (4, MAX_EV: values and rates of the events at both step ends), ``modes`` (NSLOT + 1,), ``mems`` (NMEM + 1,), ``wk``
     (6, n) and the loop functions' ``ctx[2]`` (N_ROWS, WIDTH) are the run's work arrays,
     allocated by the caller so that this loop runs without reference counting.
@@ -1498,8 +1602,8 @@ def run_batch(addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag)
         Initial states.
     opt : float64 (N, N_OPT)
         rtol, atol, divergence bound, max events, max step, method per run.
-    out : float64 (N, ns, NCOL) or (N, 0, NCOL)
-        Samples; zero length for summaries.
+    out : float64 (N, NCOL, ns) or (N, NCOL, 0)
+        Samples, a column's contiguous; zero length for summaries.
     res : float64 (N, N_RES)
         Per-run status and summary metrics (written).
     evlog : float64 (N, cap, 4)
