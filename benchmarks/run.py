@@ -555,11 +555,11 @@ def w3() -> dict:
     from oscadapt.sim.fast.encode import encode_schedule
 
     enc = encode_schedule(sc.schedule())
-    cap = int(min(E.EVENTS_PER_RUN, enc.opt[E.C.OPT_MAX_EVENTS] + 1))
+    cap = int(min(E.SINGLE_RUN_EVENTS, enc.opt[E.C.OPT_MAX_EVENTS] + 1))  # as run_encoded's
 
     def one_pass():
         arrays = E.allocate(1, enc, True, cap)
-        E.call_entry(E.run_serial, enc, enc.fp[None], enc.y0[None], enc.opt[None], *arrays)
+        E.call_entry(enc, enc.fp[None], enc.y0[None], enc.opt[None], *arrays, parallel=False)
         return arrays
     t_pass = timed(one_pass, 11).wall
     tm = timed(lambda: E.run_encoded(enc, enc.fp[None], enc.y0[None], enc.opt[None], True), 11)
@@ -864,10 +864,11 @@ def write_results(r: dict) -> str:
     add(f"| oscadapt reference engine | {fmt_t(W3['ref_wall'])} | | {W3['ref_events']} | {W3['ref_steps']} | | |")
     add("")
     w3b = W3["breakdown"]
-    add(f"- Where oscadapt's time goes: one pass of the compiled integrator {fmt_t(w3b['one_pass'])}; the first pass "
-        f"keeps {w3b['first_pass_events']} events (`engine.EVENTS_PER_RUN`), so this run with {W3['os_events']} is "
-        f"integrated {w3b['passes']} time(s): `run_encoded` {fmt_t(w3b['run_encoded'])}; `build_trajectory` "
-        f"(the event list and samples) {fmt_t(w3b['build'])}; end to end {fmt_t(W3['os_wall'])}.")
+    add(f"- Where oscadapt's time goes: one pass of the compiled integrator {fmt_t(w3b['one_pass'])} (a single run "
+        f"has room for {w3b['first_pass_events']} events, `engine.SINGLE_RUN_EVENTS` or max_events + 1, so its "
+        f"{W3['os_events']} take {w3b['passes']} pass(es)); `run_encoded` (output arrays and the pass) "
+        f"{fmt_t(w3b['run_encoded'])}; `build_trajectory` (the event log and samples) {fmt_t(w3b['build'])}; "
+        f"end to end {fmt_t(W3['os_wall'])}.")
     add(f"- diffrax / oscadapt time per round: {', '.join(f'{x:.2f}' for x in W3['ratio_rounds'])}; "
         f"diffrax's trace and compile in this process: {W3['dx_compile']:.2f} s (paid in every process).")
     add(f"- fast vs the reference engine: **{W3['ref_wall'] / W3['os_wall']:.0f}x** (issue 4: >= 50x: "

@@ -24,7 +24,6 @@ from ..trajectory import Trajectory
 from . import codes as C
 from .encode import Encoded, encode_schedule
 from .engine import TRAJECTORY_STATUS, build_trajectory, run_encoded
-from .integrator import run_batch
 
 
 
@@ -206,7 +205,7 @@ def simulate_many(scenario: Scenario, overrides: Mapping[str, object],
     n = fp.shape[0]
     if not summary:
         return _trajectories(scenario.name, enc, fp, y0, opt)
-    out, res, evlog, diag = run_encoded(enc, fp, y0, opt, samples=False, entry=run_batch)
+    out, res, evlog, diag = run_encoded(enc, fp, y0, opt, samples=False, parallel=True)
     codes = res[:, C.RES_STATUS].astype(int)
     finished = codes == C.STATUS_OK
     status = np.array([TRAJECTORY_STATUS[c] for c in codes], dtype=object).astype(str)
@@ -225,6 +224,6 @@ def simulate_many(scenario: Scenario, overrides: Mapping[str, object],
 def _trajectories(name: str, enc: Encoded, fp: np.ndarray, y0: np.ndarray,
                   opt: np.ndarray) -> list[Trajectory]:
     """The trajectories of a batch, each with its whole event list."""
-    out, res, evlog, diag = run_encoded(enc, fp, y0, opt, samples=True, entry=run_batch)
+    out, res, evlog, diag = run_encoded(enc, fp, y0, opt, samples=True, parallel=True)
     return [build_trajectory(enc, out[r], res[r], evlog[r], diag[r], opt[r], name, warn=False)
             for r in range(fp.shape[0])]

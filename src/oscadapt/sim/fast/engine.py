@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 
 import numba
 import numpy as np
@@ -13,7 +14,7 @@ from ..schedule import Schedule
 from ..trajectory import EventLog, Trajectory
 from . import codes as C
 from .encode import Encoded, encode_schedule
-from .integrator import run_serial
+from .integrator import run_released, run_serial
 
 #: The most runs per call of the batch entry, and the time a call should take: Ctrl-C is
 #: handled between calls (results do not depend on the chunking: runs are independent).
@@ -43,25 +44,46 @@ def allocate(n_runs: int, enc: Encoded, samples: bool, event_capacity: int):
     return out, res, evlog, diag
 
 
-def call_entry(entry, enc: Encoded, fp, y0, opt, out, res, evlog, diag) -> None:
-    """Run the integrator's ``entry`` on every run; a batch goes in chunks sized to take about
-    :data:`CHUNK_SECONDS` each, so Python handles Ctrl-C between them (the single-run entry
-    lets it through every ``INTERRUPT_EVERY`` steps). Raises :class:`KeyboardInterrupt` when a
-    run was interrupted."""
+def call_entry(enc: Encoded, fp, y0, opt, out, res, evlog, diag, parallel: bool) -> None:
+    """Run the integrator on every run.
+
+    A single run, or a batch on one thread (``numba.get_num_threads()``), runs on the calling
+    thread with :func:`~.integrator.run_serial`, which lets Ctrl-C through every
+    ``INTERRUPT_EVERY`` steps. A ``parallel`` batch on several threads goes in chunks sized to
+    take about :data:`CHUNK_SECONDS` each, every chunk split into slices that a pool of that
+    many threads runs with :func:`~.integrator.run_released` (without the GIL); Python handles
+    Ctrl-C between chunks. Results do not depend on the chunking: runs are independent.
+
+    Raises
+    ------
+    KeyboardInterrupt
+        When a run was interrupted.
+    """
     n = fp.shape[0]
-    threads = numba.get_num_threads()
-    step = n if entry is run_serial else threads
-    lo = 0
-    while lo < n:
-        hi = min(n, lo + step)
-        start = time.perf_counter()
-        entry(enc.code.addresses, enc.code.slot, enc.ip, fp[lo:hi], enc.tseg, enc.ts, y0[lo:hi],
-              opt[lo:hi], out[lo:hi], res[lo:hi], evlog[lo:hi], diag[lo:hi])
-        if np.any(res[lo:hi, C.RES_STATUS] == C.STATUS_INTERRUPTED):
+    threads = numba.get_num_threads() if parallel else 1
+    args = (enc.code.addresses, enc.code.slot, enc.ip)
+    if threads == 1 or n == 1:
+        run_serial(*args, fp, enc.tseg, enc.ts, y0, opt, out, res, evlog, diag)
+        if np.any(res[:, C.RES_STATUS] == C.STATUS_INTERRUPTED):
             raise KeyboardInterrupt
-        per_run = max(time.perf_counter() - start, 1e-6) / (hi - lo)
-        step = max(threads, min(BATCH_CHUNK, int(CHUNK_SECONDS / per_run) // threads * threads))
-        lo = hi
+        return
+
+    def piece(lo: int, hi: int) -> None:
+        run_released(*args, fp[lo:hi], enc.tseg, enc.ts, y0[lo:hi], opt[lo:hi], out[lo:hi],
+                     res[lo:hi], evlog[lo:hi], diag[lo:hi])
+
+    step, lo = threads, 0
+    with ThreadPoolExecutor(max_workers=threads) as pool:
+        while lo < n:
+            hi = min(n, lo + step)
+            start = time.perf_counter()
+            # a few slices per thread, taken as threads come free: runs differ in cost
+            cuts = np.unique(np.linspace(lo, hi, min(hi - lo, 4 * threads) + 1).astype(int))
+            for job in [pool.submit(piece, a, b) for a, b in zip(cuts[:-1], cuts[1:])]:
+                job.result()
+            per_run = max(time.perf_counter() - start, 1e-6) / (hi - lo)
+            step = max(threads, min(BATCH_CHUNK, int(CHUNK_SECONDS / per_run) // threads * threads))
+            lo = hi
 
 
 def stop_message(enc: Encoded, res_row: np.ndarray, opt_row: np.ndarray) -> str:
@@ -119,8 +141,9 @@ def build_trajectory(enc: Encoded, out: np.ndarray, res_row: np.ndarray, evlog: 
 
 
 def run_encoded(enc: Encoded, fp: np.ndarray, y0: np.ndarray, opt: np.ndarray, samples: bool,
-                entry=run_serial):
-    """Run ``fp.shape[0]`` runs of ``enc``'s loop; every run's whole event log is kept.
+                parallel: bool = False):
+    """Run ``fp.shape[0]`` runs of ``enc``'s loop (on numba's number of threads when
+    ``parallel``); every run's whole event log is kept.
 
     Returns the integrator's (out, res, evlog, diag) with one row per run.
     """
@@ -128,12 +151,12 @@ def run_encoded(enc: Encoded, fp: np.ndarray, y0: np.ndarray, opt: np.ndarray, s
     per_run = EVENTS_PER_RUN if n > 1 else SINGLE_RUN_EVENTS
     cap = int(min(per_run, opt[:, C.OPT_MAX_EVENTS].max() + 1))
     out, res, evlog, diag = allocate(n, enc, samples=samples, event_capacity=cap if samples else 0)
-    call_entry(entry, enc, fp, y0, opt, out, res, evlog, diag)
+    call_entry(enc, fp, y0, opt, out, res, evlog, diag, parallel)
     again = np.flatnonzero(diag[:, C.D_EVENTS] > cap) if samples else np.zeros(0, dtype=int)
     if again.size:
         cap2 = int(diag[again, C.D_EVENTS].max())
         out2, res2, evlog2, diag2 = allocate(again.size, enc, samples=True, event_capacity=cap2)
-        call_entry(entry, enc, fp[again], y0[again], opt[again], out2, res2, evlog2, diag2)
+        call_entry(enc, fp[again], y0[again], opt[again], out2, res2, evlog2, diag2, parallel)
         evlog = np.concatenate([evlog, np.zeros((n, cap2 - cap, 4))], axis=1)
         out[again], res[again], evlog[again], diag[again] = out2, res2, evlog2, diag2
     return out, res, evlog, diag

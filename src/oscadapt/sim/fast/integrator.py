@@ -38,9 +38,10 @@ It mirrors the reference engine's hybrid loop:
 
 The discrete state is ``modes`` (one int per slot) and ``mems`` (the slots' memory values;
 for a sliding slot ``mems[MEM_LO]`` holds the equivalent value). ``wk`` (6 state-sized rows)
-is the integrator's scratch, ``s`` (rows ``R_*``) the loop functions'. :func:`run_batch` runs
-many closed loops in parallel, each with its own steps; runs share no state, so the results are
-bit-identical whatever the number of threads. :func:`run_serial` runs them on the calling thread.
+is the integrator's scratch, ``s`` (rows ``R_*``) the loop functions'. :func:`run_serial` runs
+closed loops one after the other, each with its own steps, on the calling thread;
+:func:`run_released` does the same without the GIL, so threads run slices of a batch in
+parallel; runs share no state, so the results are bit-identical whatever the number of threads.
 """
 
 from __future__ import annotations
@@ -49,7 +50,7 @@ import math
 import warnings
 
 import numpy as np
-from numba import njit, prange, types
+from numba import njit, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 from numba.core.errors import NumbaExperimentalFeatureWarning
@@ -325,7 +326,7 @@ MAX_FACTOR = 10.0
 # --------------------------------------------------------------------------------------------
 # the hybrid logic over the loop functions (ctx = (fns, slot, s))
 # --------------------------------------------------------------------------------------------
-@_hot
+@_inline
 def _guard_value(i, j, mode, on_rate, t, y, modes, mems, ctx, p, ad, dy):
     """The value of guard ``j`` of slot ``i`` in ``mode`` at (t, y)."""
     fns, slot, s = ctx
@@ -493,7 +494,7 @@ def _build_events(modes, ctx, p, evs):
     return ne
 
 
-@_hot
+@_inline
 def _event_value(e, evs, t, y, modes, mems, ctx, p, ad, wk, bound, band):
     """Event function ``e``; a non-sliding guard fires ``band`` beyond its surface."""
     kind = evs[e, 2]
@@ -908,7 +909,7 @@ def _dense_coefficients(implicit, dop, K, Q, t, y, y_new, h, modes, mems, ctx, s
     return 0
 
 
-@_hot
+@_inline
 def _dense(dop, tt, t0, h, y0, Q, out):
     """The interpolant of the step [t0, t0 + h] at tt, into ``out``: DOP853's of degree 7
     (``dop``, in scipy's form), else the polynomial y0 + h x (Q0 + x (Q1 + x (Q2 + x Q3)))."""
@@ -924,7 +925,7 @@ def _dense(dop, tt, t0, h, y0, Q, out):
     for k in range(y0.shape[0]):
         out[k] = y0[k] + h * x * (Q[k, 0] + x * (Q[k, 1] + x * (Q[k, 2] + x * Q[k, 3])))
 
-@_hot
+@_inline
 def _event_on_dense(e, tt, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound, band):
     yd = wk[4]
     _dense(dop, tt, t0, h, y0, Q, yd)
@@ -1568,19 +1569,9 @@ _ENTRY = types.void(types.int64[:, ::1], types.int64[:, ::1], types.int64[:, ::1
 
 @njit(_ENTRY, cache=True, error_model="numpy")
 def run_serial(addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
-    """:func:`run_batch` on the calling thread, without the thread pool (no start-up cost: for
-    single runs). It holds the GIL and, every ``INTERRUPT_EVERY`` steps, lets Python handle
-    pending signals (``PyErr_CheckSignals``): Ctrl-C stops the run with ``STATUS_INTERRUPTED``.
-    """
-    fns = _functions(addresses)
-    signals = (True, _check_signals_at(addresses[8, 0], 0), _clear_error_at(addresses[9, 0], 0))
-    for r in range(fp.shape[0]):
-        _run_with_work(r, fns, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, signals)
-
-
-@njit(_ENTRY, parallel=True, cache=True, nogil=True, error_model="numpy")
-def run_batch(addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
-    """Integrate the runs ``r = 0 .. N-1`` in parallel.
+    """Integrate the runs ``r = 0 .. N-1`` one after the other on the calling thread, holding
+    the GIL: every ``INTERRUPT_EVERY`` steps it lets Python handle pending signals
+    (``PyErr_CheckSignals``), so Ctrl-C stops the run with ``STATUS_INTERRUPTED``.
 
     Parameters
     ----------
@@ -1610,11 +1601,21 @@ def run_batch(addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag)
         Switching events (t, slot, mode before, mode after), the first ``cap`` of them.
     diag : int64 (N, N_DIAG)
         Counters (written).
-
-    The threads run without the GIL, so they cannot look at signals: callers run big batches
-    in chunks and let Python handle Ctrl-C between them.
     """
     fns = _functions(addresses)
+    signals = (True, _check_signals_at(addresses[8, 0], 0), _clear_error_at(addresses[9, 0], 0))
+    for r in range(fp.shape[0]):
+        _run_with_work(r, fns, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, signals)
+
+
+@njit(_ENTRY, cache=True, nogil=True, error_model="numpy")
+def run_released(addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
+    """:func:`run_serial` without the GIL, for batches: Python threads run disjoint slices of
+    a batch at once (:func:`oscadapt.sim.fast.engine.call_entry`). It cannot look at signals;
+    callers run big batches in chunks and let Python handle Ctrl-C between them. It shares
+    every compiled function with :func:`run_serial` (a ``prange`` entry recompiled the whole
+    integrator, doubling the first compilation)."""
+    fns = _functions(addresses)
     signals = (False, _check_signals_at(addresses[8, 0], 0), _clear_error_at(addresses[9, 0], 0))
-    for r in prange(fp.shape[0]):
+    for r in range(fp.shape[0]):
         _run_with_work(r, fns, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, signals)
