@@ -274,3 +274,28 @@ def test_fast_engine_refuses_a_callable_plant_with_a_one_line_message():
     loop = StateSpaceLoop(plant, corollary2(sign_b=1, poles=[-1.0, -2.0], Lambda=np.eye(2), lam=1.0))
     with pytest.raises(oa.OscadaptError, match=r"runs a CallablePlant only when f .*numba.njit.*use engine='reference'"):
         simulate_fast(Schedule((Segment(0.0, 1.0, loop),), initial={"x": [1.0, 0.0]}))
+
+
+def test_dop853_sums_are_exactly_the_nonzero_coefficients_of_scipy_tables():
+    """The compiled DOP853 writes its stage, solution, error and dense-output sums term by term;
+    they must name every non-zero coefficient of scipy's tables and no other."""
+    import inspect
+    import re
+
+    from scipy.integrate._ivp import dop853_coefficients as tables
+
+    from oscadapt.sim.fast import integrator
+
+    source = "".join(inspect.getsource(f.py_func) for f in (
+        integrator._dop853_step, integrator._dop853_dense_stages, integrator._dense_coefficients))
+
+    def named(table):
+        return {tuple(int(i) for i in m.split(", ")) for m in re.findall(rf"\b{table}\[([\d, ]+)\]", source)}
+
+    assert named("DOP_A") == {(s, j) for s in [*range(1, 12), 13, 14, 15] for j in range(s)
+                              if tables.A[s, j] != 0.0}
+    assert named("DOP_C") == {(s,) for s in [*range(1, 12), 13, 14, 15]}
+    assert named("DOP_B") == {(j,) for j in range(12) if tables.B[j] != 0.0}
+    assert named("DOP_E5") == {(j,) for j in range(13) if tables.E5[j] != 0.0}
+    assert named("DOP_E3") == {(j,) for j in range(13) if tables.E3[j] != 0.0}
+    assert named("DOP_D") == {(i, j) for i in range(4) for j in range(16) if tables.D[i, j] != 0.0}

@@ -14,6 +14,7 @@ own terms to V'; adaptation held before ``adapt_from`` leaves the cross terms).
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -52,10 +53,14 @@ class LyapunovFunction:
         entries by rows), ``phi`` (nu, T)."""
         kh = k - self.K_s.reshape(-1, 1)
         ph = phi + self.phi_s.reshape(-1, 1)
-        # tr(Gamma^-1 Kh Lambda^-1 Kh^T) = vec(Kh)^T (Gamma^-1 kron Lambda^-T) vec(Kh), vec by rows
-        gain_form = np.kron(np.linalg.inv(self.Gamma), np.linalg.inv(self.Lambda).T)
-        return (_quadratic(self.P, x) + _quadratic(gain_form, kh)
+        return (_quadratic(self.P, x) + _quadratic(self._gain_form, kh)
                 + _quadratic(np.eye(ph.shape[0]) / self.lam, ph))
+
+    @functools.cached_property
+    def _gain_form(self) -> np.ndarray:
+        """tr(Gamma^-1 Kh Lambda^-1 Kh^T) = vec(Kh)^T (Gamma^-1 kron Lambda^-T) vec(Kh), vec by
+        rows: the matrix of the gains' quadratic form."""
+        return np.kron(np.linalg.inv(self.Gamma), np.linalg.inv(self.Lambda).T)
 
 
 def _quadratic(M: np.ndarray, z: np.ndarray) -> np.ndarray:
@@ -117,26 +122,39 @@ def attach_monitor(schedule, traj) -> None:
     needs the command to be constant (the theorem's V is for a fixed equilibrium); with any
     other command, events that change the loop, or measurement noise or a disturbance (which
     the [model]'s V does not account for), nothing is added."""
+    if "lyapunov" not in schedule.memo:
+        schedule.memo["lyapunov"] = _monitored(schedule)
+    found = schedule.memo["lyapunov"]
+    if found is None or not len(traj.t):
+        return
+    V_of, x_des, t_from = found
+    loop = schedule.segments[0].loop
+    n, (nu, ny) = loop.n_plant, V_of.K_s.shape
+    Y = np.array([traj[name] for name in loop.state_names])  # one row per state
+    x = Y[:n] if x_des is None else Y[:n] - x_des.reshape(-1, 1)
+    V = V_of.values_of_columns(x, Y[n:n + nu * ny], Y[n + nu * ny:n + nu * ny + nu])
+    traj.data["V"] = V
+    traj.diagnostics["lyapunov"] = monitor(traj.t, V, schedule.options.rtol, t_from).to_dict()
+
+
+def _monitored(schedule) -> tuple[LyapunovFunction, np.ndarray | None, float] | None:
+    """What :func:`attach_monitor` needs of a schedule (its V, the command's equilibrium for a
+    loop that follows one, when adaptation starts), or None where the monitor does not apply."""
     from .command import Constant
 
     loops = {id(seg.loop): seg.loop for seg in schedule.segments}
     loop = schedule.segments[0].loop
     V_of = getattr(loop, "lyapunov", None)
-    if V_of is None or not len(traj.t) or len({(lp.plant, lp.controller, lp.command)
-                                                for lp in loops.values()}) > 1:
-        return
+    if V_of is None or len({(lp.plant, lp.controller, lp.command) for lp in loops.values()}) > 1:
+        return None
     if loop.noise is not None or loop.disturbance is not None:
-        return
-    n, (nu, ny) = loop.n_plant, V_of.K_s.shape
-    Y = np.array([traj[name] for name in loop.state_names])  # one row per state
-    x = Y[:n]
+        return None
+    x_des = None
     if loop.plant.state_names[0] == "r":  # command following: the error, about x_des
         if not isinstance(loop.command, Constant):
-            return
-        x_des = np.zeros(n)
+            return None
+        x_des = np.zeros(loop.n_plant)
         x_des[0] = loop.command.value
-        V_of, x = V_of.following(x_des), x - x_des.reshape(-1, 1)
-    V = V_of.values_of_columns(x, Y[n:n + nu * ny], Y[n + nu * ny:n + nu * ny + nu])
+        V_of = V_of.following(x_des)
     t_from = next((seg.t_start for seg in schedule.segments if seg.loop.adapting), np.inf)
-    traj.data["V"] = V
-    traj.diagnostics["lyapunov"] = monitor(traj.t, V, schedule.options.rtol, t_from).to_dict()
+    return V_of, x_des, t_from

@@ -62,11 +62,10 @@ _DECORATORS = {"loop_eval": "SIG_EVAL", "loop_values": "SIG_VALUES", "loop_input
                "loop_record": "SIG_RECORD", "slot_switch": "SIG_SWITCH",
                "slot_surface": "SIG_SURFACE", "slot_latch": "SIG_LATCH", "slot_start": "SIG_START"}
 _SIGNATURE_NAMES = tuple(_DECORATORS.values())
-#: How an exported loop function views each array the integrator passes as a data pointer
-#: (the sizes are the generated module's constants).
-_POINTER_VIEWS = {"y": "view1(y, NY)", "dy": "view1(dy, NY)", "modes": "view1(modes, NMODES)",
-                  "mems": "view1(mems, NMEMS)", "p": "view1(p, NP)", "s": "view2(s, N_ROWS, WIDTH)",
-                  "row": "view1(row, WIDTH)"}
+#: The shape of each array the integrator passes to the loop functions as a data pointer (the
+#: generated module's constants), by parameter name.
+_POINTER_VIEWS = {"y": ("NY",), "dy": ("NY",), "modes": ("NMODES",), "mems": ("NMEMS",),
+                  "p": ("NP",), "s": ("N_ROWS", "WIDTH"), "row": ("WIDTH",)}
 _LOADED: dict[str, ModuleType] = {}
 _GENERATED: dict[tuple, "LoopCode"] = {}
 _ADDRESSES: dict[str, np.ndarray] = {}
@@ -238,8 +237,7 @@ class _Writer:
         for alias, (module, qualname) in self.imports.items():
             head.append(f"from {module} import {qualname} as {alias}")
         nrt = "" if self.nrt else ", _nrt=False"
-        head += ["", "_wrap = njit(_nrt=False, inline=\"always\", error_model=\"numpy\")",
-                 f"_inner = njit(inline=\"always\", error_model=\"numpy\"{nrt})", ""]
+        head += ["", "_wrap = njit(_nrt=False, inline=\"always\", error_model=\"numpy\")", ""]
         for fn in self.wrapped:
             alias, _, name = fn.partition("_")  # aliases (P0, S0, C0, ...) have no underscore
             head.append(f"{fn} = _wrap(_{alias}.{name})")
@@ -251,16 +249,31 @@ class _Writer:
                  "# the sizes of the arrays the integrator passes (as data pointers)",
                  *(f"{k} = {v}" for k, v in sizes.items()), ""]
         body = "\n".join(self.lines).replace("wk", "s")
-        for name in _DECORATORS:  # the loop functions on arrays, inlined into their exports
-            body = re.sub(rf"(?<![\w.]){name}\(", f"_{name}(", body)
-        body = body.replace("@_hot\n", "@_inner\n")
-        exports = []
         for name, sig in _DECORATORS.items():
-            params = re.search(rf"def _{name}\(([^)]*)\):", body).group(1).replace(" ", "").split(",")
-            args = ", ".join(_POINTER_VIEWS.get(a, a) for a in params)
-            exports.append(f"@njit({sig}, cache=True, error_model=\"numpy\"{nrt})\n"
-                           f"def {name}({', '.join(params)}):\n    return _{name}({args})\n")
-        return "\n".join(head) + "\n" + body + "\n\n" + "\n\n".join(exports)
+            body = re.sub(rf"@_hot\ndef {name}\(([^)]*)\):\n(    \"\"\"(?:.|\n)*?\"\"\"\n)?",
+                          functools.partial(_pointer_function, name, sig, nrt), body)
+        # a loop function calling another passes its pointers on
+        body = re.sub(rf"(?<![\w.])({'|'.join(_DECORATORS)})\(([^)]*)\)",
+                      lambda m: f"{m.group(1)}({', '.join(_pointer_argument(a) for a in m.group(2).split(', '))})",
+                      body)
+        return "\n".join(head) + "\n" + body + "\n"
+
+
+def _pointer_argument(name: str) -> str:
+    """A loop function's argument as it passes it to another: its pointer, if it is one."""
+    return f"{name}_" if name in _POINTER_VIEWS else name
+
+
+def _pointer_function(name: str, sig: str, nrt: str, match: re.Match) -> str:
+    """The compiled header of loop function ``name``: its arrays arrive as data pointers
+    (``y_``, ...) and are viewed with the module's sizes (:data:`_POINTER_VIEWS`)."""
+    params = match.group(1).replace(" ", "").split(",")
+    views = "".join(f"    {a} = view{len(_POINTER_VIEWS[a])}({a}_, {', '.join(_POINTER_VIEWS[a])})\n"
+                    for a in params if a in _POINTER_VIEWS)
+    return (f"@njit({sig}, cache=True, error_model=\"numpy\"{nrt})\n"
+            f"def {name}({', '.join(_pointer_argument(a) for a in params)}):\n"
+            + (match.group(2) or "") + views)
+
 
 
 def _slot_functions(w: _Writer, slots, aliases, el_args, mem_lo, mem_hi, z_lo, z_hi) -> None:
