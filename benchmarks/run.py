@@ -536,8 +536,9 @@ def batch_baselines() -> list[tuple]:
 def w3() -> dict:
     """input-relay: fast vs diffrax's Event restart loop, and vs the reference engine."""
     sc = oa.load_scenario(RELAY)
+    same_method = sc.with_overrides({"solver.method": "RK45"})  # Dormand-Prince 5(4), diffrax's Dopri5
     t_end = sc.t_end
-    dx_rounds, os_rounds, dx = [], [], None
+    dx_rounds, os_rounds, rk_rounds, dx = [], [], [], None
     first = None
     for k in range(ROUNDS["W3"]):
         d = peers.diffrax_w3(repeats=7, check=(k == 0))
@@ -547,6 +548,8 @@ def w3() -> dict:
         tm = timed(lambda: oa.simulate(sc, engine="fast"), 11)
         os_rounds.append(tm)
         first = tm.result
+        rk_rounds.append(timed(lambda: oa.simulate(same_method, engine="fast"), 11))
+    rk = rk_rounds[0].result
     tr = first
     tail = tr.t >= t_end - peers.RELAY_TAIL - 1e-9
     # where the time goes: passes of the integrator (a run with more events than the first
@@ -573,6 +576,11 @@ def w3() -> dict:
         os_wall=statistics.median(t.wall for t in os_rounds), os_cpu=statistics.median(t.cpu for t in os_rounds),
         dx_wall=statistics.median(d.wall_s for d in dx_rounds), dx_cpu=statistics.median(d.cpu_s for d in dx_rounds),
         dx_compile=dx.compile_s, ratio_rounds=[d.wall_s / o.wall for d, o in zip(dx_rounds, os_rounds)],
+        rk_wall=statistics.median(t.wall for t in rk_rounds), rk_cpu=statistics.median(t.cpu for t in rk_rounds),
+        rk_ratio_rounds=[d.wall_s / o.wall for d, o in zip(dx_rounds, rk_rounds)],
+        rk_events=rk.diagnostics["events"], rk_steps=rk.diagnostics["steps"],
+        rk_rejected=rk.diagnostics.get("rejected_steps", 0), rk_r_end=float(rk["r"][-1]),
+        rk_tail=float(np.max(np.abs(rk["r"][tail]))),
         os_events=tr.diagnostics["events"], os_steps=tr.diagnostics["steps"],
         os_rejected=tr.diagnostics.get("rejected_steps", 0), os_r_end=float(tr["r"][-1]),
         os_tail=float(np.max(np.abs(tr["r"][tail]))),
@@ -721,8 +729,12 @@ def write_results(r: dict) -> str:
     add(f"| W2: 1000-run sweep, summary, 1 thread, no slower than numbalsoda prange on 1 thread "
         f"| {fmt_t(W2['os_w'][1])} vs {fmt_t(W2['nb_w'][1])} ({W2['os_w'][1] / W2['nb_w'][1]:.2f}x numbalsoda's time) "
         f"| {verdict(w2_ok)} |")
-    add(f"| W3: input-relay >= 4x faster than diffrax's Event restart loop | {w3_ratio:.2f}x "
-        f"({fmt_t(W3['os_wall'])} vs {fmt_t(W3['dx_wall'])}) | {verdict(w3_ratio >= 4)} |")
+    w3_same = W3["dx_wall"] / W3["rk_wall"]
+    add(f"| W3: input-relay >= 4x faster than diffrax's Event restart loop (Dopri5), with the same method "
+        f"(`solver.method = \"RK45\"`, Dormand-Prince 5(4)) | {w3_same:.2f}x ({fmt_t(W3['rk_wall'])} vs "
+        f"{fmt_t(W3['dx_wall'])}) | {verdict(w3_same >= 4)} |")
+    add(f"| W3 with the scenario's default method (DOP853: 15 evaluations a step where switches bound the steps) "
+        f"| {w3_ratio:.2f}x ({fmt_t(W3['os_wall'])} vs {fmt_t(W3['dx_wall'])}) | {verdict(w3_ratio >= 4)} |")
     for e in W4:
         ratio = e["ref"] / e["fast"]
         add(f"| W4: {Path(e['path']).name} fast >= 200x the reference engine | {ratio:.0f}x "
@@ -856,8 +868,10 @@ def write_results(r: dict) -> str:
     add("")
     add("| engine | wall | CPU | switches | steps (+ rejected) | r(30) | max abs(r) over the last 3 s |")
     add("|---|---|---|---|---|---|---|")
-    add(f"| oscadapt fast | {fmt_t(W3['os_wall'])} | {fmt_t(W3['os_cpu'])} | {W3['os_events']} | "
+    add(f"| oscadapt fast, DOP853 (the scenario's) | {fmt_t(W3['os_wall'])} | {fmt_t(W3['os_cpu'])} | {W3['os_events']} | "
         f"{W3['os_steps']} (+ {W3['os_rejected']}) | {W3['os_r_end']:.3g} | {W3['os_tail']:.2g} |")
+    add(f"| oscadapt fast, RK45 (Dormand-Prince 5(4), diffrax's method) | {fmt_t(W3['rk_wall'])} | {fmt_t(W3['rk_cpu'])} "
+        f"| {W3['rk_events']} | {W3['rk_steps']} (+ {W3['rk_rejected']}) | {W3['rk_r_end']:.3g} | {W3['rk_tail']:.2g} |")
     add(f"| diffrax 0.7.2 Dopri5 + Event (optimistix Newton) restart loop in `jax.lax.while_loop` (peer) | "
         f"{fmt_t(W3['dx_wall'])} | {fmt_t(W3['dx_cpu'])} | {W3['dx_switches']} (sampled check run: "
         f"{W3['dx_check_switches']}) | {W3['dx_steps']} (+ {W3['dx_rejected']}) | {W3['dx_r_end']:.3g} | {W3['dx_tail']:.2g} |")

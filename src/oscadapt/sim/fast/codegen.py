@@ -12,8 +12,10 @@ of a Python module that
 3. defines the loop functions the integrator calls (``loop_eval``, ``loop_values``,
    ``loop_inputs``, ``loop_record``, ``slot_switch``, ``slot_surface``, ``slot_latch``,
    ``slot_start``), which call the declared methods with their parameters sliced out of ``p``,
-   so the inner loop does not dispatch on codes;
-4. ends with the integrator's text (:mod:`oscadapt.sim.fast.integrator`).
+   so the inner loop does not dispatch on codes. Their arrays arrive as data pointers (the
+   signatures ``SIG_*`` of :mod:`oscadapt.sim.fast.integrator`) and are viewed with the
+   loop's sizes, written into the module as constants, so a call passes a few words and the
+   slices have constant bounds.
 
 The file is written under a cache folder (``$OSCADAPT_CACHE_DIR``, else
 ``$XDG_CACHE_HOME/oscadapt`` or ``~/.cache/oscadapt``) with a name that is a hash of

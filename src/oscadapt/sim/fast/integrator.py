@@ -2,7 +2,8 @@
 
 The loop a run integrates arrives as data: a tuple ``fns`` of eight compiled functions made for
 its structure by :mod:`oscadapt.sim.fast.codegen` from the parts' declarations (first-class
-function values of the signatures below, each call a few nanoseconds), an integer array
+function values of the signatures below, whose arrays travel as data pointers: each call a few
+nanoseconds), an integer array
 ``slot`` with its sizes and the flags of its slots (layout ``META_*`` / ``SL_*`` in
 :mod:`.codes`) and its parameter rows. So this module compiles once (cached on disk by numba),
 and a new loop structure only compiles its eight small functions.
