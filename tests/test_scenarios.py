@@ -103,3 +103,26 @@ def test_a_copied_and_edited_file_runs(tmp_path):
     assert sc.id == "mine" and sc.data["controller"]["lambda3"] == 20.0
     traj = oa.simulate(sc)
     assert traj.status == "ok" and np.all(np.isfinite(traj["r"]))
+
+
+def test_a_scenario_keeps_its_schedule_and_sees_edits_of_its_data():
+    """schedule() returns the schedule built at validation while the data is unchanged; an
+    edit of the data in place is validated (and refused with the key) on the next call."""
+    import pickle
+
+    sc = oa.load_scenario("hardening-spring")
+    first = sc.schedule()
+    assert sc.schedule() is first
+    with pytest.raises(TypeError):
+        first.initial["r"] = 3.0  # the schedule handed out again is read-only
+    sc.data["controller"]["lambda3"] = 20.0
+    edited = sc.schedule()
+    assert edited is not first and edited.segments[-1].loop.controller != first.segments[-1].loop.controller
+    sc.data["controller"]["lambda3"] = -1.0
+    with pytest.raises(oa.OscadaptError, match="controller.lambda3"):
+        sc.schedule()
+    sc.data["controller"]["lambda3"] = 10.0
+    again = pickle.loads(pickle.dumps(sc))  # sweeps send scenarios to their workers
+    assert again.data == sc.data and again.schedule().t_end == sc.schedule().t_end
+    copied = pickle.loads(pickle.dumps(sc.schedule()))
+    assert dict(copied.initial) == dict(sc.schedule().initial) and copied.memo == {}

@@ -77,6 +77,11 @@ class Scenario:
         self._schedule: tuple[dict, Schedule] | None = None
         self._validate()
 
+    def __getstate__(self) -> dict:
+        """Pickled without the kept schedule (rebuilt on first use: sweeps send scenarios to
+        their workers)."""
+        return {**self.__dict__, "_schedule": None}
+
     # -- identity -----------------------------------------------------------------------------
     @property
     def id(self) -> str:
@@ -183,7 +188,7 @@ class Scenario:
                 loop = prev.loop
             segments.append(prev := Segment(ta, tb, loop))
         options = construct(SolverOptions, self.data.get("solver", {}), "solver")
-        return Schedule(tuple(segments), dict(self.data["initial"]),
+        return Schedule(tuple(segments), copy.deepcopy(self.data["initial"]),
                         output_dt=float(self.data.get("output_dt", 0.01)), options=options)
 
     # -- validation ---------------------------------------------------------------------------

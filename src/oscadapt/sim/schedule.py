@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Mapping
 
 import numpy as np
 
@@ -122,7 +124,7 @@ class Schedule:
     """Consecutive segments, the initial values by state name, and the output grid."""
 
     segments: tuple[Segment, ...]
-    initial: dict
+    initial: Mapping
     output_dt: float = 0.01
     options: SolverOptions = field(default_factory=SolverOptions)
     #: What an engine derived from this (immutable) schedule, by engine: the compiled engine's
@@ -130,7 +132,17 @@ class Schedule:
     memo: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self):
+        # read-only: a scenario hands out its one schedule again and again
+        object.__setattr__(self, "initial", MappingProxyType(dict(self.initial)))
         self.check_budget()
+
+    def __getstate__(self) -> dict:
+        return {**self.__dict__, "initial": dict(self.initial), "memo": {}}
+
+    def __setstate__(self, state: dict) -> None:
+        for key, value in state.items():
+            object.__setattr__(self, key, value)
+        object.__setattr__(self, "initial", MappingProxyType(dict(self.initial)))
 
     def n_samples(self) -> int:
         """The number of output samples, without building the grid."""
