@@ -1678,13 +1678,15 @@ def run_serial(addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag
         _run_with_work(r, fns, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, signals)
 
 
-@njit(_ENTRY, cache=True, nogil=True, error_model="numpy")
+# compiled on its first call (a batch on several threads), with the types of run_serial's
+# signature: a process that only runs single runs (reproduce, the CLI) never compiles it
+@njit(cache=True, nogil=True, error_model="numpy")
 def run_released(addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
     """:func:`run_serial` without the GIL, for batches: Python threads run disjoint slices of
     a batch at once (:func:`oscadapt.sim.fast.engine.call_entry`). It cannot look at signals;
     callers run big batches in chunks and let Python handle Ctrl-C between them. It shares
-    every compiled function with :func:`run_serial` (a ``prange`` entry recompiled the whole
-    integrator, doubling the first compilation)."""
+    most compiled functions with :func:`run_serial` (a ``prange`` entry recompiled the whole
+    integrator: 34 s; this one 14 s, on the first batch of an installation)."""
     fns = _functions(addresses)
     signals = (False, _check_signals_at(addresses[8, 0], 0), _clear_error_at(addresses[9, 0], 0))
     for r in range(fp.shape[0]):
