@@ -141,3 +141,33 @@ def test_set_values_are_parsed():
     assert parse_value("10") == 10 and parse_value("1e-3") == 1e-3
     assert parse_value("true") is True and parse_value("[-2.0, -4.0]") == [-2.0, -4.0]
     assert parse_value("linear") == "linear" and parse_value('"x y"') == "x y"
+
+
+def test_a_ctrl_c_swallowed_in_a_weakref_callback_prints_no_traceback(capsys):
+    """Python reports a KeyboardInterrupt raised inside a garbage-collector callback as an
+    'Exception ignored' traceback; the CLI remembers the signal and keeps stderr to its one line."""
+    import gc
+    import sys
+
+    from oscadapt.cli import _Interrupt
+
+    class Raises:
+        def __init__(self, exc):
+            self.exc = exc
+
+        def __del__(self):
+            raise self.exc
+
+    before = sys.unraisablehook
+    sys.unraisablehook = _Interrupt.unraisable
+    _Interrupt.seen = True
+    try:
+        Raises(KeyboardInterrupt())
+        gc.collect()
+        assert capsys.readouterr().err == ""
+        Raises(ValueError("boom"))  # any other exception is still reported
+        gc.collect()
+        assert "boom" in capsys.readouterr().err
+    finally:
+        _Interrupt.seen = False
+        sys.unraisablehook = before

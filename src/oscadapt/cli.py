@@ -237,6 +237,15 @@ class _Interrupt:
         if cls.seen:
             raise KeyboardInterrupt
 
+    @classmethod
+    def unraisable(cls, info) -> None:
+        """``sys.unraisablehook``: the KeyboardInterrupt swallowed in a ``__del__`` or weakref
+        callback is remembered (``seen``), so Python's traceback of it is not printed; any
+        other unraisable exception is reported as Python would."""
+        if issubclass(info.exc_type, KeyboardInterrupt) and cls.seen:
+            return
+        sys.__unraisablehook__(info)
+
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``oscadapt`` console script; returns the exit status."""
@@ -246,6 +255,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         previous = signal.signal(signal.SIGINT, _Interrupt.handler)
     except ValueError:  # not the main thread: keep Python's handler
         previous = None
+    hook, sys.unraisablehook = sys.unraisablehook, _Interrupt.unraisable
     try:
         status = COMMANDS[args.command](args)
         _Interrupt.check()
@@ -260,6 +270,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("oscadapt: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     finally:
+        sys.unraisablehook = hook
         if previous is not None:
             signal.signal(signal.SIGINT, previous)
 
