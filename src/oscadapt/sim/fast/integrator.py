@@ -232,6 +232,12 @@ def _start(fns, i, v, vd, mems, p):
 #: Arithmetic follows IEEE (error_model "numpy"): a division by zero gives inf or nan, which the
 #: step control and the divergence check handle, instead of raising inside the kernel.
 _hot = njit(cache=True, _nrt=False, error_model="numpy")
+#: DOP853's stage sums may be summed in any order and with fused multiply-adds (LLVM's
+#: ``reassoc`` and ``contract``): a sum of up to nine products then takes a tree's depth instead
+#: of a chain's, on the critical path of every stage. Only DOP853's step (its stage sums and
+#: error estimate), the interpolants' coefficients and the sampling on them carry these flags:
+#: nothing in them depends on the order of additions.
+_hot_sums = njit(cache=True, _nrt=False, error_model="numpy", fastmath={"reassoc", "contract"})
 
 #: The sliding mode of sign switches (oscadapt.nonlinear.SLIDE).
 SLIDE = 0
@@ -626,6 +632,18 @@ def _error_norm(err, y, y_new, rtol, atol):
     return math.sqrt(acc / y.shape[0])
 
 
+@_inline
+def _error_factor(errn, order):
+    """errn ** (-1 / (order + 1)), the step-size factor before the safety factor: DOP853's
+    eighth root and Rodas4's fourth as chained square roots (a third of pow's time, within an
+    ulp or two of it), DP5's fifth with pow."""
+    if order == 7:
+        return 1.0 / math.sqrt(math.sqrt(math.sqrt(errn)))
+    if order == 3:
+        return 1.0 / math.sqrt(math.sqrt(errn))
+    return errn ** (-1.0 / (order + 1))
+
+
 @_hot
 def _initial_step(t, y, f, t_bound, max_step, rtol, atol, order, modes, mems, ctx, sliding, p, ad,
                   wk):
@@ -698,7 +716,7 @@ def _dp5_step(t, y, h, K, y_new, ytmp, rtol, atol, modes, mems, ctx, sliding, p,
     return math.sqrt(acc / n)
 
 
-@_hot
+@_hot_sums
 def _dop853_dense_stages(t, y, h, K, ytmp, modes, mems, ctx, sliding, p, ad, wk):
     """DOP853's three stages of the dense output into K[13:16] (K[0:13] of the step given).
 
@@ -725,7 +743,7 @@ def _dop853_dense_stages(t, y, h, K, ytmp, modes, mems, ctx, sliding, p, ad, wk)
     _rhs(t + DOP_C[15] * h, ytmp, modes, mems, ctx, sliding, p, ad, K[15], wk)
 
 
-@_hot
+@_hot_sums
 def _dop853_step(t, y, h, K, y_new, ytmp, rtol, atol, modes, mems, ctx, sliding, p, ad, wk):
     """One DOP853 step (Hairer's 8(5,3) pair, scipy's coefficients and error norm) from (t, y)
     with K[0] = f(t, y); the stages go to K[1:12], K[12] = f(t + h, y_new).
@@ -928,7 +946,7 @@ def _rodas_step(t, y, h, K, J, G, piv, y_new, ytmp, rtol, atol, modes, mems, ctx
     return errn
 
 
-@_hot
+@_hot_sums
 def _dense_coefficients(implicit, dop, K, Q, t, y, y_new, h, modes, mems, ctx, sliding, p, ad, wk):
     """The step's interpolant in :func:`_dense`'s form: DP5's quartic, DOP853's of degree 7
     (three more stages, into K[13:16]), or for Rodas4 the cubic Hermite interpolant of y, f at
@@ -1252,7 +1270,7 @@ def _store(r, ks, tk, yk, modes, mems, ctx, p, ad, wk, t_final, out, res):
     res[r, RES_N_SAMPLES] = ks + 1
 
 
-@_hot
+@_hot_sums
 def _record(r, ks, tb, include_end, t0, h, y0, Q, dop, modes, mems, ctx, sliding, p, ad, wk, ts,
             out, res):
     """Write the samples in [.., tb) (or [.., tb] with ``include_end``) of the step; return the
@@ -1317,7 +1335,6 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
     dop = opt[r, OPT_METHOD] == METHOD_DOP853
     order = 3 if implicit else (7 if dop else 4)
     fsal = 12 if dop else 6
-    err_exp = -1.0 / (order + 1)
     cap = evlog.shape[1]
     ns = ts.shape[0]
     y = vec[0]
@@ -1441,12 +1458,12 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                                      p, ad, wk)
                 nfev += 6
                 if errn < 1.0:
-                    factor = MAX_FACTOR if errn == 0.0 else min(MAX_FACTOR, SAFETY * errn ** err_exp)
+                    factor = MAX_FACTOR if errn == 0.0 else min(MAX_FACTOR, SAFETY * _error_factor(errn, order))
                     if step_rejected:
                         factor = min(1.0, factor)
                     h_next = hh * factor
                     break
-                shrink = SAFETY * errn ** err_exp if math.isfinite(errn) else MIN_FACTOR
+                shrink = SAFETY * _error_factor(errn, order) if math.isfinite(errn) else MIN_FACTOR
                 h = hh * max(MIN_FACTOR, shrink)
                 step_rejected = True
                 rejected += 1
