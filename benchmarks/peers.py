@@ -9,7 +9,9 @@ functions instead and time them beside the fast engine in one process.
   ``data`` array, one call per segment of the scenario's schedule (restarted at t = 20 from the
   end state with the new k3 and r_des), the samples assembled into one array.
 - W2 ``numbalsoda_w2``: 1000 runs of it, lambda3 = logspace(0, 2, 1000), numbalsoda DOP853 in a
-  numba ``prange`` loop, final states only, on one and on two threads.
+  numba ``prange`` loop, final states only, on one and on two threads; ``numbalsoda_w2_samples``:
+  the same sweep doing the work of oscadapt's summary (every 0.01 s sample, reduced per run to
+  the BatchSummary metrics in the compiled loop).
 - W3 ``diffrax_w3``: input-relay (Fig. 14) with diffrax ``Dopri5``, a ``PIDController``, an
   ``Event`` on the relay's active guard located by ``optimistix.Newton`` and a restart loop in
   ``jax.lax.while_loop`` (each pass integrates to the next switch or t_end, flips the mode).
@@ -62,6 +64,12 @@ SEGMENT_FIELDS = ("t0", "t1", "mass", "b", "c", "k1", "k3", "rdes", "m0", "m1", 
 # The layout of numbalsoda's ``data`` array for hardening-spring (one row per segment).
 DATA_FIELDS = ("mass", "b", "c", "k1", "k3", "rdes", "m0", "m1", "g00", "g01", "g10", "g11", "lam")
 D_MASS, D_B, D_C, D_K1, D_K3, D_RDES, D_M0, D_M1, D_G00, D_G01, D_G10, D_G11, D_LAM = range(len(DATA_FIELDS))
+#: The metrics of ``numbalsoda_w2_samples``, in the order of its columns (oscadapt's BatchSummary
+#: fields; settle_time is the raw last time above the tolerance, -inf if never).
+W2_METRICS = ("final_abs_x1", "final_abs_x2", "err_final", "max_abs_u", "last_above", "max_abs_gain")
+W2_N_METRICS = len(W2_METRICS)
+#: BatchSummary's settle tolerance and the start of its final window (a fraction of t_end).
+W2_SETTLE_TOL, W2_FINAL_FRACTION = 0.01, 0.9
 
 
 # -- the scenarios' parameters ----------------------------------------------------------------
@@ -269,8 +277,9 @@ def w1_error(y: np.ndarray, y_ref: np.ndarray) -> tuple[float, float]:
 
 # -- numbalsoda (W1, W2) ------------------------------------------------------------------------
 @functools.cache
-def _numbalsoda_build() -> tuple[int, Callable, Callable, Callable, float]:
-    """Compile the cfunc right-hand side and the drivers: (address, w1, w2, dop853, build seconds)."""
+def _numbalsoda_build() -> tuple[int, Callable, Callable, Callable, float, Callable]:
+    """Compile the cfunc right-hand side and the drivers: (address, w1, w2, dop853, build
+    seconds, w2_samples)."""
     import numba as nb
     from numbalsoda import dop853, lsoda_sig
 
@@ -325,7 +334,52 @@ def _numbalsoda_build() -> tuple[int, Callable, Callable, Callable, float]:
             ok[i] = good
         return out, ok
 
-    return rhs.address, w1, w2, dop853, build_s
+    @nb.njit(parallel=True)
+    def w2_samples(funcptr, y0, t, idx, data, lam, rtol, atol, mxstep, settle_tol, final_from):
+        """The sweep with every sample, reduced per run to the metrics of oscadapt's BatchSummary."""
+        n = lam.size
+        metrics = np.empty((n, W2_N_METRICS))
+        ok = np.empty(n, dtype=np.bool_)
+        for i in nb.prange(n):
+            y = y0.copy()
+            d = np.empty(data.shape[1])
+            good = True
+            err_final = 0.0
+            max_u = 0.0
+            max_gain = 0.0
+            last_above = -np.inf
+            a1 = a2 = 0.0
+            for k in range(data.shape[0]):
+                d[:] = data[k]
+                d[D_LAM] = lam[i]
+                a, b = idx[k], idx[k + 1]
+                usol, success = dop853(funcptr, y, t[a: b + 1], d, rtol, atol, mxstep)
+                good = good and success
+                y = usol[-1].copy()
+                # a boundary sample belongs to the segment it starts (as oscadapt's schedule)
+                stop = b + 1 if k == data.shape[0] - 1 else b
+                for j in range(a, stop):
+                    row = usol[j - a]
+                    a1 = abs(row[0] - d[D_RDES])
+                    a2 = abs(row[1])
+                    err = max(a1, a2)
+                    u = row[4] + row[2] * (row[0] - d[D_RDES]) + row[3] * row[1]
+                    max_u = max(max_u, abs(u))
+                    max_gain = max(max_gain, abs(row[2]), abs(row[3]))
+                    if err > settle_tol:
+                        last_above = t[j]
+                    if t[j] >= final_from:
+                        err_final = max(err_final, err)
+            metrics[i, 0] = a1
+            metrics[i, 1] = a2
+            metrics[i, 2] = err_final
+            metrics[i, 3] = max_u
+            metrics[i, 4] = last_above
+            metrics[i, 5] = max_gain
+            ok[i] = good
+        return metrics, ok
+
+    return rhs.address, w1, w2, dop853, build_s, w2_samples
 
 
 @dataclass
@@ -389,7 +443,7 @@ def numbalsoda_w1(rtol: float = RTOL, atol: float = ATOL, repeats: int = 51,
         y0 = y0_s if y0 is None else y0
         t = t_s if t is None else t
     built_here = _numbalsoda_build.cache_info().currsize == 0  # this call compiles the cfunc
-    funcptr, w1, _, dop853, build_s = _numbalsoda_build()
+    funcptr, w1, _, dop853, build_s, _ = _numbalsoda_build()
     y0 = np.ascontiguousarray(y0, dtype=np.float64)
     data = _segment_data(segs)
     idx = _segment_sample_bounds(segs, t)
@@ -481,7 +535,7 @@ def numbalsoda_w2(lambda3_values: np.ndarray | None = None, rtol: float = RTOL, 
         y0 = y0_s if y0 is None else y0
     lam = np.ascontiguousarray(lambda3_values, dtype=np.float64)
     built_here = _numbalsoda_build.cache_info().currsize == 0
-    funcptr, _, w2, _, build_s = _numbalsoda_build()
+    funcptr, _, w2, _, build_s, _ = _numbalsoda_build()
     y0 = np.ascontiguousarray(y0, dtype=np.float64)
     data = _segment_data(segs)
     tb = np.array([p["t0"] for p in segs] + [segs[-1]["t1"]], dtype=np.float64)
@@ -507,6 +561,87 @@ def numbalsoda_w2(lambda3_values: np.ndarray | None = None, rtol: float = RTOL, 
         numba.set_num_threads(saved)
     compile_s = (build_s if built_here else 0.0) + first - walls[min(walls)]
     return W2Result(lam3=lam, y_end=y_end, wall_s=walls, cpu_s=cpus, compile_s=compile_s, ok=ok)
+
+
+@dataclass
+class W2SamplesResult:
+    """The W2 sweep doing the summary's work: every 0.01 s sample, reduced to the metrics.
+
+    Attributes
+    ----------
+    lam3
+        The lambda3 of each run.
+    metrics
+        Shape (N, len(W2_METRICS)): the columns ``W2_METRICS``.
+    wall_s, cpu_s
+        Median wall and process CPU time by thread count.
+    ok
+        Every dop853 call of every run reported success.
+    """
+
+    lam3: np.ndarray
+    metrics: np.ndarray
+    wall_s: dict[int, float]
+    cpu_s: dict[int, float]
+    ok: bool
+
+    def column(self, name: str) -> np.ndarray:
+        return self.metrics[:, W2_METRICS.index(name)]
+
+
+def numbalsoda_w2_samples(lambda3_values: np.ndarray | None = None, rtol: float = RTOL,
+                          atol: float = ATOL, threads: tuple[int, ...] = (1,), repeats: int = 3,
+                          ) -> W2SamplesResult:
+    """W2 at the summary's work: numbalsoda DOP853 in a ``prange`` loop producing each run's 4001
+    samples (W1's driver) and reducing them to oscadapt's ``BatchSummary`` metrics (|x1|, |x2|
+    at the end, the final-10% error, max |u|, the last time above 0.01, max |K|) in the same
+    compiled loop, so no run's samples outlive it.
+
+    Parameters
+    ----------
+    lambda3_values
+        The lambda3 of each run (default logspace(0, 2, 1000)).
+    rtol, atol
+        The tolerances of dop853.
+    threads
+        The thread counts to time.
+    repeats
+        Timed calls per thread count after the warm-up call.
+
+    Returns
+    -------
+    W2SamplesResult
+    """
+    import numba
+
+    if lambda3_values is None:
+        lambda3_values = np.logspace(0, 2, N_BATCH)
+    segs, y0, t = hardening_segments()
+    lam = np.ascontiguousarray(lambda3_values, dtype=np.float64)
+    funcptr, _, _, _, _, w2_samples = _numbalsoda_build()
+    y0 = np.ascontiguousarray(y0, dtype=np.float64)
+    data = _segment_data(segs)
+    idx = _segment_sample_bounds(segs, t)
+    t = t.copy()
+    for k, p in enumerate(segs):
+        t[idx[k]] = p["t0"]
+    t[-1] = segs[-1]["t1"]
+    final_from = W2_FINAL_FRACTION * segs[-1]["t1"]
+    run = lambda: w2_samples(funcptr, y0, t, idx, data, lam, rtol, atol, MXSTEP,  # noqa: E731
+                             W2_SETTLE_TOL, final_from)
+    saved = numba.get_num_threads()
+    walls, cpus, metrics, ok = {}, {}, None, True
+    try:
+        for nt in threads:
+            if nt > numba.config.NUMBA_NUM_THREADS:
+                continue
+            numba.set_num_threads(nt)
+            run()
+            walls[nt], cpus[nt], (m, good) = median_times(run, repeats)
+            metrics, ok = m, ok and bool(np.all(good))
+    finally:
+        numba.set_num_threads(saved)
+    return W2SamplesResult(lam3=lam, metrics=metrics, wall_s=walls, cpu_s=cpus, ok=ok)
 
 
 def w2_error(result: W2Result, n_check: int = 5) -> float:

@@ -18,6 +18,8 @@ Workloads:
   Beside it the issue-4 baselines: reference engine, solve_ivp, python-control, C RK4.
 - W2: 1000 runs, lambda3 = logspace(0, 2, 1000), ``oa.simulate_many(..., summary=True)`` vs
   ``peers.numbalsoda_w2`` (DOP853 in a prange loop), 1 and 2 threads; the final states compared.
+  At equal work: the summary with ``output_dt = t_end`` vs those final states, and the summary
+  vs ``peers.numbalsoda_w2_samples`` (every sample, reduced to the same metrics).
   Beside it the issue-4 batch baselines (solve_ivp loop, reference loop, C RK4 scalar/vectorised).
 - W3: input-relay (about 7 239 switches) fast vs ``peers.diffrax_w3`` and the reference engine.
 - W4: examples/mimo-theorem1.toml and examples/third-order-canonical.toml, fast vs reference,
@@ -441,8 +443,12 @@ def w2() -> dict:
     nb_c = {nt: [] for nt in threads}
     os_w = {nt: [] for nt in threads}
     os_c = {nt: [] for nt in threads}
-    nb = s = None
+    nb = s = nbs = fin = None
     run = lambda: oa.simulate_many(sc, {"controller.lambda3": lam}, summary=True)  # noqa: E731
+    # equal work, final states: the summary over the samples at 0 and t_end only
+    finals = sc.with_overrides({"output_dt": sc.t_end})
+    run_final = lambda: oa.simulate_many(finals, {"controller.lambda3": lam}, summary=True)  # noqa: E731
+    eq = {"nbs": [], "fin": []}
     for _ in range(ROUNDS["W2"]):
         nb = peers.numbalsoda_w2(lam, threads=tuple(threads), repeats=3)
         for nt in threads:
@@ -454,6 +460,11 @@ def w2() -> dict:
             os_c[nt].append(tm.cpu)
             s = tm.result
         numba.set_num_threads(1)
+        tm = timed(run_final, 3)
+        fin = tm.result
+        eq["fin"].append(tm.wall)
+        nbs = peers.numbalsoda_w2_samples(lam, threads=(1,), repeats=3)
+        eq["nbs"].append(nbs.wall_s[1])
     free = sc.with_overrides({"solver.max_step": 100.0})
     tm = timed(lambda: oa.simulate_many(free, {"controller.lambda3": lam}, summary=True), 3)
     free_row = dict(wall=tm.wall, cpu=tm.cpu, steps=int(tm.result.steps.sum()),
@@ -477,6 +488,19 @@ def w2() -> dict:
                x1_range=(float(nb_x1.min()), float(nb_x1.max())), err_nb=err_nb, err_os=err_os,
                nb_ok=nb.ok, free=free_row)
     out["status"] = {str(k): int(v) for k, v in out["status"].items()}
+    # the equal-work rows, and how closely their results agree
+    agree = {name: float(np.max(np.abs(getattr(s, name) - nbs.column(name))))
+             for name in ("final_abs_x1", "final_abs_x2", "err_final", "max_abs_u", "max_abs_gain")}
+    settled = np.maximum(nbs.column("final_abs_x1"), nbs.column("final_abs_x2")) <= peers.W2_SETTLE_TOL
+    nb_settle = np.where(settled, np.maximum(nbs.column("last_above"), 0.0), np.nan)
+    out["nb_w_rounds"], out["os_w_rounds"] = nb_w[1], os_w[1]
+    out["equal"] = dict(
+        final_w=statistics.median(eq["fin"]), final_rounds=eq["fin"],
+        final_steps=int(fin.steps.sum()),
+        final_diff=float(np.max(np.abs(fin.final_abs_x1 - nb_x1))),
+        samples_nb_w=statistics.median(eq["nbs"]), samples_nb_rounds=eq["nbs"], samples_ok=nbs.ok,
+        agree=agree, settle_same_nan=bool(np.array_equal(np.isnan(nb_settle), np.isnan(s.settle_time))),
+        settle_diff=float(np.nanmax(np.abs(nb_settle - s.settle_time))) if np.any(settled) else 0.0)
     return out
 
 
@@ -717,6 +741,9 @@ def write_results(r: dict) -> str:
     nb_w1, os_w1 = b[0], b[2]
     w1_ok = os_w1["wall"] <= nb_w1["wall"] and os_w1["err40"] <= ERROR_TARGET_W1
     w2_ok = W2["os_w"][1] <= W2["nb_w"][1]
+    EQ = W2["equal"]
+    w2_final_ok = EQ["final_w"] <= W2["nb_w"][1]
+    w2_samples_ok = W2["os_w"][1] <= EQ["samples_nb_w"]
     w3_ratio = W3["dx_wall"] / W3["os_wall"]
     cold, warm, new = comp["cold"], comp["warm"], comp["new"]
     add("## Targets (issue 7)")
@@ -726,9 +753,17 @@ def write_results(r: dict) -> str:
     add(f"| W1: hardening-spring with samples, fast no slower than numbalsoda DOP853, error at t = 40 <= 1e-9 "
         f"| {fmt_t(os_w1['wall'])} vs {fmt_t(nb_w1['wall'])} ({os_w1['wall'] / nb_w1['wall']:.2f}x numbalsoda's time), "
         f"error {fmt_e(os_w1['err40'])} | {verdict(w1_ok)} |")
-    add(f"| W2: 1000-run sweep, summary, 1 thread, no slower than numbalsoda prange on 1 thread "
-        f"| {fmt_t(W2['os_w'][1])} vs {fmt_t(W2['nb_w'][1])} ({W2['os_w'][1] / W2['nb_w'][1]:.2f}x numbalsoda's time) "
-        f"| {verdict(w2_ok)} |")
+    add(f"| W2 at equal work, final states: 1000-run sweep, `summary=True` with `output_dt = t_end` (samples at 0 "
+        f"and 40 only), 1 thread, no slower than numbalsoda prange on 1 thread (final states) "
+        f"| {fmt_t(EQ['final_w'])} vs {fmt_t(W2['nb_w'][1])} ({EQ['final_w'] / W2['nb_w'][1]:.2f}x numbalsoda's time) "
+        f"| {verdict(w2_final_ok)} |")
+    add(f"| W2 at equal work, the summary's metrics over the 4001 samples of each run: `summary=True`, 1 thread, "
+        f"no slower than numbalsoda prange producing the samples and the same metrics "
+        f"| {fmt_t(W2['os_w'][1])} vs {fmt_t(EQ['samples_nb_w'])} ({W2['os_w'][1] / EQ['samples_nb_w']:.2f}x numbalsoda's time) "
+        f"| {verdict(w2_samples_ok)} |")
+    add(f"| W2 as issue 7 words it: `summary=True` (4001 samples a run and their metrics) vs numbalsoda's final "
+        f"states only (unequal work) | {fmt_t(W2['os_w'][1])} vs {fmt_t(W2['nb_w'][1])} "
+        f"({W2['os_w'][1] / W2['nb_w'][1]:.2f}x numbalsoda's time) | {verdict(w2_ok)} |")
     w3_same = W3["dx_wall"] / W3["rk_wall"]
     add(f"| W3: input-relay >= 4x faster than diffrax's Event restart loop (Dopri5), with the same method "
         f"(`solver.method = \"RK45\"`, Dormand-Prince 5(4)) | {w3_same:.2f}x ({fmt_t(W3['rk_wall'])} vs "
@@ -823,6 +858,7 @@ def write_results(r: dict) -> str:
     add("")
 
     # W2
+    W2_nb_rounds, W2_os_rounds = W2["nb_w_rounds"], W2["os_w_rounds"]
     add(f"## W2: {N_BATCH} runs of hardening-spring, lambda3 = logspace(0, 2, {N_BATCH}), final states")
     add("")
     add("| engine | threads | wall | CPU (all threads) | oscadapt / numbalsoda time (per round) |")
@@ -835,6 +871,21 @@ def write_results(r: dict) -> str:
     add(f"| oscadapt `simulate_many(summary=True)`, `solver.max_step = 100` | 1 | {fmt_t(fr['wall'])} | {fmt_t(fr['cpu'])} | "
         f"{fr['wall'] / W2['nb_w'][1]:.2f} (this round only) |")
     add("")
+    add(f"| oscadapt `simulate_many(summary=True)`, `output_dt = t_end` (equal work: final states) | 1 | "
+        f"{fmt_t(EQ['final_w'])} | | {', '.join(f'{x / y:.2f}' for x, y in zip(EQ['final_rounds'], W2_nb_rounds))} |")
+    add(f"| numbalsoda DOP853 prange, the 4001 samples of each run reduced to the summary's metrics in the loop "
+        f"(equal work: `peers.numbalsoda_w2_samples`) | 1 | {fmt_t(EQ['samples_nb_w'])} | | "
+        f"{', '.join(f'{x / y:.2f}' for x, y in zip(W2_os_rounds, EQ['samples_nb_rounds']))} (oscadapt summary / this) |")
+    add("")
+    add(f"- Equal work, final states: {EQ['final_steps']} steps in all; max | final_abs_x1 - abs(r_numbalsoda(40) - r_des) | "
+        f"= {fmt_e(EQ['final_diff'])}.")
+    add("- Equal work, the summary's metrics: max differences oscadapt vs numbalsoda over the 1000 runs: "
+        + ", ".join(f"{k} {fmt_e(val)}" for k, val in EQ["agree"].items())
+        + f"; settle_time defined for the same runs: {EQ['settle_same_nan']}, max difference {EQ['settle_diff']:.3g} s "
+        f"(a sample either side of 0.01 moves it by 0.01 s); every numbalsoda call successful: {EQ['samples_ok']}.")
+    add("- Why two equal-work rows: the summary's metrics (max |u|, the final-10% error, settle time, max |K|) are "
+        "taken over the output samples, so `summary=True` on hardening-spring interpolates 4001 samples a run "
+        "(about half of its time); numbalsoda's final-states loop computes none of them.")
     add(f"- With `solver.max_step = 100`: {fr['steps']} steps ({fr['steps'] / N_BATCH:.0f} a run); final states vs "
         f"numbalsoda's: max difference {fmt_e(fr['diff_max'])}.")
     add(f"- oscadapt: {W2['steps']} accepted steps over the {N_BATCH} runs ({W2['steps'] / N_BATCH:.0f} a run); "

@@ -187,7 +187,10 @@ def simulate_many(scenario: Scenario, overrides: Mapping[str, object],
         sample grid or element kinds (``t_end``, a ``kind``) cannot vary.
     summary
         False: return the N trajectories (samples on the scenario's grid, and event lists, as
-        single runs). True: return per-run metrics only, so memory stays O(N).
+        single runs). True: return per-run metrics only, so memory stays O(N). The metrics are
+        taken over the output samples, which are interpolated all the same (on hardening-spring,
+        4001 a run, about half the batch's time): a sweep that needs only the final states
+        runs about twice as fast with ``output_dt`` set to ``t_end``.
 
     Returns
     -------

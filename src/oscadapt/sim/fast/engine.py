@@ -165,7 +165,7 @@ def run_encoded(enc: Encoded, fp: np.ndarray, y0: np.ndarray, opt: np.ndarray, s
 def simulate_fast(schedule: Schedule, name: str = "") -> Trajectory:
     """Integrate ``schedule`` with the compiled engine.
 
-    Dormand-Prince 5(4) (or Rodas4, see Notes) with scipy's step control at the schedule's
+    DOP853, Dormand-Prince 5(4) or Rodas4 (see Notes) with scipy's step control at the schedule's
     rtol/atol, switching instants located inside steps on the dense output, sliding with
     Filippov's equivalent value, segment boundaries exact (see :mod:`oscadapt.sim.fast.integrator`).
     The first call in a process loads the integrator and the loop's functions from numba's
@@ -193,9 +193,9 @@ def simulate_fast(schedule: Schedule, name: str = "") -> Trajectory:
 
     Notes
     -----
-    ``schedule.options.method`` chooses the method: Radau, BDF and LSODA (the implicit scipy
-    methods; the stick-slip scenario asks for Radau) select the Rosenbrock method Rodas4, every
-    other value Dormand-Prince 5(4).
+    ``schedule.options.method`` chooses the method: DOP853 selects Hairer's 8(5,3) pair (scipy's
+    coefficients); Radau, BDF and LSODA (the implicit scipy methods; the stick-slip scenario
+    asks for Radau) select the Rosenbrock method Rodas4; every other value Dormand-Prince 5(4).
     """
     enc = encode_schedule(schedule)
     out, res, evlog, diag = run_encoded(enc, enc.fp[None], enc.y0[None], enc.opt[None], True)

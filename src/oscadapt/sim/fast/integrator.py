@@ -235,8 +235,8 @@ _hot = njit(cache=True, _nrt=False, error_model="numpy")
 #: DOP853's stage sums may be summed in any order and with fused multiply-adds (LLVM's
 #: ``reassoc`` and ``contract``): a sum of up to nine products then takes a tree's depth instead
 #: of a chain's, on the critical path of every stage. Only DOP853's step (its stage sums and
-#: error estimate), the interpolants' coefficients and the sampling on them carry these flags:
-#: nothing in them depends on the order of additions.
+#: error estimate), the interpolants' coefficients, the sampling on them and Brent's method on
+#: them carry these flags: nothing in them depends on the order of additions.
 _hot_sums = njit(cache=True, _nrt=False, error_model="numpy", fastmath={"reassoc", "contract"})
 
 #: The sliding mode of sign switches (oscadapt.nonlinear.SLIDE).
@@ -948,7 +948,7 @@ def _rodas_step(t, y, h, K, J, G, piv, y_new, ytmp, rtol, atol, modes, mems, ctx
 
 @_hot_sums
 def _dense_coefficients(implicit, dop, K, Q, t, y, y_new, h, modes, mems, ctx, sliding, p, ad, wk):
-    """The step's interpolant in :func:`_dense`'s form: DP5's quartic, DOP853's of degree 7
+    """The step's interpolant in :func:`_dense`'s form (``Q[c, k]``: coefficient c of state k): DP5's quartic, DOP853's of degree 7
     (three more stages, into K[13:16]), or for Rodas4 the cubic Hermite interpolant of y, f at
     both ends (K[0] and K[6]). Returns the right-hand-side evaluations it made."""
     n = y.shape[0]
@@ -956,22 +956,22 @@ def _dense_coefficients(implicit, dop, K, Q, t, y, y_new, h, modes, mems, ctx, s
         _dop853_dense_stages(t, y, h, K, wk[5], modes, mems, ctx, sliding, p, ad, wk)
         for k in range(n):
             dy = y_new[k] - y[k]
-            Q[k, 0] = dy
-            Q[k, 1] = h * K[0, k] - dy
-            Q[k, 2] = 2.0 * dy - h * (K[12, k] + K[0, k])
-            Q[k, 3] = h * (DOP_D[0, 0] * K[0, k] + DOP_D[0, 5] * K[5, k] + DOP_D[0, 6] * K[6, k]
+            Q[0, k] = dy
+            Q[1, k] = h * K[0, k] - dy
+            Q[2, k] = 2.0 * dy - h * (K[12, k] + K[0, k])
+            Q[3, k] = h * (DOP_D[0, 0] * K[0, k] + DOP_D[0, 5] * K[5, k] + DOP_D[0, 6] * K[6, k]
                     + DOP_D[0, 7] * K[7, k] + DOP_D[0, 8] * K[8, k] + DOP_D[0, 9] * K[9, k]
                     + DOP_D[0, 10] * K[10, k] + DOP_D[0, 11] * K[11, k] + DOP_D[0, 12] * K[12, k]
                     + DOP_D[0, 13] * K[13, k] + DOP_D[0, 14] * K[14, k] + DOP_D[0, 15] * K[15, k])
-            Q[k, 4] = h * (DOP_D[1, 0] * K[0, k] + DOP_D[1, 5] * K[5, k] + DOP_D[1, 6] * K[6, k]
+            Q[4, k] = h * (DOP_D[1, 0] * K[0, k] + DOP_D[1, 5] * K[5, k] + DOP_D[1, 6] * K[6, k]
                     + DOP_D[1, 7] * K[7, k] + DOP_D[1, 8] * K[8, k] + DOP_D[1, 9] * K[9, k]
                     + DOP_D[1, 10] * K[10, k] + DOP_D[1, 11] * K[11, k] + DOP_D[1, 12] * K[12, k]
                     + DOP_D[1, 13] * K[13, k] + DOP_D[1, 14] * K[14, k] + DOP_D[1, 15] * K[15, k])
-            Q[k, 5] = h * (DOP_D[2, 0] * K[0, k] + DOP_D[2, 5] * K[5, k] + DOP_D[2, 6] * K[6, k]
+            Q[5, k] = h * (DOP_D[2, 0] * K[0, k] + DOP_D[2, 5] * K[5, k] + DOP_D[2, 6] * K[6, k]
                     + DOP_D[2, 7] * K[7, k] + DOP_D[2, 8] * K[8, k] + DOP_D[2, 9] * K[9, k]
                     + DOP_D[2, 10] * K[10, k] + DOP_D[2, 11] * K[11, k] + DOP_D[2, 12] * K[12, k]
                     + DOP_D[2, 13] * K[13, k] + DOP_D[2, 14] * K[14, k] + DOP_D[2, 15] * K[15, k])
-            Q[k, 6] = h * (DOP_D[3, 0] * K[0, k] + DOP_D[3, 5] * K[5, k] + DOP_D[3, 6] * K[6, k]
+            Q[6, k] = h * (DOP_D[3, 0] * K[0, k] + DOP_D[3, 5] * K[5, k] + DOP_D[3, 6] * K[6, k]
                     + DOP_D[3, 7] * K[7, k] + DOP_D[3, 8] * K[8, k] + DOP_D[3, 9] * K[9, k]
                     + DOP_D[3, 10] * K[10, k] + DOP_D[3, 11] * K[11, k] + DOP_D[3, 12] * K[12, k]
                     + DOP_D[3, 13] * K[13, k] + DOP_D[3, 14] * K[14, k] + DOP_D[3, 15] * K[15, k])
@@ -979,10 +979,10 @@ def _dense_coefficients(implicit, dop, K, Q, t, y, y_new, h, modes, mems, ctx, s
     if implicit:
         for k in range(n):
             d = (y_new[k] - y[k]) / h
-            Q[k, 0] = K[0, k]
-            Q[k, 1] = 3.0 * d - 2.0 * K[0, k] - K[6, k]
-            Q[k, 2] = K[0, k] + K[6, k] - 2.0 * d
-            Q[k, 3] = 0.0
+            Q[0, k] = K[0, k]
+            Q[1, k] = 3.0 * d - 2.0 * K[0, k] - K[6, k]
+            Q[2, k] = K[0, k] + K[6, k] - 2.0 * d
+            Q[3, k] = 0.0
         return 0
     for c in range(4):
         p0 = RK_P[0, c]
@@ -992,7 +992,7 @@ def _dense_coefficients(implicit, dop, K, Q, t, y, y_new, h, modes, mems, ctx, s
         p5 = RK_P[5, c]
         p6 = RK_P[6, c]
         for k in range(n):
-            Q[k, c] = (K[0, k] * p0 + K[2, k] * p2 + K[3, k] * p3 + K[4, k] * p4 + K[5, k] * p5
+            Q[c, k] = (K[0, k] * p0 + K[2, k] * p2 + K[3, k] * p3 + K[4, k] * p4 + K[5, k] * p5
                        + K[6, k] * p6)
     return 0
 
@@ -1003,15 +1003,16 @@ def _dense(dop, tt, t0, h, y0, Q, out):
     (``dop``, in scipy's form), else the polynomial y0 + h x (Q0 + x (Q1 + x (Q2 + x Q3)))."""
     x = (tt - t0) / h
     if dop:
+        xm = 1.0 - x
         for k in range(y0.shape[0]):
             acc = 0.0
             for i in range(DOP_POWER):
-                acc += Q[k, DOP_POWER - 1 - i]
-                acc *= x if i % 2 == 0 else 1.0 - x
+                acc += Q[DOP_POWER - 1 - i, k]
+                acc *= x if i % 2 == 0 else xm
             out[k] = y0[k] + acc
         return
     for k in range(y0.shape[0]):
-        out[k] = y0[k] + h * x * (Q[k, 0] + x * (Q[k, 1] + x * (Q[k, 2] + x * Q[k, 3])))
+        out[k] = y0[k] + h * x * (Q[0, k] + x * (Q[1, k] + x * (Q[2, k] + x * Q[3, k])))
 
 @_inline
 def _event_on_dense(e, tt, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound, band):
@@ -1020,15 +1021,24 @@ def _event_on_dense(e, tt, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, 
     return _event_value(e, evs, tt, yd, modes, mems, ctx, p, ad, wk, bound, band)
 
 
-@_hot
-def _brent(e, xa, xb, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound, band):
-    """Root of event ``e`` on the dense output in [xa, xb] (scipy's brentq, xtol = rtol = 4 eps)."""
+@_hot_sums
+def _brent(e, xa, xb, fa, fb, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound, band):
+    """Root of event ``e`` on the dense output in [xa, xb] (scipy's brentq, xtol = rtol = 4 eps).
+
+    ``fa``, ``fb``: the event's values at xa and xb where known (at the step's ends, from the
+    step's own states), else nan (evaluated on the dense output)."""
     xtol = 4.0 * EPS
     rtol = 4.0 * EPS
     xpre = xa
     xcur = xb
-    fpre = _event_on_dense(e, xpre, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound, band)
-    fcur = _event_on_dense(e, xcur, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound, band)
+    fpre = fa
+    if math.isnan(fpre):
+        fpre = _event_on_dense(e, xpre, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound,
+                               band)
+    fcur = fb
+    if math.isnan(fcur):
+        fcur = _event_on_dense(e, xcur, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound,
+                               band)
     if fpre == 0.0:
         return xpre
     if fcur == 0.0 or fpre * fcur > 0.0:
@@ -1315,7 +1325,7 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
          gbuf, modes, mems, wk, signals):
     """Integrate run ``r`` over all segments (see the module docstring).
 
-    ``vec`` (3, n), ``K`` (16, n), ``Q`` (n, DOP_POWER), ``mats`` (2, n, n), ``piv`` (n,), ``evs``
+    ``vec`` (3, n), ``K`` (16, n), ``Q`` (DOP_POWER, n), ``mats`` (2, n, n), ``piv`` (n,), ``evs``
     (MAX_EV, 6), ``gbuf`` (4, MAX_EV: values and rates of the events at both step ends), ``modes`` (NSLOT + 1,), ``mems`` (NMEM + 1,), ``wk``
     (6, n) and the loop functions' ``ctx[2]`` (N_ROWS, WIDTH) are the run's work arrays,
     allocated by the caller so that this loop runs without reference counting.
@@ -1347,6 +1357,7 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
     r_old = gbuf[2]
     r_new = gbuf[3]
     n_guards = 0
+    old_rates = True
     finite0 = True
     big0 = 0.0
     for k in range(n):
@@ -1416,8 +1427,7 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                 for e in range(ne):
                     g_old[e] = _event_value(e, evs, t, y, modes, mems, ctx, p, ad, wk, bound, band)
                     n_guards += evs[e, 2] == EV_GUARD
-                if n_guards > 0:
-                    _guard_rates(ne, evs, t, y, K[0], modes, mems, ctx, p, ad, wk, r_old)
+                old_rates = n_guards == 0  # r_old is computed when a bump check needs it
                 if h < 0.0:
                     h = _initial_step(t, y, K[0], tb, max_step, rtol, atol, order, modes, mems,
                                       ctx, sliding, p, ad, wk)
@@ -1485,10 +1495,9 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                 break
             # -- events: the earliest sign change in its direction, located on the dense output --
             have_q = False
+            new_rates = n_guards == 0  # r_new likewise (it becomes r_old of the next step)
             ie = -1
             te = t_new
-            if n_guards > 0:
-                _guard_rates(ne, evs, t_new, y_new, K[fsal], modes, mems, ctx, p, ad, wk, r_new)
             for e in range(ne):
                 g_new[e] = _event_value(e, evs, t_new, y_new, modes, mems, ctx, p, ad, wk, bound, band)
                 d = evs[e, 3]
@@ -1501,6 +1510,13 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                         and d * g_new[e] < 0.0):
                     # the guard's cubic model from its values and rates at the step ends: a bump
                     # towards the surface is checked on the dense output at its top
+                    if not old_rates:
+                        _guard_rates(ne, evs, t, y, K[0], modes, mems, ctx, p, ad, wk, r_old)
+                        old_rates = True
+                    if not new_rates:
+                        _guard_rates(ne, evs, t_new, y_new, K[fsal], modes, mems, ctx, p, ad, wk,
+                                     r_new)
+                        new_rates = True
                     if _bump(d * g_old[e], d * g_new[e], d * hh * r_old[e], d * hh * r_new[e]) > 0.0:
                         if not have_q:
                             nfev += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, hh, modes,
@@ -1538,8 +1554,9 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                         nfev += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, hh, modes,
                                                     mems, ctx, sliding, p, ad, wk)
                         have_q = True
-                    root = _brent(e, xa, xb, t, hh, y, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound,
-                                  band)
+                    root = _brent(e, xa, xb, g_old[e] if xa == t else np.nan,
+                                  g_new[e] if xb == t_new else np.nan, t, hh, y, Q, dop, evs, modes,
+                                  mems, ctx, p, ad, wk, bound, band)
                     if ie < 0 or root < te:
                         ie = e
                         te = root
@@ -1557,6 +1574,7 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                 for e in range(ne):
                     g_old[e] = g_new[e]
                     r_old[e] = r_new[e]
+                old_rates = new_rates
                 h = h_next
                 continue
             ks = _record(r, ks, te, False, t, hh, y, Q, dop, modes, mems, ctx, sliding, p, ad, wk, ts, out,
@@ -1635,7 +1653,7 @@ def _run_with_work(r, fns, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, dia
     max_ev = slot[0, META_MAX_EV]
     vec = np.empty((3, n))
     K = np.empty((16, n))
-    Q = np.empty((n, DOP_POWER))
+    Q = np.empty((DOP_POWER, n))
     mats = np.empty((2, n, n))
     piv = np.empty(n, dtype=np.int64)
     evs = np.zeros((max_ev, 6), dtype=np.int64)
