@@ -870,7 +870,6 @@ def write_results(r: dict) -> str:
     fr = W2["free"]
     add(f"| oscadapt `simulate_many(summary=True)`, `solver.max_step = 100` | 1 | {fmt_t(fr['wall'])} | {fmt_t(fr['cpu'])} | "
         f"{fr['wall'] / W2['nb_w'][1]:.2f} (this round only) |")
-    add("")
     add(f"| oscadapt `simulate_many(summary=True)`, `output_dt = t_end` (equal work: final states) | 1 | "
         f"{fmt_t(EQ['final_w'])} | | {', '.join(f'{x / y:.2f}' for x, y in zip(EQ['final_rounds'], W2_nb_rounds))} |")
     add(f"| numbalsoda DOP853 prange, the 4001 samples of each run reduced to the summary's metrics in the loop "

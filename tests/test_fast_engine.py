@@ -299,3 +299,8 @@ def test_dop853_sums_are_exactly_the_nonzero_coefficients_of_scipy_tables():
     assert named("DOP_E5") == {(j,) for j in range(13) if tables.E5[j] != 0.0}
     assert named("DOP_E3") == {(j,) for j in range(13) if tables.E3[j] != 0.0}
     assert named("DOP_D") == {(i, j) for i in range(4) for j in range(16) if tables.D[i, j] != 0.0}
+    # and each coefficient multiplies its own stage: TABLE[.., j] * K[j, k] (or the local kj)
+    products = re.findall(r"\b(DOP_A|DOP_B|DOP_E5|DOP_E3|DOP_D)\[([\d, ]+)\] \* (?:K\[(\d+), k\]|k(\d+)\b)",
+                          source)
+    assert len(products) == sum(len(named(t)) for t in ("DOP_A", "DOP_B", "DOP_E5", "DOP_E3", "DOP_D"))
+    assert all(int(index.split(", ")[-1]) == int(stage or local) for _, index, stage, local in products)

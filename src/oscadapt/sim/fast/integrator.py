@@ -955,26 +955,40 @@ def _dense_coefficients(implicit, dop, K, Q, t, y, y_new, h, modes, mems, ctx, s
     if dop:
         _dop853_dense_stages(t, y, h, K, wk[5], modes, mems, ctx, sliding, p, ad, wk)
         for k in range(n):
+            # the stages into locals first: a store into Q may alias K for the compiler, which
+            # would otherwise load every stage again for each coefficient
+            k0 = K[0, k]
+            k5 = K[5, k]
+            k6 = K[6, k]
+            k7 = K[7, k]
+            k8 = K[8, k]
+            k9 = K[9, k]
+            k10 = K[10, k]
+            k11 = K[11, k]
+            k12 = K[12, k]
+            k13 = K[13, k]
+            k14 = K[14, k]
+            k15 = K[15, k]
             dy = y_new[k] - y[k]
             Q[0, k] = dy
-            Q[1, k] = h * K[0, k] - dy
-            Q[2, k] = 2.0 * dy - h * (K[12, k] + K[0, k])
-            Q[3, k] = h * (DOP_D[0, 0] * K[0, k] + DOP_D[0, 5] * K[5, k] + DOP_D[0, 6] * K[6, k]
-                    + DOP_D[0, 7] * K[7, k] + DOP_D[0, 8] * K[8, k] + DOP_D[0, 9] * K[9, k]
-                    + DOP_D[0, 10] * K[10, k] + DOP_D[0, 11] * K[11, k] + DOP_D[0, 12] * K[12, k]
-                    + DOP_D[0, 13] * K[13, k] + DOP_D[0, 14] * K[14, k] + DOP_D[0, 15] * K[15, k])
-            Q[4, k] = h * (DOP_D[1, 0] * K[0, k] + DOP_D[1, 5] * K[5, k] + DOP_D[1, 6] * K[6, k]
-                    + DOP_D[1, 7] * K[7, k] + DOP_D[1, 8] * K[8, k] + DOP_D[1, 9] * K[9, k]
-                    + DOP_D[1, 10] * K[10, k] + DOP_D[1, 11] * K[11, k] + DOP_D[1, 12] * K[12, k]
-                    + DOP_D[1, 13] * K[13, k] + DOP_D[1, 14] * K[14, k] + DOP_D[1, 15] * K[15, k])
-            Q[5, k] = h * (DOP_D[2, 0] * K[0, k] + DOP_D[2, 5] * K[5, k] + DOP_D[2, 6] * K[6, k]
-                    + DOP_D[2, 7] * K[7, k] + DOP_D[2, 8] * K[8, k] + DOP_D[2, 9] * K[9, k]
-                    + DOP_D[2, 10] * K[10, k] + DOP_D[2, 11] * K[11, k] + DOP_D[2, 12] * K[12, k]
-                    + DOP_D[2, 13] * K[13, k] + DOP_D[2, 14] * K[14, k] + DOP_D[2, 15] * K[15, k])
-            Q[6, k] = h * (DOP_D[3, 0] * K[0, k] + DOP_D[3, 5] * K[5, k] + DOP_D[3, 6] * K[6, k]
-                    + DOP_D[3, 7] * K[7, k] + DOP_D[3, 8] * K[8, k] + DOP_D[3, 9] * K[9, k]
-                    + DOP_D[3, 10] * K[10, k] + DOP_D[3, 11] * K[11, k] + DOP_D[3, 12] * K[12, k]
-                    + DOP_D[3, 13] * K[13, k] + DOP_D[3, 14] * K[14, k] + DOP_D[3, 15] * K[15, k])
+            Q[1, k] = h * k0 - dy
+            Q[2, k] = 2.0 * dy - h * (k12 + k0)
+            Q[3, k] = h * (DOP_D[0, 0] * k0 + DOP_D[0, 5] * k5 + DOP_D[0, 6] * k6
+                    + DOP_D[0, 7] * k7 + DOP_D[0, 8] * k8 + DOP_D[0, 9] * k9 + DOP_D[0, 10] * k10
+                    + DOP_D[0, 11] * k11 + DOP_D[0, 12] * k12 + DOP_D[0, 13] * k13
+                    + DOP_D[0, 14] * k14 + DOP_D[0, 15] * k15)
+            Q[4, k] = h * (DOP_D[1, 0] * k0 + DOP_D[1, 5] * k5 + DOP_D[1, 6] * k6
+                    + DOP_D[1, 7] * k7 + DOP_D[1, 8] * k8 + DOP_D[1, 9] * k9 + DOP_D[1, 10] * k10
+                    + DOP_D[1, 11] * k11 + DOP_D[1, 12] * k12 + DOP_D[1, 13] * k13
+                    + DOP_D[1, 14] * k14 + DOP_D[1, 15] * k15)
+            Q[5, k] = h * (DOP_D[2, 0] * k0 + DOP_D[2, 5] * k5 + DOP_D[2, 6] * k6
+                    + DOP_D[2, 7] * k7 + DOP_D[2, 8] * k8 + DOP_D[2, 9] * k9 + DOP_D[2, 10] * k10
+                    + DOP_D[2, 11] * k11 + DOP_D[2, 12] * k12 + DOP_D[2, 13] * k13
+                    + DOP_D[2, 14] * k14 + DOP_D[2, 15] * k15)
+            Q[6, k] = h * (DOP_D[3, 0] * k0 + DOP_D[3, 5] * k5 + DOP_D[3, 6] * k6
+                    + DOP_D[3, 7] * k7 + DOP_D[3, 8] * k8 + DOP_D[3, 9] * k9 + DOP_D[3, 10] * k10
+                    + DOP_D[3, 11] * k11 + DOP_D[3, 12] * k12 + DOP_D[3, 13] * k13
+                    + DOP_D[3, 14] * k14 + DOP_D[3, 15] * k15)
         return 3
     if implicit:
         for k in range(n):
