@@ -152,3 +152,20 @@ def test_excursion_within_one_step_is_found(engine, delta, tolerances):
     mean_step = 10.0 / traj.diagnostics["steps"]
     assert max(widths) < 0.2 * mean_step  # each excursion lies inside one step
     _same_events(traj, truth)
+
+
+def test_the_guard_model_finds_a_bump_and_both_engines_compile_the_same_one():
+    """The cubic model (oscadapt.sim.guard_model, written once): a guard at -1 at both ends with
+    slopes +4 and -4 reaches 0 at x = 1/2; one with no slope has no bump; and the integrator's
+    compiled copy returns what the Python function (the reference engine's) returns."""
+    from oscadapt.sim import guard_model
+    from oscadapt.sim.fast import integrator
+
+    assert guard_model.bump(-1.0, -1.0, 4.0, -4.0) == pytest.approx(0.5, abs=1e-15)
+    assert guard_model.hermite(0.5, -1.0, -1.0, 4.0, -4.0) == pytest.approx(0.0, abs=1e-15)
+    assert guard_model.bump(-1.0, -1.0, 0.0, 0.0) == -1.0
+    assert guard_model.bump(-1.0, -2.0, -1.0, -1.0) == -1.0  # falling all the way: no top inside
+    rng = np.random.default_rng(7)
+    for G0, G1, D0, D1 in zip(-rng.exponential(size=500), -rng.exponential(size=500),
+                              rng.normal(scale=4.0, size=500), rng.normal(scale=4.0, size=500)):
+        assert integrator._bump(G0, G1, D0, D1) == guard_model.bump(G0, G1, D0, D1)

@@ -182,6 +182,27 @@ def test_an_edited_declaration_is_compiled_afresh(tmp_path):
     assert r_plain == run(plain)        # the cached module of the unedited copy is reused
 
 
+@pytest.mark.parametrize("edited", ["sim/fast/codes.py", "sim/guard_model.py"])
+def test_an_edit_of_what_the_integrator_compiles_in_stops_its_import(tmp_path, edited):
+    """numba's cache of the integrator is invalidated by edits of integrator.py only; the
+    constants of codes.py and the guard model are compiled into it, so a copy of the package
+    with either edited refuses to import the integrator and says what to change, instead of
+    loading stale machine code."""
+    from oscadapt.sim.fast import integrator
+
+    assert integrator.compiled_from_digest() == integrator.COMPILED_FROM_DIGEST
+    copy = tmp_path / "src"
+    shutil.copytree(ROOT / "src" / "oscadapt", copy / "oscadapt",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    path = copy / "oscadapt" / edited
+    path.write_text(path.read_text() + "\n# an edit\n")
+    env = {**os.environ, "PYTHONPATH": str(copy), "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+    out = subprocess.run([sys.executable, "-c", "import oscadapt.sim.fast"], env=env,
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode != 0
+    assert "set COMPILED_FROM_DIGEST = '" in out.stderr and edited in out.stderr
+
+
 # -- bad values of the new parameters: one line naming the key ------------------------------------
 @pytest.mark.parametrize("key, value, text", [
     ("plant.stiffness", {"kind": "prandtl_ishlinskii", "widths": {"a": 1}, "weights": [1.0]},

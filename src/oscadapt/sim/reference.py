@@ -21,6 +21,7 @@ from scipy.optimize import brentq
 from ..errors import DivergenceWarning
 from ..nonlinear import SLIDE
 from .closedloop import ClosedLoop
+from .guard_model import EXCURSION_ITERATIONS, bump
 from .schedule import Schedule
 from .trajectory import Trajectory
 
@@ -300,12 +301,6 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
 
 #: Relative step of the central differences of a guard along the flow (closedloop._FD_STEP).
 _FD_STEP = 1e-7
-#: The cubic model of a guard over a step (or part of it) is checked on the dense output where
-#: its bump towards the surface, grown by this factor, would reach the surface (the model is only
-#: a model), and refined at most EXCURSION_ITERATIONS times around the guard's true top (as the
-#: compiled engine's).
-BUMP_REACH = 2.0
-EXCURSION_ITERATIONS = 8
 
 
 def _guard_rate(fn, t, y, f):
@@ -314,48 +309,6 @@ def _guard_rate(fn, t, y, f):
     scale = max(1.0, abs(t), float(np.max(np.abs(y))))
     eps = _FD_STEP * scale / max(float(np.max(np.abs(f))), 1.0)
     return (fn(t + eps, y + eps * f) - fn(t - eps, y - eps * f)) / (2.0 * eps)
-
-
-def _hermite(x, g0, g1, d0, d1):
-    """The cubic Hermite interpolant on [0, 1] of values g0, g1 and slopes d0, d1 at x."""
-    x2 = x * x
-    x3 = x2 * x
-    return ((2.0 * x3 - 3.0 * x2 + 1.0) * g0 + (x3 - 2.0 * x2 + x) * d0
-            + (3.0 * x2 - 2.0 * x3) * g1 + (x3 - x2) * d1)
-
-
-def _bump(G0, G1, D0, D1):
-    """The top in (0, 1) of a bump towards 0 of the cubic Hermite model of values ``G0``, ``G1``
-    < 0 and slopes ``D0``, ``D1`` (per unit interval) at 0 and 1: its highest interior maximum,
-    if that rises above the ends by at least 1 / BUMP_REACH of the way to 0; else None."""
-    a = 6.0 * (G0 - G1) + 3.0 * (D0 + D1)  # p'(x) = a x^2 + b x + c
-    b = 6.0 * (G1 - G0) - 4.0 * D0 - 2.0 * D1
-    c = D0
-    if a == 0.0:
-        xs = [-c / b] if b != 0.0 else []
-    else:
-        disc = b * b - 4.0 * a * c
-        q = -0.5 * (b + math.copysign(math.sqrt(disc), b)) if disc >= 0.0 else 0.0
-        xs = [q / a, c / q] if q != 0.0 else []
-    best_x, best_p, dip = None, -math.inf, None
-    for x in xs:
-        if not 0.0 < x < 1.0:
-            continue
-        if 2.0 * a * x + b >= 0.0:  # a minimum
-            dip = x
-            continue
-        px = _hermite(x, G0, G1, D0, D1)
-        if px > best_p:
-            best_x, best_p = x, px
-    if best_x is None:
-        return None
-    # the rise is measured from the model's dip before its top where it has one (a guard that
-    # starts on its surface after a switch, moves away and comes back), else from its start
-    left = _hermite(dip, G0, G1, D0, D1) if dip is not None and dip < best_x else G0
-    rise = best_p - max(left, G1)
-    if rise <= 0.0 or best_p + (BUMP_REACH - 1.0) * rise < 0.0:
-        return None
-    return best_x
 
 
 def _excursion(g, fn, d, ta, tb, ga, gb, ra, rb, sol, fun):
@@ -373,8 +326,8 @@ def _excursion(g, fn, d, ta, tb, ga, gb, ra, rb, sol, fun):
         w = xb - xa
         if w <= 4.0 * np.finfo(float).eps * max(1.0, abs(xa)):
             return None
-        x = _bump(ga, gb, w * ra, w * rb)
-        if x is None:
+        x = bump(ga, gb, w * ra, w * rb)
+        if x < 0.0:
             return None
         xq = xa + w * x
         yq = np.asarray(sol.sol(xq), dtype=float)

@@ -47,8 +47,10 @@ parallel; runs share no state, so the results are bit-identical whatever the num
 
 from __future__ import annotations
 
+import hashlib
 import math
 import warnings
+from pathlib import Path
 
 import numpy as np
 from numba import njit, types
@@ -68,6 +70,33 @@ from .codes import (
     STATUS_MAX_EVENTS, STATUS_OK, STATUS_ZENO, OPT_MIN_STEP, OPT_MAX_STEPS, STATUS_MAX_STEPS,
     STATUS_MIN_STEP, STATUS_INTERRUPTED, INTERRUPT_EVERY, SHORT_STEPS, OPT_GUARD_SAMPLES,
 )
+
+from .. import guard_model
+from ..guard_model import EXCURSION_ITERATIONS
+
+#: The other sources compiled into this module's cached machine code (their constants and
+#: functions are frozen into it), and their digest. numba's on-disk cache is invalidated when
+#: this file changes, not when they do: an edit of one of them must change this file too, so
+#: importing with another digest is an error that says what to write here.
+COMPILED_FROM = ("sim/fast/codes.py", "sim/guard_model.py")
+COMPILED_FROM_DIGEST = "5ab9a453f6d70965"
+
+
+def compiled_from_digest() -> str:
+    """The digest of :data:`COMPILED_FROM` (line endings normalised)."""
+    package = Path(__file__).resolve().parents[2]
+    h = hashlib.sha256()
+    for name in COMPILED_FROM:
+        h.update(name.encode())
+        h.update((package / name).read_bytes().replace(b"\r\n", b"\n"))
+    return h.hexdigest()[:16]
+
+
+if compiled_from_digest() != COMPILED_FROM_DIGEST:
+    raise ImportError(
+        f"oscadapt.sim.fast.integrator: {' or '.join(COMPILED_FROM)} changed since this module "
+        f"was last compiled: set COMPILED_FROM_DIGEST = {compiled_from_digest()!r} in {__file__} "
+        "(numba then compiles the integrator again instead of loading stale machine code)")
 
 # the loop functions are first-class function values; numba marks that feature experimental
 warnings.filterwarnings("ignore", category=NumbaExperimentalFeatureWarning)
@@ -1138,65 +1167,9 @@ def _guard_rates(ne, evs, t, y, f, modes, mems, ctx, p, ad, wk, out):
             out[e] = g if side == 0 else (out[e] - g) / (2.0 * eps)
 
 
-#: The cubic model of a guard over a step (or part of it) is checked on the dense output where
-#: its bump towards the surface, grown by this factor, would reach the surface (the model is
-#: only a model), and refined at most EXCURSION_ITERATIONS times around the guard's true top.
-BUMP_REACH = 2.0
-EXCURSION_ITERATIONS = 8
-
-
-@_hot
-def _hermite(x, g0, g1, d0, d1):
-    """The cubic Hermite interpolant on [0, 1] of values g0, g1 and slopes d0, d1 at x."""
-    x2 = x * x
-    x3 = x2 * x
-    return ((2.0 * x3 - 3.0 * x2 + 1.0) * g0 + (x3 - 2.0 * x2 + x) * d0
-            + (3.0 * x2 - 2.0 * x3) * g1 + (x3 - x2) * d1)
-
-
-@_hot
-def _bump(G0, G1, D0, D1):
-    """The top in (0, 1) of a bump towards 0 of the cubic Hermite model of values ``G0``, ``G1``
-    < 0 and slopes ``D0``, ``D1`` (per unit interval) at 0 and 1: its highest interior maximum,
-    if that rises above the ends by at least 1 / BUMP_REACH of the way to 0; else -1."""
-    # p'(x) = a x^2 + b x + c
-    a = 6.0 * (G0 - G1) + 3.0 * (D0 + D1)
-    b = 6.0 * (G1 - G0) - 4.0 * D0 - 2.0 * D1
-    c = D0
-    best_x = -1.0
-    best_p = -np.inf
-    dip = -1.0
-    for k in range(2):
-        if a == 0.0:
-            if k == 1 or b == 0.0:
-                break
-            x = -c / b
-        else:
-            disc = b * b - 4.0 * a * c
-            if disc < 0.0:
-                break
-            q = -0.5 * (b + math.copysign(math.sqrt(disc), b))
-            if q == 0.0:
-                break
-            x = q / a if k == 0 else c / q
-        if not (0.0 < x < 1.0):
-            continue
-        if 2.0 * a * x + b >= 0.0:  # a minimum
-            dip = x
-            continue
-        px = _hermite(x, G0, G1, D0, D1)
-        if px > best_p:
-            best_p = px
-            best_x = x
-    if best_x < 0.0:
-        return -1.0
-    # the rise is measured from the model's dip before its top where it has one (a guard that
-    # starts on its surface after a switch, moves away and comes back), else from its start
-    left = _hermite(dip, G0, G1, D0, D1) if 0.0 < dip < best_x else G0
-    rise = best_p - max(left, G1)
-    if rise <= 0.0 or best_p + (BUMP_REACH - 1.0) * rise < 0.0:
-        return -1.0
-    return best_x
+#: The guards' cubic model over a step (:mod:`oscadapt.sim.guard_model`, shared with the
+#: reference engine), compiled into the loop.
+_bump = _hot(guard_model.bump)
 
 
 @_hot
