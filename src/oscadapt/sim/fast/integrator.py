@@ -844,9 +844,9 @@ def _dop853_step(t, y, h, K, y_new, ytmp, rtol, atol, modes, mems, ctx, sliding,
         a3 = (DOP_E3[0] * K[0, k] + DOP_E3[5] * K[5, k] + DOP_E3[6] * K[6, k] + DOP_E3[7] * K[7, k]
                 + DOP_E3[8] * K[8, k] + DOP_E3[9] * K[9, k] + DOP_E3[10] * K[10, k]
                 + DOP_E3[11] * K[11, k])
-        scale = atol + max(abs(y[k]), abs(y_new[k])) * rtol
-        e5 += (a5 / scale) ** 2
-        e3 += (a3 / scale) ** 2
+        inv = 1.0 / (atol + max(abs(y[k]), abs(y_new[k])) * rtol)
+        e5 += (a5 * inv) ** 2
+        e3 += (a3 * inv) ** 2
     if e5 == 0.0 and e3 == 0.0:
         return 0.0
     return abs(h) * e5 / math.sqrt((e5 + 0.01 * e3) * n)
