@@ -148,6 +148,24 @@ def test_batch_equals_individual_runs():
     assert not summary.diverged.any()
 
 
+def test_a_batch_builds_each_checked_run_once(monkeypatch):
+    """oa.simulate_many checks each key at its extremes as full scenarios; the batch then needs
+    some of the same runs (first, last, a probe per key) and takes their schedules from the
+    checks instead of building them again. lambda3 = logspace(0, 2, 50): the checks build runs
+    0, 1 (the first value that is not an integer) and 49, and the batch nothing more."""
+    from oscadapt.scenarios import Scenario
+
+    calls = []
+    original = Scenario.with_overrides
+    monkeypatch.setattr(Scenario, "with_overrides",
+                        lambda self, overrides: calls.append(dict(overrides)) or original(self, overrides))
+    lam = np.logspace(0, 2, 50)
+    summary = oa.simulate_many(oa.load_scenario("hardening-spring"), {"controller.lambda3": lam},
+                               summary=True)
+    assert sorted(c["controller.lambda3"] for c in calls) == [lam[0], lam[1], lam[-1]]
+    assert summary.status.tolist() == ["ok"] * 50
+
+
 def test_batch_reports_divergence():
     sc = oa.load_scenario("input-relay")
     summary = simulate_many(sc, {"plant.input.M": [1.0, 2.0]}, summary=True)

@@ -53,7 +53,8 @@ def simulate(scenario: Scenario | str, engine: str = "reference") -> Trajectory:
     return traj
 
 
-def _check_batch(scenario: Scenario, overrides, summary: bool = False) -> dict[str, list[float]]:
+def _check_batch(scenario: Scenario, overrides, summary: bool = False,
+                 built: dict | None = None) -> dict[str, list[float]]:
     """The override arrays of a batch, checked before anything runs.
 
     ``overrides`` must map known dotted keys to non-empty arrays of N rows (lists, tuples or
@@ -62,7 +63,8 @@ def _check_batch(scenario: Scenario, overrides, summary: bool = False) -> dict[s
     For each key, its smallest, largest, smallest-magnitude and first non-integral values are
     validated as full scenarios (the checks of a value are ranges, sometimes without 0, or
     integrality); unless ``summary``, the memory of the N trajectories' samples is checked
-    against ``solver.max_memory_mb``.
+    against ``solver.max_memory_mb``. The schedules built go into ``built``
+    (:meth:`Scenario.schedule_with`), for the batch to use again.
 
     Returns
     -------
@@ -101,7 +103,7 @@ def _check_batch(scenario: Scenario, overrides, summary: bool = False) -> dict[s
         picks |= {int(i) for i in np.flatnonzero(np.any(a != np.round(a), axis=1))[:1]}
         for i in sorted(picks):
             try:
-                worst = max(worst, scenario.with_overrides({key: values[i]}).schedule().sample_bytes())
+                worst = max(worst, scenario.schedule_with({key: values[i]}, built).sample_bytes())
             except OscadaptError as exc:
                 raise exc.within(f"{key}[{i}] (run {i} of the overrides)") from None
     limit = scenario.schedule().options.max_memory_mb
@@ -121,10 +123,11 @@ def simulate_many(scenario: Scenario | str, overrides, summary: bool = False):
     scenario = _scenario(scenario)
     if not isinstance(summary, bool):
         raise ParameterError("summary", summary, "True or False")
-    arrays = _check_batch(scenario, overrides, summary)
+    built: dict = {}
+    arrays = _check_batch(scenario, overrides, summary, built)
     from .sim.fast import simulate_many as _many
 
-    return _many(scenario, arrays, summary=summary)
+    return _many(scenario, arrays, summary=summary, built=built)
 
 
 def sweep(scenario: Scenario | str, *args, **kwargs):

@@ -128,6 +128,18 @@ class Scenario:
             set_dotted(data, key, None if value is None else schema.clean(value, key))
         return Scenario(data, source=None, path=self.path, variant_name=self.variant_name)
 
+    def schedule_with(self, overrides: Mapping[str, Any], built: dict | None = None) -> Schedule:
+        """``self.with_overrides(overrides).schedule()``, kept in ``built`` (a dict the caller
+        owns) under the overrides' repr, so that the runs of a batch checked once are not built
+        again (schedules are immutable: sharing one is safe)."""
+        key = repr(list(overrides.items()))
+        if built is not None and key in built:
+            return built[key]
+        sched = self.with_overrides(overrides).schedule()
+        if built is not None:
+            built[key] = sched
+        return sched
+
     def variant(self, name: str) -> "Scenario":
         """The scenario with the named variant's settings applied ("main" is the scenario)."""
         if name == "main":

@@ -101,12 +101,14 @@ def _same_structure(a: Encoded, b: Encoded) -> bool:
             and np.array_equal(a.tseg, b.tseg) and np.array_equal(a.ts, b.ts))
 
 
-def _encode_run(scenario: Scenario, arrays: dict[str, np.ndarray], i: int) -> Encoded:
-    return encode_schedule(scenario.with_overrides({k: a[i].tolist() for k, a in arrays.items()})
-                           .schedule())
+def _encode_run(scenario: Scenario, arrays: dict[str, np.ndarray], i: int,
+                built: dict | None = None) -> Encoded:
+    return encode_schedule(scenario.schedule_with({k: a[i].tolist() for k, a in arrays.items()},
+                                                  built))
 
 
-def _direct_map(scenario: Scenario, arrays: dict[str, np.ndarray], base: Encoded):
+def _direct_map(scenario: Scenario, arrays: dict[str, np.ndarray], base: Encoded,
+                built: dict | None = None):
     """[(flat index, key, sign)] when every key sets packed parameters directly, else None."""
     if any(a.ndim > 1 for a in arrays.values()):
         return None
@@ -117,7 +119,7 @@ def _direct_map(scenario: Scenario, arrays: dict[str, np.ndarray], base: Encoded
         others = a[a != a[0]]
         if others.size == 0:
             continue
-        probe = encode_schedule(scenario.with_overrides({**first, key: float(others[0])}).schedule())
+        probe = encode_schedule(scenario.schedule_with({**first, key: float(others[0])}, built))
         if not _same_structure(base, probe):
             raise ScenarioError(f"{key} changes the segments, sample grid or element kinds of the "
                                 "scenario; it cannot vary within a batch")
@@ -132,8 +134,9 @@ def _direct_map(scenario: Scenario, arrays: dict[str, np.ndarray], base: Encoded
     return mapping
 
 
-def batch_parameters(scenario: Scenario, overrides: Mapping[str, object]):
-    """The representative encoding and the per-run arrays of a batch.
+def batch_parameters(scenario: Scenario, overrides: Mapping[str, object], built: dict | None = None):
+    """The representative encoding and the per-run arrays of a batch (``built``: schedules of
+    runs already built, see :meth:`Scenario.schedule_with`).
 
     Returns
     -------
@@ -144,17 +147,18 @@ def batch_parameters(scenario: Scenario, overrides: Mapping[str, object]):
     """
     arrays = _override_arrays(overrides)
     n = next(iter(arrays.values())).shape[0]
-    base = _encode_run(scenario, arrays, 0)
+    built = {} if built is None else built
+    base = _encode_run(scenario, arrays, 0, built)
     flat_rows = [a.reshape(n, -1) for a in arrays.values()]
     representatives = sorted({0, n - 1, *(int(i) for a in flat_rows for i in np.argmin(a, axis=0)),
                               *(int(i) for a in flat_rows for i in np.argmax(a, axis=0))})
-    checks = {i: _encode_run(scenario, arrays, i) for i in representatives}
+    checks = {i: _encode_run(scenario, arrays, i, built) for i in representatives}
     for i, enc in checks.items():
         if not _same_structure(base, enc):
             raise ScenarioError(f"the overrides ({', '.join(arrays)}) of run {i} change the segments, "
                                 "sample grid or element kinds of the scenario; they cannot vary "
                                 "within a batch")
-    mapping = _direct_map(scenario, arrays, base)
+    mapping = _direct_map(scenario, arrays, base, built)
     if mapping is None:
         flats = np.stack([_flat(_encode_run(scenario, arrays, i)) for i in range(n)])
     else:
@@ -173,7 +177,7 @@ def batch_parameters(scenario: Scenario, overrides: Mapping[str, object]):
 
 
 def simulate_many(scenario: Scenario, overrides: Mapping[str, object],
-                  summary: bool = False) -> list[Trajectory] | BatchSummary:
+                  summary: bool = False, built: dict | None = None) -> list[Trajectory] | BatchSummary:
     """Run N variations of ``scenario`` in parallel with the fast engine.
 
     Parameters
@@ -191,6 +195,9 @@ def simulate_many(scenario: Scenario, overrides: Mapping[str, object],
         taken over the output samples, which are interpolated all the same (on hardening-spring,
         4001 a run, about half the batch's time): a sweep that needs only the final states
         runs about twice as fast with ``output_dt`` set to ``t_end``.
+    built
+        Schedules of some runs already built by the caller (:meth:`Scenario.schedule_with`;
+        :func:`oscadapt.simulate_many` passes those its checks built).
 
     Returns
     -------
@@ -204,7 +211,7 @@ def simulate_many(scenario: Scenario, overrides: Mapping[str, object],
     batches keep up to :data:`~oscadapt.sim.fast.engine.EVENTS_PER_RUN` events per run in a first pass and run the runs
     with more again, with room for all of their events.
     """
-    enc, fp, y0, opt = batch_parameters(scenario, overrides)
+    enc, fp, y0, opt = batch_parameters(scenario, overrides, built)
     n = fp.shape[0]
     if not summary:
         return _trajectories(scenario.name, enc, fp, y0, opt)
