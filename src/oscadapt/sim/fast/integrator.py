@@ -664,8 +664,8 @@ def _error_norm(err, y, y_new, rtol, atol):
 @_inline
 def _error_factor(errn, order):
     """errn ** (-1 / (order + 1)), the step-size factor before the safety factor: DOP853's
-    eighth root and Rodas4's fourth as chained square roots (a third of pow's time, within an
-    ulp or two of it), DP5's fifth with pow."""
+    eighth root and Rodas4's fourth as chained square roots (pow was 9% of a DOP853 batch; the
+    roots agree with it to an ulp or two), DP5's fifth with pow."""
     if order == 7:
         return 1.0 / math.sqrt(math.sqrt(math.sqrt(errn)))
     if order == 3:
@@ -977,9 +977,10 @@ def _rodas_step(t, y, h, K, J, G, piv, y_new, ytmp, rtol, atol, modes, mems, ctx
 
 @_hot_sums
 def _dense_coefficients(implicit, dop, K, Q, t, y, y_new, h, modes, mems, ctx, sliding, p, ad, wk):
-    """The step's interpolant in :func:`_dense`'s form (``Q[c, k]``: coefficient c of state k): DP5's quartic, DOP853's of degree 7
-    (three more stages, into K[13:16]), or for Rodas4 the cubic Hermite interpolant of y, f at
-    both ends (K[0] and K[6]). Returns the right-hand-side evaluations it made."""
+    """The step's interpolant in :func:`_dense`'s form (``Q[c, k]``: coefficient c of state k):
+    DP5's quartic, DOP853's of degree 7 (three more stages, into K[13:16]), or for Rodas4 the
+    cubic Hermite interpolant of y, f at both ends (K[0] and K[6]). Returns the right-hand-side
+    evaluations it made."""
     n = y.shape[0]
     if dop:
         _dop853_dense_stages(t, y, h, K, wk[5], modes, mems, ctx, sliding, p, ad, wk)
