@@ -159,6 +159,30 @@ def test_sigint_stops_a_batch_within_a_second():
     assert time.monotonic() - t0 < 2.0 and "KeyboardInterrupt" in err
 
 
+def test_a_threaded_batch_compiles_its_entry_on_the_calling_thread(monkeypatch):
+    """The batch entry is compiled lazily (about 15 s, once per installation). That must happen
+    on the calling thread, where Ctrl-C stops it at once: in a worker, the pool would wait for
+    the compile to end before the KeyboardInterrupt got out (13 s measured, over 30 s on a
+    loaded machine)."""
+    import threading
+
+    from oscadapt.sim.fast import engine
+
+    calls = []
+    real = engine.run_released
+
+    def recorded(*args):
+        calls.append((threading.current_thread() is threading.main_thread(), args[3].shape[0]))
+        return real(*args)
+
+    monkeypatch.setattr(engine, "run_released", recorded)
+    monkeypatch.setattr(engine.numba, "get_num_threads", lambda: 2)
+    summary = oa.simulate_many("hardening-spring", {"controller.lambda3": [1.0, 2.0, 3.0, 4.0]},
+                               summary=True)
+    assert calls[0] == (True, 0)  # first: no runs, on this thread
+    assert sum(n for _, n in calls) == 4 and summary.status.tolist() == ["ok"] * 4
+
+
 def test_sigint_stops_a_long_fast_run_exit_130(tmp_path):
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
     proc = subprocess.Popen([sys.executable, "-m", "oscadapt", "run", "input-relay", "--engine", "fast",

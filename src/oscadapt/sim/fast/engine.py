@@ -72,6 +72,9 @@ def call_entry(enc: Encoded, fp, y0, opt, out, res, evlog, diag, parallel: bool)
         run_released(*args, fp[lo:hi], enc.tseg, enc.ts, y0[lo:hi], opt[lo:hi], out[lo:hi],
                      res[lo:hi], evlog[lo:hi], diag[lo:hi])
 
+    # no runs, on this thread: run_released is compiled (once per installation, about 15 s) or
+    # loaded here, where Ctrl-C stops it at once, not in a worker the pool would wait for
+    piece(0, 0)
     step, lo = threads, 0
     with ThreadPoolExecutor(max_workers=threads) as pool:
         while lo < n:
