@@ -144,9 +144,21 @@ def _start(code: str, *args: str):
                             stderr=subprocess.PIPE, text=True)
 
 
-BATCH = ("import numpy as np, oscadapt as oa, sys\n"
+BATCH = ("import faulthandler, signal, numpy as np, oscadapt as oa, sys\n"
+         "faulthandler.register(signal.SIGUSR1, all_threads=True)\n"
+         "print('SIGINT:', signal.getsignal(signal.SIGINT), 'blocked:',\n"
+         "      signal.pthread_sigmask(signal.SIG_BLOCK, []), file=sys.stderr, flush=True)\n"
          "print('started', flush=True)\n"
          "oa.simulate_many('input-relay', {'controller.lambda3': np.linspace(1e3, 2e3, 20000)}, summary=True)\n")
+
+
+def _stacks_of_a_stuck(proc) -> str:
+    """The stacks of every thread of a child that did not stop, and its stderr (then killed)."""
+    proc.send_signal(signal.SIGUSR1)
+    time.sleep(2.0)
+    proc.kill()
+    _, err = proc.communicate()
+    return err[-6000:]
 
 
 def test_sigint_stops_a_batch_within_a_second():
@@ -155,7 +167,10 @@ def test_sigint_stops_a_batch_within_a_second():
     time.sleep(3.0)
     t0 = time.monotonic()
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=30)
+    try:
+        _, err = proc.communicate(timeout=30)
+    except subprocess.TimeoutExpired:
+        pytest.fail("the batch did not stop within 30 s of SIGINT:\n" + _stacks_of_a_stuck(proc))
     assert time.monotonic() - t0 < 2.0 and "KeyboardInterrupt" in err
 
 
