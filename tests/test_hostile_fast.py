@@ -144,10 +144,12 @@ def _start(code: str, *args: str):
                             stderr=subprocess.PIPE, text=True)
 
 
+# The child takes Python's Ctrl-C handler explicitly: a Python started with SIGINT ignored (a
+# background job of a non-interactive shell, and so every process it starts) does not
+# install it, and a library call then cannot be interrupted at all.
 BATCH = ("import faulthandler, signal, numpy as np, oscadapt as oa, sys\n"
+         "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
          "faulthandler.register(signal.SIGUSR1, all_threads=True)\n"
-         "print('SIGINT:', signal.getsignal(signal.SIGINT), 'blocked:',\n"
-         "      signal.pthread_sigmask(signal.SIG_BLOCK, []), file=sys.stderr, flush=True)\n"
          "print('started', flush=True)\n"
          "oa.simulate_many('input-relay', {'controller.lambda3': np.linspace(1e3, 2e3, 20000)}, summary=True)\n")
 
