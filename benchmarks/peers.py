@@ -180,6 +180,17 @@ def _segment_sample_bounds(segs: list[dict], t: np.ndarray) -> np.ndarray:
     return np.array([*idx, t.size - 1], dtype=np.int64)
 
 
+def _exact_grid(segs: list[dict], t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The sample times with the segment boundaries exactly as the schedule states them, and
+    the segments' sample bounds (``_segment_sample_bounds``)."""
+    idx = _segment_sample_bounds(segs, t)
+    t = t.copy()
+    for k, p in enumerate(segs):
+        t[idx[k]] = p["t0"]
+    t[-1] = segs[-1]["t1"]
+    return t, idx
+
+
 # -- timing ------------------------------------------------------------------------------------
 def median_time(fn: Callable[[], Any], repeats: int) -> tuple[float, Any]:
     """The median wall time of ``repeats`` calls of ``fn`` and the last result."""
@@ -200,6 +211,27 @@ def median_times(fn: Callable[[], Any], repeats: int) -> tuple[float, float, Any
         walls.append(time.perf_counter() - t0)
         cpus.append(time.process_time() - c0)
     return statistics.median(walls), statistics.median(cpus), result
+
+
+def _by_threads(run: Callable[[], Any], threads: tuple[int, ...], repeats: int):
+    """``run`` timed on each thread count numba allows (numba.set_num_threads, restored after):
+    (wall medians, CPU medians, results, the first call's wall time), each by thread count."""
+    import numba
+
+    saved = numba.get_num_threads()
+    walls, cpus, results, firsts = {}, {}, {}, {}
+    try:
+        for nt in threads:
+            if nt > numba.config.NUMBA_NUM_THREADS:
+                continue
+            numba.set_num_threads(nt)
+            t1 = time.perf_counter()
+            run()
+            firsts[nt] = time.perf_counter() - t1
+            walls[nt], cpus[nt], results[nt] = median_times(run, repeats)
+    finally:
+        numba.set_num_threads(saved)
+    return walls, cpus, results, firsts
 
 
 def _first_then_median(fn: Callable[[], Any], repeats: int) -> tuple[float, float, float, Any]:
@@ -446,11 +478,7 @@ def numbalsoda_w1(rtol: float = RTOL, atol: float = ATOL, repeats: int = 51,
     funcptr, w1, _, dop853, build_s, _ = _numbalsoda_build()
     y0 = np.ascontiguousarray(y0, dtype=np.float64)
     data = _segment_data(segs)
-    idx = _segment_sample_bounds(segs, t)
-    t = t.copy()
-    for k, p in enumerate(segs):  # the boundaries exactly, as the schedule states them
-        t[idx[k]] = p["t0"]
-    t[-1] = segs[-1]["t1"]
+    t, idx = _exact_grid(segs, t)
     run = lambda: w1(funcptr, y0, t, idx, data, rtol, atol, MXSTEP)  # noqa: E731
     first, wall, cpu, (y, ok) = _first_then_median(run, repeats)
     parts_t = [t[idx[k]: idx[k + 1] + 1].copy() for k in range(len(segs))]
@@ -526,8 +554,6 @@ def numbalsoda_w2(lambda3_values: np.ndarray | None = None, rtol: float = RTOL, 
     -------
     W2Result
     """
-    import numba
-
     if lambda3_values is None:
         lambda3_values = np.logspace(0, 2, N_BATCH)
     if segs is None:
@@ -540,26 +566,12 @@ def numbalsoda_w2(lambda3_values: np.ndarray | None = None, rtol: float = RTOL, 
     data = _segment_data(segs)
     tb = np.array([p["t0"] for p in segs] + [segs[-1]["t1"]], dtype=np.float64)
     run = lambda: w2(funcptr, y0, tb, data, lam, rtol, atol, MXSTEP)  # noqa: E731
-    saved = numba.get_num_threads()
-    walls, cpus, first, ok, y_end = {}, {}, None, True, None
-    try:
-        for nt in threads:
-            if nt > numba.config.NUMBA_NUM_THREADS:
-                continue
-            numba.set_num_threads(nt)
-            if first is None:
-                t1 = time.perf_counter()
-                run()
-                first = time.perf_counter() - t1
-            else:
-                run()
-            walls[nt], cpus[nt], (y, good) = median_times(run, repeats)
-            if y_end is not None and not np.array_equal(y, y_end):
-                raise RuntimeError("numbalsoda: the thread counts disagree")
-            y_end, ok = y, ok and bool(np.all(good))
-    finally:
-        numba.set_num_threads(saved)
-    compile_s = (build_s if built_here else 0.0) + first - walls[min(walls)]
+    walls, cpus, results, firsts = _by_threads(run, threads, repeats)
+    y_end = results[min(results)][0]
+    if any(not np.array_equal(y, y_end) for y, _ in results.values()):
+        raise RuntimeError("numbalsoda: the thread counts disagree")
+    ok = all(bool(np.all(good)) for _, good in results.values())
+    compile_s = (build_s if built_here else 0.0) + firsts[min(firsts)] - walls[min(walls)]
     return W2Result(lam3=lam, y_end=y_end, wall_s=walls, cpu_s=cpus, compile_s=compile_s, ok=ok)
 
 
@@ -612,8 +624,6 @@ def numbalsoda_w2_samples(lambda3_values: np.ndarray | None = None, rtol: float 
     -------
     W2SamplesResult
     """
-    import numba
-
     if lambda3_values is None:
         lambda3_values = np.logspace(0, 2, N_BATCH)
     segs, y0, t = hardening_segments()
@@ -621,26 +631,13 @@ def numbalsoda_w2_samples(lambda3_values: np.ndarray | None = None, rtol: float 
     funcptr, _, _, _, _, w2_samples = _numbalsoda_build()
     y0 = np.ascontiguousarray(y0, dtype=np.float64)
     data = _segment_data(segs)
-    idx = _segment_sample_bounds(segs, t)
-    t = t.copy()
-    for k, p in enumerate(segs):
-        t[idx[k]] = p["t0"]
-    t[-1] = segs[-1]["t1"]
+    t, idx = _exact_grid(segs, t)
     final_from = W2_FINAL_FRACTION * segs[-1]["t1"]
     run = lambda: w2_samples(funcptr, y0, t, idx, data, lam, rtol, atol, MXSTEP,  # noqa: E731
                              W2_SETTLE_TOL, final_from)
-    saved = numba.get_num_threads()
-    walls, cpus, metrics, ok = {}, {}, None, True
-    try:
-        for nt in threads:
-            if nt > numba.config.NUMBA_NUM_THREADS:
-                continue
-            numba.set_num_threads(nt)
-            run()
-            walls[nt], cpus[nt], (m, good) = median_times(run, repeats)
-            metrics, ok = m, ok and bool(np.all(good))
-    finally:
-        numba.set_num_threads(saved)
+    walls, cpus, results, _ = _by_threads(run, threads, repeats)
+    metrics = results[min(results)][0]
+    ok = all(bool(np.all(good)) for _, good in results.values())
     return W2SamplesResult(lam3=lam, metrics=metrics, wall_s=walls, cpu_s=cpus, ok=ok)
 
 
