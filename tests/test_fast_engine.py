@@ -166,6 +166,13 @@ def test_a_batch_builds_each_checked_run_once(monkeypatch):
     assert summary.status.tolist() == ["ok"] * 50
 
 
+@pytest.mark.parametrize("built", ["x", 5, {"[('controller.lambda3', 1.0)]": "not a schedule"}])
+def test_a_bad_built_argument_is_a_clear_error(built):
+    with pytest.raises(oa.ParameterError, match=r"built"):
+        simulate_many(oa.load_scenario("hardening-spring"), {"controller.lambda3": [1.0, 2.0]},
+                      summary=True, built=built)
+
+
 def test_batch_reports_divergence():
     sc = oa.load_scenario("input-relay")
     summary = simulate_many(sc, {"plant.input.M": [1.0, 2.0]}, summary=True)

@@ -9,7 +9,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
-from ..errors import OscadaptError, ScenarioError, shown
+from ..errors import OscadaptError, ParameterError, ScenarioError, shown
 from ..sim.schedule import Schedule, Segment, SolverOptions
 from . import schema
 from .build import adapt_from, build_loop, construct
@@ -132,8 +132,12 @@ class Scenario:
         """``self.with_overrides(overrides).schedule()``, kept in ``built`` (a dict the caller
         owns) under the overrides' repr, so that the runs of a batch checked once are not built
         again (schedules are immutable: sharing one is safe)."""
+        if built is not None and not isinstance(built, dict):
+            raise ParameterError("built", built, "a dict filled by Scenario.schedule_with, or None")
         key = repr(list(overrides.items()))
         if built is not None and key in built:
+            if not isinstance(built[key], Schedule):
+                raise ParameterError(f"built[{key}]", built[key], "a Schedule")
             return built[key]
         sched = self.with_overrides(overrides).schedule()
         if built is not None:
