@@ -101,6 +101,11 @@ class Part:
                 object.__setattr__(self, f.name, tuple(arr.ravel()) if shape == "vector"
                                    else tuple(tuple(row) for row in arr))
 
+    def __getstate__(self) -> dict:
+        """The fields and cached packings, without the bound methods (closures do not pickle;
+        they are rebuilt on first use)."""
+        return {k: v for k, v in self.__dict__.items() if k != "_bound_methods"}
+
     # -- packing ----------------------------------------------------------------------------
     def args(self) -> tuple:
         """The parameters as the declared static methods take them (floats and flat arrays;
@@ -154,6 +159,25 @@ class Part:
             entry = _CALLS[key] = (getattr(key[0], name), declared_arity(*key) > len(fixed))
         fn, with_params = entry
         return fn(*fixed, *self._args) if with_params else fn(*fixed)
+
+    def bind(self, name: str, n_fixed: int):
+        """The declared static method ``name`` with this part's parameters bound: a callable of
+        its ``n_fixed`` fixed arguments only (built once per part and method; the reference
+        engine's evaluators call these instead of :meth:`call` in their inner loops)."""
+        cache = self.__dict__.setdefault("_bound_methods", {})
+        key = (name, n_fixed)
+        fn = cache.get(key)
+        if fn is None:
+            raw = getattr(type(self), name)
+            if declared_arity(type(self), name, n_fixed) > n_fixed:
+                args = self._args
+
+                def fn(*fixed, raw=raw, args=args):
+                    return raw(*fixed, *args)
+            else:
+                fn = raw
+            cache[key] = fn
+        return fn
 
     def structure(self) -> tuple:
         """What the compiled code of this part depends on besides parameter values: its class

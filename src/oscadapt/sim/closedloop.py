@@ -11,6 +11,7 @@ only says what the vector field, the element inputs and the outputs are at ``(t,
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -194,103 +195,201 @@ class ClosedLoop(HybridLoop):
         return np.array([float(initial.get(name, 0.0)) for name in self.state_names])
 
     # -- evaluation --------------------------------------------------------------------------
-    def _split(self, t, y):
-        """(plant states, controller states, command derivatives, the error x the controller
-        measures: the true error plus the noise)."""
-        npl = self.n_plant
-        nc = len(self.controller.state_names)
-        yp = y[:npl]
-        c = y[npl:npl + nc]
-        rd = self.command.derivatives(t)
-        x = (yp[0] - rd[0], yp[1] - rd[1])
-        if self.noise is not None:
-            n = self.noise.value(t)
-            x = (x[0] + n[0], x[1] + n[1])
-        return yp, c, rd, x
+    def __getstate__(self) -> dict:
+        """The fields, without the bound wiring (closures do not pickle; rebuilt on first use)."""
+        return {k: v for k, v in self.__dict__.items() if k != "_wiring"}
 
-    def _measured_rate(self, t, dyp, rd):
-        """x' as the controller measures it (the true error's rate plus the noise's)."""
-        xdot = (dyp[0] - rd[1], dyp[1] - rd[2])
-        if self.noise is not None:
-            n = self.noise.value(t, 1)
-            xdot = (xdot[0] + n[0], xdot[1] + n[1])
-        return xdot
-
-    def _plant_input(self, t, u, k: int = 0) -> float:
-        """The k-th derivative of the input the plant receives (u, or u' for k = 1, plus a
-        matched disturbance)."""
-        if self.disturbance is not None and self.disturbance_enters == "input":
-            return u + float(self.disturbance.value(t, k)[0])
-        return u
-
-    def _gate_values(self, x, c, u) -> list[float]:
-        """The inputs of the gates: the robust law's, then the hold's."""
-        out = self._robust_values(x, c)
-        if self.hold_when_saturated:
-            out.append(float(self.gate_slots[-1].element.call("signal", float(u))))
-        return out
+    @functools.cached_property
+    def _wiring(self) -> "_Wiring":
+        return _Wiring(self)
 
     def _slot_values(self, t, y):
         """The elements' inputs at (t, y) (they do not depend on the modes)."""
-        yp, c, rd, x = self._split(t, y)
-        u = self.controller.control(x, c)
-        return self.plant.slot_values(yp, self._plant_input(t, u)) + self._gate_values(x, c, u)
+        return self._wiring.values(t, np.asarray(y, dtype=float))[0].tolist()
 
-    def adaptation(self, x, c, modes, w_gates) -> tuple[np.ndarray, np.ndarray]:
-        """(c', the gates' input rates): the controller's update, modified by the robust law
-        and held while the input saturates (``hold_when_saturated``, the last gate)."""
-        vd = np.zeros(len(self.gate_slots))
-        if not (self.adapting and len(c)):
-            return np.zeros(len(c)), vd
-        dc = np.array(self.controller.derivative(x, c), dtype=float)
-        self._robust_update(x, c, dc, w_gates, vd)
-        if self.hold_when_saturated:
-            dc *= w_gates[-1]
-        return dc, vd
-
-    def evaluate(self, t, y, modes, mems):
-        """(dy, u, v, w, vd of the gates) at (t, y): derivative, control, element inputs and
-        outputs, and the gates' input rates."""
-        yp, c, rd, x = self._split(t, y)
-        zs = self.element_states(y)
-        u = self.controller.control(x, c)
-        up = self._plant_input(t, u)
-        v = self.plant.slot_values(yp, up) + self._gate_values(x, c, u)
-        w = [s.element.output(modes[i], v[i], mems[i], zs[i]) for i, s in enumerate(self.slots)]
-        nps = len(self.plant.slots)
-        dyp = self.plant.derivative(yp, up, w[:nps])
-        if self.disturbance is not None and self.disturbance_enters != "input":
-            dyp[self.plant.state_names.index(self.disturbance_enters)] += float(self.disturbance.value(t)[0])
-        dc, vd_gates = self.adaptation(x, c, modes, w[nps:])
-        dz = []
-        if self.element_state_names:
-            xdot = self._measured_rate(t, dyp, rd)
-            udot = self._plant_input(t, self.controller.control_rate(x, xdot, c, dc), 1)
-            vdot = self.plant.slot_rates(yp, dyp, up, udot)
-            for i, s in enumerate(self.plant.slots):
-                dz.extend(s.element.state_rates(modes[i], mems[i], zs[i], v[i], vdot[i]).tolist())
-        return list(dyp) + list(dc) + dz, u, v, w, vd_gates
+    def evaluate(self, t, y, modes, mems, rates: bool = False):
+        """(dy, u, v, w, vd) at (t, y) in the discrete state (modes, mems): the derivative, the
+        control, the slots' inputs and outputs, and the slots' input rates (those of the gates
+        only, unless ``rates``)."""
+        return self._wiring.evaluate(t, np.asarray(y, dtype=float), modes, mems, rates)
 
     def derivative(self, t, y, modes, mems) -> np.ndarray:
         """dy/dt at (t, y) in the discrete state (modes, mems)."""
-        return np.asarray(self.evaluate(t, y, modes, mems)[0])
+        return self._wiring.evaluate(t, np.asarray(y, dtype=float), modes, mems, False)[0]
 
     def slot_inputs(self, t, y, modes, mems):
         """(v, vdot) of every slot: inputs and their rates along the flow."""
-        dy, u, v, w, vd_gates = self.evaluate(t, y, modes, mems)
-        yp, c, rd, x = self._split(t, y)
-        npl = self.n_plant
-        xdot = self._measured_rate(t, dy, rd)
-        udot = self._plant_input(t, self.controller.control_rate(x, xdot, c, dy[npl:npl + len(c)]), 1)
-        return v, self.plant.slot_rates(yp, dy[:npl], self._plant_input(t, u), udot) + vd_gates.tolist()
+        _, _, v, _, vd = self._wiring.evaluate(t, np.asarray(y, dtype=float), modes, mems, True)
+        return v.tolist(), vd.tolist()
+
+    def adaptation(self, x, c, modes, w_gates) -> tuple[np.ndarray, np.ndarray]:
+        """(c', the gates' input rates): the controller's update at error ``x`` and gains
+        ``c``, modified by the robust law and held while the input saturates
+        (``hold_when_saturated``, the last gate), given the gates' outputs ``w_gates``."""
+        c = np.asarray(c, dtype=float)
+        dc = np.zeros(c.size)
+        vd = np.zeros(len(self.gate_slots))
+        self._wiring.adapt_into(np.asarray(x, dtype=float), c, dc, np.asarray(w_gates, dtype=float), vd)
+        return dc, vd
 
     def outputs(self, t, y, modes, mems) -> dict[str, float]:
         """The named signals of one output sample."""
-        dy, u, v, w, _ = self.evaluate(t, y, modes, mems)
-        yp, c, rd, x = self._split(t, y)
-        row = {"r_des": rd[0], "rdot_des": rd[1], "x1": yp[0] - rd[0], "x2": yp[1] - rd[1], "u": u}
-        row.update(self.controller.fixed_gains())
-        row.update(self.plant.outputs(yp, self._plant_input(t, u), w[:len(self.plant.slots)]))
+        return self._wiring.outputs(t, np.asarray(y, dtype=float), modes, mems)
+
+
+class _Wiring:
+    """A :class:`ClosedLoop`'s wiring with every declared method bound to its parameters
+    (:meth:`oscadapt.parts.Part.bound`), built once per loop: what the reference engine
+    evaluates at every right-hand side, guard and sample.
+
+    Every call allocates its own arrays (nothing is shared between calls, so loops may be
+    evaluated from several threads).
+    """
+
+    def __init__(self, loop: ClosedLoop):
+        plant, ctrl = loop.plant, loop.controller
+        self.loop = loop
+        self.npl, self.nc = len(plant.state_names), len(ctrl.state_names)
+        self.nps, self.ns = len(plant.slots), len(loop.slots)
+        self.nr = len(loop.robust_slots)
+        self.ny = len(loop.state_names)
+        self.level = loop.command.bind("level", 2)
+        self.noise = loop.noise.bind("level", 4) if loop.noise is not None else None
+        dist = loop.disturbance
+        self.disturbance = dist.bind("level", 4) if dist is not None else None
+        self.matched = dist is not None and loop.disturbance_enters == "input"
+        self.dist_state = (plant.state_names.index(loop.disturbance_enters)
+                           if dist is not None and not self.matched else -1)
+        self.feedback = ctrl.bind("feedback", 2)
+        self.feedback_rate = ctrl.bind("feedback_rate", 4)
+        self.adapt = ctrl.bind("adapt", 3) if self.nc else None
+        self.adapting = loop.adapting and self.nc > 0
+        self.inputs = plant.bind("inputs", 3)
+        self.input_rates = plant.bind("input_rates", 5)
+        self.field = plant.bind("field", 5)
+        self.extras = plant.bind("extras", 5)
+        self.laws = tuple(sp.bind("law", 1) for sp in plant.subparts())
+        robust = loop.robust
+        self.r_values = robust.bind("values", 3) if self.nr else None
+        self.r_rates = robust.bind("rates", 4) if self.nr and robust.declares("rates") else None
+        self.r_modify = robust.bind("modify", 4) if robust is not None else None
+        self.hold = loop.gate_slots[-1].element.bind("signal", 1) if loop.hold_when_saturated else None
+        self.elements = tuple(s.element for s in loop.slots)
+        self.maps = tuple(el.bind("map", 4) for el in self.elements)
+        self.z_ranges, k = [], loop._element_offset
+        for el in self.elements:
+            n = len(el.state_names())
+            self.z_ranges.append((k, k + n))
+            k += n
+        self.state_rates = tuple((i, el.bind("rates", 6)) for i, el in enumerate(self.elements[:self.nps])
+                                 if el.state_names())
+        self.n_extras = len(plant.extra_names)
+
+    # -- pieces ------------------------------------------------------------------------------
+    def memories(self, mems) -> list[np.ndarray]:
+        """Each slot's memory as the declared methods take it (a float array)."""
+        return [el.memory_array(m) for el, m in zip(self.elements, mems)]
+
+    def _error(self, t, y):
+        """(r_des, r_des', x as the controller measures it, its controller states c)."""
+        lvl = self.level
+        r0, r1 = float(lvl(t, 0)), float(lvl(t, 1))
+        x = np.empty(2)
+        x[0] = y[0] - r0
+        x[1] = y[1] - r1
+        if self.noise is not None:
+            x[0] += self.noise(t, 0, 0, 2)
+            x[1] += self.noise(t, 0, 1, 2)
+        return r0, r1, x, y[self.npl:self.npl + self.nc]
+
+    def _values(self, t, y, x, c):
+        """(u, the plant's input, the slots' inputs v)."""
+        u = float(self.feedback(x, c))
+        up = u + float(self.disturbance(t, 0, 0, 1)) if self.matched else u
+        v = np.zeros(self.ns)
+        self.inputs(y[:self.npl], up, v)
+        if self.r_values is not None:
+            self.r_values(x, c, v[self.nps:self.nps + self.nr])
+        if self.hold is not None:
+            v[self.ns - 1] = float(self.hold(u))
+        return u, up, v
+
+    def values(self, t, y):
+        """(the slots' inputs v, u) at (t, y) (they do not depend on the modes)."""
+        _, _, x, c = self._error(t, y)
+        u, _, v = self._values(t, y, x, c)
+        return v, u
+
+    def _outputs(self, modes, mem_arrays, y, v) -> np.ndarray:
+        w = np.empty(self.ns)
+        for i, fn in enumerate(self.maps):
+            lo, hi = self.z_ranges[i]
+            w[i] = float(fn(int(modes[i]), mem_arrays[i], y[lo:hi], v[i]))
+        return w
+
+    def adapt_into(self, x, c, dc, w_gates, vd_gates) -> None:
+        """The update at (x, c) into ``dc``, modified by the robust law (the gates' outputs
+        ``w_gates``; their input rates into ``vd_gates``) and held while the input saturates
+        (the last gate)."""
+        if not self.adapting:
+            return
+        self.adapt(x, c, dc)
+        if self.r_modify is not None:
+            if self.r_rates is not None:
+                self.r_rates(x, c, dc, vd_gates[:self.nr])
+            self.r_modify(x, c, dc, w_gates[:self.nr])
+        if self.hold is not None:
+            dc *= w_gates[-1]
+
+    def evaluate(self, t, y, modes, mems, rates: bool):
+        """(dy, u, v, w, vd): see :meth:`ClosedLoop.evaluate`."""
+        r0, r1, x, c = self._error(t, y)
+        u, up, v = self._values(t, y, x, c)
+        npl, nc = self.npl, self.nc
+        yp = y[:npl]
+        w = self._outputs(modes, self.memories(mems), y, v)
+        aux = np.empty(len(self.laws))
+        for k, law in enumerate(self.laws):
+            aux[k] = float(law(yp))
+        dy = np.zeros(self.ny)
+        dyp = dy[:npl]
+        self.field(yp, up, w[:self.nps], aux, dyp)
+        if self.dist_state >= 0:
+            dyp[self.dist_state] += float(self.disturbance(t, 0, 0, 1))
+        vd = np.zeros(self.ns)
+        dc = dy[npl:npl + nc]
+        if self.adapting:
+            self.adapt_into(x, c, dc, w[self.nps:], vd[self.nps:])
+        if rates or self.state_rates:
+            r2 = float(self.level(t, 2))
+            xdot = np.empty(2)
+            xdot[0] = dyp[0] - r1
+            xdot[1] = dyp[1] - r2
+            if self.noise is not None:
+                xdot[0] += self.noise(t, 1, 0, 2)
+                xdot[1] += self.noise(t, 1, 1, 2)
+            udot = float(self.feedback_rate(x, xdot, c, dc))
+            if self.matched:
+                udot = udot + float(self.disturbance(t, 1, 0, 1))
+            self.input_rates(yp, dyp, up, udot, vd[:self.nps])
+            mem_arrays = self.memories(mems) if self.state_rates else None
+            for i, fn in self.state_rates:
+                lo, hi = self.z_ranges[i]
+                fn(int(modes[i]), mem_arrays[i], y[lo:hi], v[i], vd[i], dy[lo:hi])
+        return dy, u, v, w, vd
+
+    def outputs(self, t, y, modes, mems) -> dict[str, float]:
+        """The named signals of one output sample."""
+        r0, r1, x, c = self._error(t, y)
+        u, up, v = self._values(t, y, x, c)
+        yp = y[:self.npl]
+        w = self._outputs(modes, self.memories(mems), y, v)
+        row = {"r_des": r0, "rdot_des": r1, "x1": float(yp[0] - r0), "x2": float(yp[1] - r1), "u": u}
+        row.update(self.loop.controller.fixed_gains())
+        aux = np.array([float(law(yp)) for law in self.laws])
+        out = np.zeros(self.n_extras)
+        self.extras(yp, up, w[:self.nps], aux, out)
+        row.update(zip(self.loop.plant.extra_names, out.tolist()))
         if self.disturbance is not None:
-            row["d"] = float(self.disturbance.value(t)[0])
+            row["d"] = float(self.disturbance(t, 0, 0, 1))
         return row
