@@ -104,7 +104,7 @@ class Part:
     def __getstate__(self) -> dict:
         """The fields and cached packings, without the bound methods (closures do not pickle;
         they are rebuilt on first use)."""
-        return {k: v for k, v in self.__dict__.items() if k != "_bound_methods"}
+        return {k: v for k, v in self.__dict__.items() if k not in _UNPICKLED}
 
     # -- packing ----------------------------------------------------------------------------
     def args(self) -> tuple:
@@ -189,6 +189,8 @@ class Part:
         return (type(self), tuple(size for _, size, shape in self.param_layout() if shape != "scalar"))
 
 
+#: Per-part caches of closures, rebuilt after unpickling (:meth:`Part.bind`, element guards).
+_UNPICKLED = ("_bound_methods", "_guards")
 #: (class, method, number of fixed arguments) -> (function, takes the parameters).
 _CALLS: dict[tuple, tuple] = {}
 

@@ -77,6 +77,8 @@ class Guard:
     target: int
     latch: Callable[..., object] | None = None
     on_rate: bool = False
+    #: The guard's index ``j`` in its mode's declaration (``switch(mode, j)``).
+    index: int = 0
 
 
 @dataclass(frozen=True)
@@ -164,7 +166,14 @@ class HybridElement(Part):
                                np.asarray(z, dtype=float), float(v)))
 
     def guards(self, mode: int) -> tuple[Guard, ...]:
-        """The switching surfaces that leave ``mode``."""
+        """The switching surfaces that leave ``mode`` (made once per element and mode)."""
+        cache = self.__dict__.setdefault("_guards", {})
+        mode = int(mode)
+        if mode not in cache:
+            cache[mode] = self._make_guards(mode)
+        return cache[mode]
+
+    def _make_guards(self, mode: int) -> tuple[Guard, ...]:
         out = []
         for j in range(self.guard_count()):
             direction, target, on_rate = self.call("switch", int(mode), j)
@@ -182,7 +191,7 @@ class HybridElement(Part):
                     self.call("latch", int(mode), j, mem, np.asarray(z, dtype=float), float(v),
                               float(vd))
                     return self.memory_value(mem)
-            out.append(Guard(surface, int(direction), int(target), latch, bool(on_rate)))
+            out.append(Guard(surface, int(direction), int(target), latch, bool(on_rate), j))
         return tuple(out)
 
     def initial_state(self, v: float, vdot: float = 0.0) -> tuple[int, object]:

@@ -13,9 +13,10 @@ from __future__ import annotations
 
 import math
 import warnings
+from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import solve_ivp
+from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, OdeSolution, Radau
 from scipy.optimize import brentq
 
 from ..errors import DivergenceWarning
@@ -37,42 +38,6 @@ class _Stop(Exception):
 
 #: Steps in a row shorter than ``solver.min_step`` that stop a run.
 SHORT_STEPS = 10
-
-
-class _StepBudget:
-    """The step budget of a run (``solver.max_steps``, ``solver.min_step``).
-
-    :meth:`event` gives each integration piece a terminal event function that counts the
-    accepted steps (scipy calls it once per step end, and only at earlier times while it
-    locates a root) and turns negative once the budget is spent, so the piece stops there
-    with its dense output, and the trajectory up to that point is kept.
-    """
-
-    def __init__(self, max_steps: int, min_step: float):
-        self.max_steps, self.min_step = max_steps, min_step
-        self.steps, self.reason, self.t_stop = 0, "", math.inf
-
-    def event(self, t0: float):
-        last, short = [t0], [0]
-
-        def budget(t, y):
-            if t > last[0] and not self.reason:
-                short[0] = short[0] + 1 if t - last[0] < self.min_step else 0
-                last[0] = t
-                self.steps += 1
-                if self.steps > self.max_steps:
-                    self.reason = (f"stopped at t = {t:.6g} after solver.max_steps = {self.max_steps} "
-                                   "steps; raise solver.max_steps if this is expected")
-                elif short[0] >= SHORT_STEPS:
-                    self.reason = (f"stopped at t = {t:.6g}: {SHORT_STEPS} steps in a row shorter than "
-                                   f"solver.min_step = {self.min_step:g}")
-                if self.reason:
-                    self.t_stop = t
-            return 1.0 if t < self.t_stop else -1.0
-
-        budget.terminal = True
-        budget.direction = -1
-        return budget
 
 
 def _initial_discrete(loop: ClosedLoop, t, y):
@@ -111,57 +76,187 @@ SLIDE_BAND = 1e-13
 
 
 class _Events:
-    """The terminal event functions of one discrete state, and what each one does."""
+    """The terminal events of one discrete state, evaluated together at a point: each guard
+    of each slot (its surface, less a band in its direction), the ends of each slide, and the
+    divergence bound. ``actions[j]`` says what event ``j`` does: ``(slot, target mode, guard)``,
+    ``(slot, target, None)`` for the end of a slide, ``None`` for divergence."""
 
-    def __init__(self, loop: ClosedLoop, modes, mems, bound, scale):
-        self.actions = []
-        funcs = []
+    def __init__(self, loop, modes, mems, bound, scale):
+        self.loop, self.modes, self.mems, self.bound = loop, modes, mems, bound
+        self.actions, self.directions, offsets = [], [], []
+        self.kinds = []  # per event: 0 value guard, 1 rate guard, 2 end of a slide, 3 divergence
+        self.calls = []  # per guard: (slot, mode, index, memory array, bound surface)
         band = _GUARD_BAND * scale
         slide_band = SLIDE_BAND * scale
         for i, slot in enumerate(loop.slots):
             el = slot.element
             if el.slides and modes[i] == SLIDE:
                 for target in (1, -1):
-                    funcs.append(self._exit_event(loop, i, modes, mems, target))
                     self.actions.append((i, target, None))
+                    self.directions.append(target)
+                    offsets.append(0.0)
+                    self.kinds.append(2)
+                    self.calls.append(None)
                 continue
+            mem = el.memory_array(mems[i]) if el.guard_count() else None
             for guard in el.guards(modes[i]):
-                offset = guard.direction * (slide_band if el.slides else band)
-                funcs.append(self._guard_event(loop, i, guard, modes, mems, offset))
                 self.actions.append((i, guard.target, guard))
-        def diverge(t, y):
-            return bound - float(np.max(np.abs(y)))
-        diverge.terminal = True
-        diverge.direction = -1
-        funcs.append(diverge)
+                self.directions.append(guard.direction)
+                offsets.append(guard.direction * (slide_band if el.slides else band))
+                self.kinds.append(1 if guard.on_rate else 0)
+                self.calls.append((i, int(modes[i]), guard.index, mem, el.bind("surface", 6)))
         self.actions.append(None)
-        self.funcs = funcs
+        self.directions.append(-1)
+        offsets.append(0.0)
+        self.kinds.append(3)
+        self.calls.append(None)
+        self.offsets = np.array(offsets)
+        self.direction = np.array(self.directions, dtype=float)
+        self.n_guards = sum(1 for k in self.kinds if k < 2)
+        self.needs_rates = any(k == 1 for k in self.kinds)
+        self._z = loop.element_states
 
-    @staticmethod
-    def _guard_event(loop, i, guard, modes, mems, offset):
-        def g(t, y):
-            return loop.guard_value(i, guard, t, y, modes, mems) - offset
-        g.terminal = True
-        g.direction = guard.direction
-        return g
+    def value(self, j: int, t, y, inputs=None) -> float:
+        """Event ``j``'s value at (t, y) (``inputs``: the slots' (v, vdot) there, if known)."""
+        kind = self.kinds[j]
+        if kind == 3:
+            return self.bound - float(np.max(np.abs(y)))
+        loop = self.loop
+        if kind == 2:
+            i, target, _ = self.actions[j]
+            side = list(self.modes)
+            side[i] = target
+            return loop.switching_rate(i, t, y, side, self.mems)
+        i, mode, index, mem, surface = self.calls[j]
+        if inputs is None:
+            inputs = (loop.slot_inputs(t, y, self.modes, self.mems) if kind == 1
+                      else (loop._slot_values(t, y), None))
+        v, vd = inputs
+        z = self._z(y)[i]
+        return float(surface(mode, index, mem, z, float(v[i]), float(vd[i]) if kind == 1 else 0.0)) \
+            - self.offsets[j]
 
-    @staticmethod
-    def _exit_event(loop, i, modes, mems, target):
-        """The end of slot ``i``'s slide towards ``target``: the rate of its switching value in
-        mode ``target`` crossing 0 (+1: rising, alpha reaching +1; -1: falling, alpha reaching
-        -1). Unlike alpha = -1 + 2a/(a - b) these rates have no pole."""
-        side = list(modes)
-        side[i] = target
+    def values(self, t, y) -> np.ndarray:
+        """Every event's value at (t, y): the slots' inputs are evaluated once for all guards."""
+        loop = self.loop
+        inputs = (loop.slot_inputs(t, y, self.modes, self.mems) if self.needs_rates
+                  else (loop._slot_values(t, y), None)) if self.n_guards else None
+        return np.array([self.value(j, t, y, inputs) for j in range(len(self.kinds))])
 
-        def g(t, y):
-            return loop.switching_rate(i, t, y, side, mems)
-        g.terminal = True
-        g.direction = target
-        return g
+    def guard_function(self, j: int):
+        """Event ``j`` as a function of (t, y)."""
+        return lambda t, y: self.value(j, t, y)
+
+
+#: scipy's integrators by the names ``solver.method`` takes.
+_METHODS = {"DOP853": DOP853, "RK45": RK45, "RK23": RK23, "Radau": Radau, "BDF": BDF, "LSODA": LSODA}
+#: Those whose ``f`` after a step is the field at the step's end (first same as last).
+_FSAL = (DOP853, RK45, RK23)
+#: Brent's tolerance on the dense output (as scipy's ``solve_ivp`` locates its events).
+_ROOT_TOL = 4 * np.finfo(float).eps
+
+
+@dataclass
+class _Piece:
+    """How one piece of integration in one discrete state ended: where (``t``, ``y``), the
+    event that ended it (an index into the piece's :class:`_Events`; None at the segment's
+    end), the solution over the piece (for sampling), the step size to start the next piece
+    with, and a failure or a spent budget."""
+
+    t: float
+    y: np.ndarray
+    fired: int | None
+    sol: OdeSolution | None
+    first_step: float | None
+    steps: int
+    failed: str = ""
+    budget: str = ""
+    root_at_start: bool = False
+
+
+class _Budget:
+    """The step budget of a run (``solver.max_steps``, ``solver.min_step``)."""
+
+    def __init__(self, max_steps: int, min_step: float):
+        self.max_steps, self.min_step = max_steps, min_step
+        self.steps, self.short = 0, 0
+
+    def step(self, t_old: float, t: float) -> str:
+        """Count the step [t_old, t]; the reason the run stops there, or ""."""
+        self.steps += 1
+        self.short = self.short + 1 if t - t_old < self.min_step else 0
+        if self.steps > self.max_steps:
+            return (f"stopped at t = {t:.6g} after solver.max_steps = {self.max_steps} "
+                    "steps; raise solver.max_steps if this is expected")
+        if self.short >= SHORT_STEPS:
+            return (f"stopped at t = {t:.6g}: {SHORT_STEPS} steps in a row shorter than "
+                    f"solver.min_step = {self.min_step:g}")
+        return ""
+
+
+def _active(g, g_new, direction) -> np.ndarray:
+    """The events whose values changed sign in their direction over a step (as in scipy's
+    ``solve_ivp``, a value reaching 0 counts)."""
+    up = (g <= 0) & (g_new >= 0)
+    down = (g >= 0) & (g_new <= 0)
+    return np.nonzero((up & (direction > 0)) | (down & (direction < 0)))[0]
+
+
+def _integrate_piece(fun, t, y, t_bound, opts, events: _Events, budget: _Budget,
+                     first_step: float | None) -> tuple[_Piece, object]:
+    """Integrate ``fun`` from (t, y) towards ``t_bound`` with scipy's integrator, step by step,
+    up to the first event: a sign change of an event's value over a step (located by Brent's
+    method on the step's dense output, as ``solve_ivp`` does), or a guard's excursion across
+    its surface and back inside a step (:func:`_inside_crossing`), whichever comes first.
+    Returns the piece and the solver (for its counters)."""
+    kwargs = {} if first_step is None else {"first_step": first_step}
+    solver = _METHODS[opts.method](fun, t, y, t_bound, rtol=opts.rtol, atol=opts.atol,
+                                   max_step=opts.max_step, **kwargs)
+    fsal = isinstance(solver, _FSAL)
+    ts, interpolants = [t], []
+    y = np.asarray(y, dtype=float)
+    start = _StepEnd(t, y, events.values(t, y), solver.f if fsal else None)
+    while True:
+        message = solver.step()
+        if solver.status == "failed":
+            sol = OdeSolution(ts, interpolants) if interpolants else None
+            return _Piece(ts[-1], start.y, None, sol, None, len(ts) - 1,
+                          failed=(message or "step failed").strip()), solver
+        t_old, t_new, y_new = solver.t_old, solver.t, solver.y
+        interp = solver.dense_output()
+        reason = budget.step(t_old, t_new)
+        end = _StepEnd(t_new, y_new, events.values(t_new, y_new), solver.f if fsal else None)
+        fired, stop = None, end
+        active = _active(start.g, end.g, events.direction)
+        if active.size:
+            roots = [brentq(lambda tt, j=j: events.value(j, tt, interp(tt)), t_old, t_new,
+                            xtol=_ROOT_TOL, rtol=_ROOT_TOL) for j in active]
+            k = int(np.argmin(roots))
+            fired, t_root = int(active[k]), float(roots[k])
+            y_root = interp(t_root)
+            stop = _StepEnd(t_root, y_root, events.values(t_root, y_root))
+        inside = _inside_crossing(events, interp, fun, opts.guard_samples, start, stop, ts[0])
+        t_end, y_end = stop.t, stop.y
+        if inside is not None:
+            fired, t_end = inside
+            y_end = interp(t_end)
+        if fired is None and not reason and solver.status != "finished":
+            ts.append(t_new)
+            interpolants.append(interp)
+            start = end
+            continue
+        if not (len(ts) > 1 and t_end == ts[-1]):  # (a root at the previous step's end)
+            ts.append(t_end)
+            interpolants.append(interp)
+        at_start = fired is not None and inside is None and t_end <= ts[0] + 1e-13 * max(1.0, abs(ts[0]))
+        return _Piece(float(t_end), np.asarray(y_end, dtype=float), fired, OdeSolution(ts, interpolants),
+                      ts[-1] - ts[-2] if len(ts) > 2 else None, len(ts) - 1, budget=reason,
+                      root_at_start=at_start), solver
 
 
 def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
-    """Integrate ``schedule`` with scipy's ``solve_ivp`` and exact event handling."""
+    """Integrate ``schedule`` with scipy's integrators (``solver.method``) and exact event
+    handling."""
     opts = schedule.options
     names = schedule.state_names
     t_samples = schedule.sample_times()
@@ -174,7 +269,7 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
     diag = {"nfev": 0, "njev": 0, "nlu": 0, "steps": 0, "events": 0, "restarts": 0, "sliding_entries": 0, "grazings": 0}
     event_log: list[tuple[float, str, int, int]] = []
     status, message, t_stop = "ok", "", schedule.t_end
-    budget = _StepBudget(opts.max_steps, opts.min_step)
+    budget = _Budget(opts.max_steps, opts.min_step)
     start = (t, y.copy(), loop, list(modes), list(mems))
     first_step = None
     retry_small = False
@@ -212,48 +307,34 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                 else:
                     def fun(tt, yy, loop=loop, mo=cur_modes, me=cur_mems):
                         return loop.derivative(tt, yy, mo, me)
-                kwargs = {}
-                if first_step is not None:
-                    kwargs["first_step"] = min(first_step, seg.t_end - t)
+                step = None if first_step is None else min(first_step, seg.t_end - t)
                 if retry_small:
-                    kwargs["first_step"] = min(1e-9 * max(1.0, abs(t)), seg.t_end - t)
+                    step = min(1e-9 * max(1.0, abs(t)), seg.t_end - t)
                 with np.errstate(over="ignore", invalid="ignore"):
-                    sol = solve_ivp(fun, (t, seg.t_end), y, method=opts.method, rtol=opts.rtol,
-                                    atol=opts.atol, max_step=opts.max_step,
-                                    events=[*events.funcs, budget.event(t)], dense_output=True, **kwargs)
-                diag["nfev"] += sol.nfev
-                diag["njev"] += sol.njev
-                diag["nlu"] += sol.nlu
-                diag["steps"] += len(sol.t) - 1
+                    piece, solver = _integrate_piece(fun, t, y, seg.t_end, opts, events, budget, step)
+                for key in ("nfev", "njev", "nlu"):
+                    diag[key] += getattr(solver, key)
+                diag["steps"] += piece.steps
                 diag["restarts"] += 1
-                if len(sol.t) > 2:
-                    first_step = sol.t[-1] - sol.t[-2]
-                t_new = float(sol.t[-1])
-                inside = _inside_crossing(events, sol, opts.guard_samples, fun) if sol.status >= 0 else None
-                if inside is not None:  # an excursion within a step that scipy stepped over
-                    t_new, fired_inside = inside
-                t_piece = t
-                end_of_run = last_segment and sol.status == 0 and inside is None
-                record(sol.sol, t, t_new, end_of_run, loop, cur_modes, cur_mems)
-                y_new = sol.y[:, -1] if inside is None else sol.sol(t_new)
-                if sol.status == -1 or not np.all(np.isfinite(y_new)):
-                    bad = _worst_state(names, y_new)
-                    raise _Stop(t_new, f"integration failed at t = {t_new:.6g} ({sol.message.strip()}); "
-                                       f"largest state {bad}")
-                t, y = t_new, y_new
-                if budget.reason:
-                    raise _Stop(t, budget.reason, "failed")
-                if sol.status == 1 and inside is None and t_new <= t_piece + 1e-13 * max(1.0, abs(t)) \
-                        and not retry_small:
+                if piece.first_step is not None:
+                    first_step = piece.first_step
+                end_of_run = last_segment and piece.fired is None and not piece.failed and not piece.budget
+                if piece.sol is not None:
+                    record(piece.sol, t, piece.t, end_of_run, loop, cur_modes, cur_mems)
+                if piece.failed or not np.all(np.isfinite(piece.y)):
+                    raise _Stop(piece.t, f"integration failed at t = {piece.t:.6g} ({piece.failed}); "
+                                         f"largest state {_worst_state(names, piece.y)}")
+                t, y = piece.t, piece.y
+                if piece.budget:
+                    raise _Stop(t, piece.budget, "failed")
+                if piece.root_at_start and not retry_small:
                     # a root at the restart point itself: a guard sits on its surface there and a
                     # large first step crossed it again later; retry with a tiny first step
                     retry_small = True
                     continue
                 retry_small = False
-                if sol.status == 1 or inside is not None:
-                    j = fired_inside if inside is not None else \
-                        [j for j, te in enumerate(sol.t_events) if len(te)][0]
-                    action = events.actions[j]
+                if piece.fired is not None:
+                    action = events.actions[piece.fired]
                     if action is None:
                         raise _Stop(t, f"diverged at t = {t:.6g}: {_worst_state(names, y)} exceeds "
                                        f"the divergence bound {opts.divergence_bound:g}")
@@ -311,15 +392,15 @@ def _guard_rate(fn, t, y, f):
     return (fn(t + eps, y + eps * f) - fn(t - eps, y - eps * f)) / (2.0 * eps)
 
 
-def _excursion(g, fn, d, ta, tb, ga, gb, ra, rb, sol, fun):
-    """An excursion of a guard (``g(t)`` on the dense output, ``fn(t, y)``, direction ``d``)
-    across its surface and back within the step [ta, tb], on the same side at both ends (values
-    ``ga``, ``gb``, rates ``ra``, ``rb``): the cubic Hermite model of the guard says whether and
-    where it bumps towards the surface; the guard is evaluated at the top of that bump, and
-    while it has not crossed there, the model is rebuilt (with the true value and rate there)
-    on the part of the step that holds the true top, and checked again. Returns a bracket
-    ``(xa, xb, g(xa), g(xb))`` of a crossing for Brent's method, or None (as the compiled
-    engine's ``_excursion``)."""
+def _excursion(g, fn, d, ta, tb, ga, gb, ra, rb, interp, fun):
+    """An excursion of a guard (``g(t)`` on the dense output ``interp``, ``fn(t, y)``,
+    direction ``d``) across its surface and back within the step [ta, tb], on the same side at
+    both ends (values ``ga``, ``gb``, rates ``ra``, ``rb``): the cubic Hermite model of the guard
+    says whether and where it bumps towards the surface; the guard is evaluated at the top of
+    that bump, and while it has not crossed there, the model is rebuilt (with the true value and
+    rate there) on the part of the step that holds the true top, and checked again. Returns a
+    bracket ``(xa, xb, g(xa), g(xb))`` of a crossing for Brent's method, or None (as the
+    compiled engine's ``_excursion``)."""
     xa, xb = ta, tb
     ga, gb, ra, rb = d * ga, d * gb, d * ra, d * rb
     for _ in range(EXCURSION_ITERATIONS):
@@ -330,7 +411,7 @@ def _excursion(g, fn, d, ta, tb, ga, gb, ra, rb, sol, fun):
         if x < 0.0:
             return None
         xq = xa + w * x
-        yq = np.asarray(sol.sol(xq), dtype=float)
+        yq = np.asarray(interp(xq), dtype=float)
         gq = d * fn(xq, yq)
         if gq >= 0.0:
             return xa, xq, d * ga, d * gq
@@ -342,10 +423,27 @@ def _excursion(g, fn, d, ta, tb, ga, gb, ra, rb, sol, fun):
     return None
 
 
-def _inside_crossing(events: _Events, sol, n_inside: int, fun):
-    """The earliest crossing of a guard's surface in its direction inside a step of ``sol``
-    (between the step ends scipy checks), located by Brent's method on the dense output:
-    ``(t, event index)``, or None.
+class _StepEnd:
+    """One end of a step, as the excursion search needs it: time, state, every event's value,
+    the field there (computed when first needed) and each guard's rate along it (likewise)."""
+
+    def __init__(self, t, y, g, f=None):
+        self.t, self.y, self.g, self.f = t, np.asarray(y, dtype=float), g, f
+        self.rates: dict[int, float] = {}
+
+    def rate(self, j: int, fn, fun) -> float:
+        if j not in self.rates:
+            if self.f is None:
+                self.f = np.asarray(fun(self.t, self.y), dtype=float)
+            self.rates[j] = _guard_rate(fn, self.t, self.y, self.f)
+        return self.rates[j]
+
+
+def _inside_crossing(events: _Events, interp, fun, n_inside: int, a: _StepEnd, b: _StepEnd,
+                     t_piece: float):
+    """The earliest crossing of a guard's surface in its direction strictly inside the step
+    from ``a`` to ``b`` (between the ends where sign changes are checked), located by Brent's
+    method on the step's dense output ``interp``: ``(t, event index)``, or None.
 
     scipy (like most solvers) looks for sign changes at step ends only, so an excursion across a
     surface and back within one step would be missed whatever the tolerance. For each guard on
@@ -357,54 +455,33 @@ def _inside_crossing(events: _Events, sol, n_inside: int, fun):
     ``n_inside`` > 0 every guard is also evaluated at that many evenly spaced points inside each
     step. The compiled engine does the same.
     """
-    if len(sol.t) < 2:
-        return None
-    guards = [j for j, a in enumerate(events.actions) if a is not None and a[2] is not None]
-    if not guards:
-        return None
-    ts = sol.t
-    ys = [np.asarray(sol.y[:, k], dtype=float) for k in range(len(ts))]
-    fs = [None] * len(ts)
     best = None
-    for j in guards:
-        fn, d = events.funcs[j], events.funcs[j].direction
+    ta, tb = a.t, b.t
+    for j, kind in enumerate(events.kinds):
+        if kind >= 2:
+            continue
+        fn, d = events.guard_function(j), events.directions[j]
 
         def g(tt, fn=fn):
-            return fn(tt, sol.sol(tt))
+            return fn(tt, interp(tt))
 
-        def rate(k, fn=fn):
-            if fs[k] is None:
-                fs[k] = np.asarray(fun(ts[k], ys[k]), dtype=float)
-            return _guard_rate(fn, ts[k], ys[k], fs[k])
-
-        g_prev, r_prev = fn(ts[0], ys[0]), None
-        for k in range(1, len(ts)):
-            ta, tb = ts[k - 1], ts[k]
-            if best is not None and ta >= best[0]:
-                break
-            g_end, r_end = fn(tb, ys[k]), None
-            found = None
-            if d * g_prev < 0.0 and d * g_end < 0.0:
-                r_prev = rate(k - 1) if r_prev is None else r_prev
-                r_end = rate(k)
-                found = _excursion(g, fn, d, ta, tb, g_prev, g_end, r_prev, r_end, sol, fun)
-            if found is None and n_inside > 0:
-                xs = ta + (tb - ta) * np.arange(n_inside + 1) / (n_inside + 1)
-                gs = [g_prev] + [g(x) for x in xs[1:]]
-                for q in range(1, len(xs)):
-                    if (d > 0 and gs[q - 1] <= 0.0 <= gs[q]) or (d < 0 and gs[q - 1] >= 0.0 >= gs[q]):
-                        found = (xs[q - 1], xs[q], gs[q - 1], gs[q])
-                        break
-            g_prev, r_prev = g_end, r_end
-            if found is None:
-                continue
-            xa, xb, ga, gb = found
-            tc = xb if gb == 0.0 else (xa if ga == 0.0 else brentq(g, xa, xb, xtol=4 * np.finfo(float).eps))
-            if tc > ts[0] and (best is None or tc < best[0]):
-                best = (float(tc), j)
-            break
-    if best is not None and best[0] >= ts[-1]:
-        return None
+        found = None
+        if d * a.g[j] < 0.0 and d * b.g[j] < 0.0:
+            found = _excursion(g, fn, d, ta, tb, a.g[j], b.g[j], a.rate(j, fn, fun),
+                               b.rate(j, fn, fun), interp, fun)
+        if found is None and n_inside > 0:
+            xs = ta + (tb - ta) * np.arange(n_inside + 1) / (n_inside + 1)
+            gs = [a.g[j]] + [g(x) for x in xs[1:]]
+            for q in range(1, len(xs)):
+                if (d > 0 and gs[q - 1] <= 0.0 <= gs[q]) or (d < 0 and gs[q - 1] >= 0.0 >= gs[q]):
+                    found = (xs[q - 1], xs[q], gs[q - 1], gs[q])
+                    break
+        if found is None:
+            continue
+        xa, xb, ga, gb = found
+        tc = xb if gb == 0.0 else (xa if ga == 0.0 else brentq(g, xa, xb, xtol=_ROOT_TOL))
+        if t_piece < tc < tb and (best is None or tc < best[0]):
+            best = (float(tc), j)
     return best
 
 
