@@ -170,10 +170,7 @@ class Part:
         if fn is None:
             raw = getattr(type(self), name)
             if declared_arity(type(self), name, n_fixed) > n_fixed:
-                args = self._args
-
-                def fn(*fixed, raw=raw, args=args):
-                    return raw(*fixed, *args)
+                fn = _with_trailing(raw, n_fixed, self._args)
             else:
                 fn = raw
             cache[key] = fn
@@ -219,6 +216,27 @@ def declared_arity(cls, name: str, n_fixed: int) -> int:
                         f"(without parameters) or {n_fixed + n_params} (then "
                         + ", ".join(f.name for f in params_of(cls)) + ")")
     return n
+
+
+def _with_trailing(fn, n_fixed: int, args: tuple):
+    """``fn`` with its last arguments fixed to ``args``: a function of the first ``n_fixed``.
+
+    Written out for its arity (the arguments as defaults of a generated function) rather than
+    as ``lambda *a: fn(*a, *args)``, which packs and unpacks a tuple on every call: these run
+    in the reference engine's inner loop.
+    """
+    fixed = ", ".join(f"a{k}" for k in range(n_fixed))
+    bound = ", ".join(f"p{k}" for k in range(len(args)))
+    defaults = ", ".join(f"p{k}=_args[{k}]" for k in range(len(args)))
+    source = (f"def make(_fn, _args):\n"
+              f"    def bound({fixed}{', ' if fixed else ''}{defaults}):\n"
+              f"        return _fn({fixed}{', ' if fixed else ''}{bound})\n"
+              f"    return bound\n")
+    namespace: dict = {}
+    exec(source, namespace)  # noqa: S102 - the text is made here from counts only
+    out = namespace["make"](fn, args)
+    out.__name__ = out.__qualname__ = f"{getattr(fn, '__name__', 'method')}_bound"
+    return out
 
 
 def _as_array(name: str, value: Any, shape: str) -> np.ndarray:

@@ -58,13 +58,21 @@ class HybridLoop:
 
     def element_states(self, y) -> list[np.ndarray]:
         """Each slot's internal states (empty arrays for elements without)."""
-        k = self._element_offset
-        out = []
+        y = np.asarray(y, dtype=float)
+        return [y[lo:hi] for lo, hi in self._element_ranges]
+
+    def element_range(self, i: int) -> tuple[int, int]:
+        """Where slot ``i``'s internal states are in y (``lo == hi`` for none)."""
+        return self._element_ranges[i]
+
+    @functools.cached_property
+    def _element_ranges(self) -> tuple[tuple[int, int], ...]:
+        out, k = [], self._element_offset
         for s in self.slots:
             n = len(s.element.state_names())
-            out.append(np.asarray(y[k:k + n], dtype=float))
+            out.append((k, k + n))
             k += n
-        return out
+        return tuple(out)
 
     def switching_value(self, i, t, y, modes, mems) -> float:
         """The quantity whose sign slot ``i`` switches on (its input, or its input's rate)."""
@@ -237,6 +245,11 @@ class ClosedLoop(HybridLoop):
         return self._wiring.outputs(t, np.asarray(y, dtype=float), modes, mems)
 
 
+#: The internal states of an element without any.
+_NO_STATES = np.zeros(0)
+_NO_STATES.flags.writeable = False
+
+
 class _Wiring:
     """A :class:`ClosedLoop`'s wiring with every declared method bound to its parameters
     (:meth:`oscadapt.parts.Part.bound`), built once per loop: what the reference engine
@@ -276,19 +289,25 @@ class _Wiring:
         self.hold = loop.gate_slots[-1].element.bind("signal", 1) if loop.hold_when_saturated else None
         self.elements = tuple(s.element for s in loop.slots)
         self.maps = tuple(el.bind("map", 4) for el in self.elements)
-        self.z_ranges, k = [], loop._element_offset
-        for el in self.elements:
-            n = len(el.state_names())
-            self.z_ranges.append((k, k + n))
-            k += n
+        self.z_ranges = loop._element_ranges
         self.state_rates = tuple((i, el.bind("rates", 6)) for i, el in enumerate(self.elements[:self.nps])
                                  if el.state_names())
         self.n_extras = len(plant.extra_names)
+        self._memories = None
 
     # -- pieces ------------------------------------------------------------------------------
     def memories(self, mems) -> list[np.ndarray]:
-        """Each slot's memory as the declared methods take it (a float array)."""
-        return [el.memory_array(m) for el, m in zip(self.elements, mems)]
+        """Each slot's memory as the declared methods take it (float arrays, read-only: made
+        again only when the memories change, which is at switches)."""
+        key = tuple(mems)
+        cached = self._memories
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        arrays = [el.memory_array(m) for el, m in zip(self.elements, mems)]
+        for a in arrays:
+            a.flags.writeable = False
+        self._memories = (key, arrays)
+        return arrays
 
     def _error(self, t, y):
         """(r_des, r_des', x as the controller measures it, its controller states c)."""
@@ -324,7 +343,7 @@ class _Wiring:
         w = np.empty(self.ns)
         for i, fn in enumerate(self.maps):
             lo, hi = self.z_ranges[i]
-            w[i] = float(fn(int(modes[i]), mem_arrays[i], y[lo:hi], v[i]))
+            w[i] = fn(modes[i], mem_arrays[i], y[lo:hi] if hi > lo else _NO_STATES, v[i])
         return w
 
     def adapt_into(self, x, c, dc, w_gates, vd_gates) -> None:

@@ -104,7 +104,8 @@ class _Events:
                 self.directions.append(guard.direction)
                 offsets.append(guard.direction * (slide_band if el.slides else band))
                 self.kinds.append(1 if guard.on_rate else 0)
-                self.calls.append((i, int(modes[i]), guard.index, mem, el.bind("surface", 6)))
+                self.calls.append((i, int(modes[i]), guard.index, mem, el.bind("surface", 6),
+                                   loop.element_range(i)))
         self.actions.append(None)
         self.directions.append(-1)
         offsets.append(0.0)
@@ -114,7 +115,6 @@ class _Events:
         self.direction = np.array(self.directions, dtype=float)
         self.n_guards = sum(1 for k in self.kinds if k < 2)
         self.needs_rates = any(k == 1 for k in self.kinds)
-        self._z = loop.element_states
 
     def value(self, j: int, t, y, inputs=None) -> float:
         """Event ``j``'s value at (t, y) (``inputs``: the slots' (v, vdot) there, if known)."""
@@ -127,13 +127,12 @@ class _Events:
             side = list(self.modes)
             side[i] = target
             return loop.switching_rate(i, t, y, side, self.mems)
-        i, mode, index, mem, surface = self.calls[j]
+        i, mode, index, mem, surface, (lo, hi) = self.calls[j]
         if inputs is None:
             inputs = (loop.slot_inputs(t, y, self.modes, self.mems) if kind == 1
                       else (loop._slot_values(t, y), None))
         v, vd = inputs
-        z = self._z(y)[i]
-        return float(surface(mode, index, mem, z, float(v[i]), float(vd[i]) if kind == 1 else 0.0)) \
+        return float(surface(mode, index, mem, y[lo:hi], float(v[i]), float(vd[i]) if kind == 1 else 0.0)) \
             - self.offsets[j]
 
     def values(self, t, y) -> np.ndarray:
