@@ -85,6 +85,8 @@ def _build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--all", action="store_true",
                      help="also run the scenarios beyond the paper (robust laws, unknown sign of b, "
                           "noise, disturbances, actuator limits)")
+    rep.add_argument("--jobs", type=int, default=None, metavar="N",
+                     help="worker processes that run the experiments (default: one per available core)")
     _add_sweep_parser(sub)
     return p
 
@@ -146,7 +148,7 @@ def _cmd_reproduce(args) -> int:
         print(line, file=sys.stderr, flush=True)
         _Interrupt.check()
 
-    rep = reproduce(args.out, engine=args.engine, ids=ids, progress=progress)
+    rep = reproduce(args.out, engine=args.engine, ids=ids, progress=progress, jobs=args.jobs)
     bad = [r for r in rep.results if not r.as_expected]
     print(f"{len(rep.results) - len(bad)} of {len(rep.results)} claims have the expected verdict "
           f"({time.perf_counter() - t0:.1f} s); figures, CSVs and claims.md in {args.out}")

@@ -24,6 +24,7 @@ not at all.
 
 from __future__ import annotations
 
+import io
 import re
 from pathlib import Path
 
@@ -277,13 +278,11 @@ DRAW = {"gains": _draw_gains, "phase": _draw_phase, "comparison": _draw_comparis
         "stick-slip": lambda fig, sc, runs: _draw_gains(fig, sc, runs, stick_slip=True)}
 
 
-def plot_figure(scenario, runs: dict, path) -> Path:
-    """Draw ``scenario``'s figure in the paper's panel layout from ``runs`` (``"main"`` and each
-    variant name -> :class:`~oscadapt.sim.trajectory.Trajectory`) and write it as a PNG at
-    ``path``, whole or not at all. Returns the path."""
+def figure_png(scenario, runs: dict) -> bytes:
+    """``scenario``'s figure in the paper's panel layout, drawn from ``runs`` (``"main"`` and
+    each variant name -> :class:`~oscadapt.sim.trajectory.Trajectory`), as PNG bytes."""
     layout = scenario.data.get("plot", {}).get("layout", "gains")  # one of DRAW: checked on load
     _require(runs, ["main"])
-    path = Path(path)
     figure = scenario.data.get("figure")
     title = scenario.title
     if figure is not None and not title.lower().startswith("fig"):
@@ -292,9 +291,23 @@ def plot_figure(scenario, runs: dict, path) -> Path:
         fig = Figure(figsize=FIGSIZE, dpi=DPI, layout="constrained")
         DRAW[layout](fig, scenario, runs)
         fig.suptitle(title, fontsize=11)
-        with atomic_file(path, "wb") as fh:
-            fig.savefig(fh, format="png", dpi=DPI)
+        buffer = io.BytesIO()
+        fig.savefig(buffer, format="png", dpi=DPI)
+    return buffer.getvalue()
+
+
+def write_png(data: bytes, path) -> Path:
+    """Write PNG bytes at ``path``, whole or not at all. Returns the path."""
+    path = Path(path)
+    with atomic_file(path, "wb") as fh:
+        fh.write(data)
     return path
+
+
+def plot_figure(scenario, runs: dict, path) -> Path:
+    """Draw ``scenario``'s figure (:func:`figure_png`) and write it as a PNG at ``path``,
+    whole or not at all. Returns the path."""
+    return write_png(figure_png(scenario, runs), path)
 
 
 #: Layouts that draw one run only; the others compare variants.

@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import functools
 import json
+import multiprocessing
+import os
+import signal
 import time
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterator
 
 from .claims import ClaimResult, check_claims
-from .errors import DivergenceWarning
+from .errors import DivergenceWarning, check_integer
 from .output import prepare_output_dir, write_text_atomic
 from .scenarios import Scenario, load_scenario, paper_ids
 from .sim import Trajectory
@@ -49,29 +53,90 @@ def figure_name(scenario: Scenario) -> str:
     return f"fig{int(scenario.data.get('figure', 0)):02d}-{scenario.id}.png"
 
 
+@dataclass
+class _Experiment:
+    """One experiment, simulated and checked (in a worker process or here)."""
+
+    scenario: Scenario
+    runs: dict[str, Trajectory]
+    results: list[ClaimResult]
+    seconds: float
+    png: bytes | None
+
+
+def _experiment(sid: str, engine: str, figures: bool) -> _Experiment:
+    """Simulate one experiment, check its claims and draw its figure (nothing is written:
+    the files are written by the process that owns the output folder)."""
+    from .plot import figure_png
+
+    scenario = load_scenario(sid)
+    t0 = time.perf_counter()
+    runs = run_scenario(scenario, engine)
+    seconds = time.perf_counter() - t0
+    results = check_claims(scenario, runs)
+    return _Experiment(scenario, runs, results, seconds, figure_png(scenario, runs) if figures else None)
+
+
+def _ignore_interrupts() -> None:
+    """Workers leave Ctrl-C to the process that started them, which stops them."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def available_cores() -> int:
+    """The processor cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def _experiments(ids: list[str], engine: str, figures: bool, jobs: int) -> Iterator[_Experiment]:
+    """The experiments in the order of ``ids``. The first runs in this process (with the fast
+    engine it compiles or loads the integrator, which forked workers then share); with
+    ``jobs`` > 1 the others run in that many worker processes, which a Ctrl-C here stops."""
+    yield _experiment(ids[0], engine, figures)
+    rest = ids[1:]
+    if jobs <= 1 or len(rest) <= 1:
+        for sid in rest:
+            yield _experiment(sid, engine, figures)
+        return
+    methods = multiprocessing.get_all_start_methods()
+    context = multiprocessing.get_context("fork" if "fork" in methods else None)
+    pool = context.Pool(min(jobs, len(rest)), initializer=_ignore_interrupts)
+    try:
+        yield from pool.imap(functools.partial(_experiment, engine=engine, figures=figures), rest)
+        pool.close()
+    finally:
+        pool.terminate()
+        pool.join()
+
+
 def reproduce(out: str | Path, engine: str = "reference", ids: list[str] | None = None,
-              progress: Callable[[str], None] | None = None, figures: bool = True) -> Reproduction:
-    """Simulate every paper experiment (or ``ids``), write CSVs, PNGs and claims.{md,json}."""
-    from .plot import plot_figure
+              progress: Callable[[str], None] | None = None, figures: bool = True,
+              jobs: int | None = None) -> Reproduction:
+    """Simulate every paper experiment (or ``ids``), write CSVs, PNGs and claims.{md,json}.
+
+    The experiments run in ``jobs`` worker processes (default: one per available core); only
+    this process writes into ``out``, each file whole or not at all.
+    """
+    from .plot import write_png
 
     out_dir = prepare_output_dir(out)
     ids = ids or paper_ids()
+    jobs = available_cores() if jobs is None else check_integer("jobs", jobs, minimum=1)
     rep = Reproduction()
-    for k, sid in enumerate(ids, start=1):
-        scenario = load_scenario(sid)
-        t0 = time.perf_counter()
-        runs = run_scenario(scenario, engine)
-        rep.seconds[sid] = time.perf_counter() - t0
-        results = check_claims(scenario, runs)
+    for k, done in enumerate(_experiments(ids, engine, figures, jobs), start=1):
+        scenario, runs, results = done.scenario, done.runs, done.results
+        rep.seconds[scenario.id] = done.seconds
         rep.results.extend(results)
         for name, traj in runs.items():
             rep.files.append(traj.to_csv(out_dir.file(csv_name(scenario, name))))
-        if figures:
-            rep.files.append(plot_figure(scenario, runs, out_dir.file(figure_name(scenario))))
+        if done.png is not None:
+            rep.files.append(write_png(done.png, out_dir.file(figure_name(scenario))))
         if progress:
             bad = sum(not r.as_expected for r in results)
             verdict = "all claims as expected" if not bad else f"{bad} claim(s) NOT as expected"
-            progress(f"[{k:2d}/{len(ids)}] {sid:<22s} {len(runs)} run(s) in {rep.seconds[sid]:6.2f} s; "
+            progress(f"[{k:2d}/{len(ids)}] {scenario.id:<22s} {len(runs)} run(s) in {done.seconds:6.2f} s; "
                      f"{verdict}")
     rep.files.append(write_text_atomic(out_dir.file("claims.md"), claims_markdown(rep.results)))
     rep.files.append(write_text_atomic(out_dir.file("claims.json"),
