@@ -16,7 +16,7 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, OdeSolution, Radau
+from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, Radau
 from scipy.optimize import brentq
 
 from ..errors import DivergenceWarning
@@ -159,18 +159,32 @@ _ROOT_TOL = 4 * np.finfo(float).eps
 class _Piece:
     """How one piece of integration in one discrete state ended: where (``t``, ``y``), the
     event that ended it (an index into the piece's :class:`_Events`; None at the segment's
-    end), the solution over the piece (for sampling), the step size to start the next piece
+    end), the output samples it passed (times, states), the step size to start the next piece
     with, and a failure or a spent budget."""
 
     t: float
     y: np.ndarray
     fired: int | None
-    sol: OdeSolution | None
+    sample_t: np.ndarray
+    sample_y: np.ndarray
     first_step: float | None
     steps: int
     failed: str = ""
     budget: str = ""
     root_at_start: bool = False
+
+
+class _Dense:
+    """A step's dense output, made by the solver when first needed (DOP853's costs three
+    field evaluations, so steps without an event or an output sample skip it)."""
+
+    def __init__(self, solver):
+        self.solver, self.interp = solver, None
+
+    def __call__(self, t):
+        if self.interp is None:
+            self.interp = self.solver.dense_output()
+        return self.interp(t)
 
 
 class _Budget:
@@ -201,56 +215,79 @@ def _active(g, g_new, direction) -> np.ndarray:
     return np.nonzero((up & (direction > 0)) | (down & (direction < 0)))[0]
 
 
+#: Output samples within this distance of a piece's end belong to the next piece.
+_SAMPLE_EDGE = 1e-12
+
+
 def _integrate_piece(fun, t, y, t_bound, opts, events: _Events, budget: _Budget,
-                     first_step: float | None) -> tuple[_Piece, object]:
+                     first_step: float | None, t_samples: np.ndarray,
+                     run_ends_at_bound: bool) -> tuple[_Piece, object]:
     """Integrate ``fun`` from (t, y) towards ``t_bound`` with scipy's integrator, step by step,
     up to the first event: a sign change of an event's value over a step (located by Brent's
     method on the step's dense output, as ``solve_ivp`` does), or a guard's excursion across
     its surface and back inside a step (:func:`_inside_crossing`), whichever comes first.
+
+    Each output sample in [t, end of the piece) (and at ``t_bound`` itself when the run ends
+    there, ``run_ends_at_bound``) is taken from the dense output of the step it falls in.
     Returns the piece and the solver (for its counters)."""
     kwargs = {} if first_step is None else {"first_step": first_step}
     solver = _METHODS[opts.method](fun, t, y, t_bound, rtol=opts.rtol, atol=opts.atol,
                                    max_step=opts.max_step, **kwargs)
     fsal = isinstance(solver, _FSAL)
-    ts, interpolants = [t], []
+    ts = [t]  # the step ends
     y = np.asarray(y, dtype=float)
     start = _StepEnd(t, y, events.values(t, y), solver.f if fsal else None)
+    cursor = int(np.searchsorted(t_samples, t - _SAMPLE_EDGE, side="left"))
+    got_t, got_y = [], []
+
+    def take(dense, hi: int) -> None:
+        nonlocal cursor
+        if hi > cursor:
+            got_t.append(t_samples[cursor:hi])
+            got_y.append(np.atleast_2d(dense(t_samples[cursor:hi])).T)
+            cursor = hi
+
+    def piece(t_end, y_end, fired, **why) -> _Piece:
+        sample_t = np.concatenate(got_t) if got_t else np.zeros(0)
+        sample_y = np.concatenate(got_y) if got_y else np.zeros((0, y.size))
+        return _Piece(float(t_end), np.asarray(y_end, dtype=float), fired, sample_t, sample_y,
+                      ts[-1] - ts[-2] if len(ts) > 2 else None, len(ts) - 1, **why)
+
     while True:
         message = solver.step()
         if solver.status == "failed":
-            sol = OdeSolution(ts, interpolants) if interpolants else None
-            return _Piece(ts[-1], start.y, None, sol, None, len(ts) - 1,
-                          failed=(message or "step failed").strip()), solver
+            return piece(ts[-1], start.y, None, failed=(message or "step failed").strip()), solver
         t_old, t_new, y_new = solver.t_old, solver.t, solver.y
-        interp = solver.dense_output()
+        dense = _Dense(solver)
         reason = budget.step(t_old, t_new)
         end = _StepEnd(t_new, y_new, events.values(t_new, y_new), solver.f if fsal else None)
         fired, stop = None, end
         active = _active(start.g, end.g, events.direction)
         if active.size:
-            roots = [brentq(lambda tt, j=j: events.value(j, tt, interp(tt)), t_old, t_new,
+            roots = [brentq(lambda tt, j=j: events.value(j, tt, dense(tt)), t_old, t_new,
                             xtol=_ROOT_TOL, rtol=_ROOT_TOL) for j in active]
             k = int(np.argmin(roots))
             fired, t_root = int(active[k]), float(roots[k])
-            y_root = interp(t_root)
+            y_root = dense(t_root)
             stop = _StepEnd(t_root, y_root, events.values(t_root, y_root))
-        inside = _inside_crossing(events, interp, fun, opts.guard_samples, start, stop, ts[0])
+        inside = _inside_crossing(events, dense, fun, opts.guard_samples, start, stop, ts[0])
         t_end, y_end = stop.t, stop.y
         if inside is not None:
             fired, t_end = inside
-            y_end = interp(t_end)
+            y_end = dense(t_end)
         if fired is None and not reason and solver.status != "finished":
+            take(dense, int(np.searchsorted(t_samples, t_new, side="right")))
             ts.append(t_new)
-            interpolants.append(interp)
             start = end
             continue
+        if fired is None and not reason and run_ends_at_bound:
+            take(dense, int(np.searchsorted(t_samples, t_end + _SAMPLE_EDGE, side="right")))
+        else:
+            take(dense, int(np.searchsorted(t_samples, t_end - _SAMPLE_EDGE, side="left")))
         if not (len(ts) > 1 and t_end == ts[-1]):  # (a root at the previous step's end)
             ts.append(t_end)
-            interpolants.append(interp)
         at_start = fired is not None and inside is None and t_end <= ts[0] + 1e-13 * max(1.0, abs(ts[0]))
-        return _Piece(float(t_end), np.asarray(y_end, dtype=float), fired, OdeSolution(ts, interpolants),
-                      ts[-1] - ts[-2] if len(ts) > 2 else None, len(ts) - 1, budget=reason,
-                      root_at_start=at_start), solver
+        return piece(t_end, y_end, fired, budget=reason, root_at_start=at_start), solver
 
 
 def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
@@ -274,13 +311,7 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
     retry_small = False
     last_event_t, same_time_events = -math.inf, 0
 
-    def record(sol_fun, ta, tb, include_end, loop, modes, mems):
-        lo = np.searchsorted(t_samples, ta - 1e-12, side="left")
-        hi = np.searchsorted(t_samples, tb + (1e-12 if include_end else -1e-12), side="right" if include_end else "left")
-        if hi <= lo:
-            return
-        ts = t_samples[lo:hi]
-        ys = np.atleast_2d(sol_fun(ts)).T
+    def record(ts, ys, loop, modes, mems):
         for tk, yk in zip(ts, ys):
             m = loop.with_sliding(tk, yk, modes, mems)
             sample_rows.append(loop.outputs(tk, yk, modes, m))
@@ -310,16 +341,15 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                 if retry_small:
                     step = min(1e-9 * max(1.0, abs(t)), seg.t_end - t)
                 with np.errstate(over="ignore", invalid="ignore"):
-                    piece, solver = _integrate_piece(fun, t, y, seg.t_end, opts, events, budget, step)
+                    piece, solver = _integrate_piece(fun, t, y, seg.t_end, opts, events, budget, step,
+                                                     t_samples, last_segment)
                 for key in ("nfev", "njev", "nlu"):
                     diag[key] += getattr(solver, key)
                 diag["steps"] += piece.steps
                 diag["restarts"] += 1
                 if piece.first_step is not None:
                     first_step = piece.first_step
-                end_of_run = last_segment and piece.fired is None and not piece.failed and not piece.budget
-                if piece.sol is not None:
-                    record(piece.sol, t, piece.t, end_of_run, loop, cur_modes, cur_mems)
+                record(piece.sample_t, piece.sample_y, loop, cur_modes, cur_mems)
                 if piece.failed or not np.all(np.isfinite(piece.y)):
                     raise _Stop(piece.t, f"integration failed at t = {piece.t:.6g} ({piece.failed}); "
                                          f"largest state {_worst_state(names, piece.y)}")
@@ -365,7 +395,7 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
         status, message, t_stop = exc.status, exc.message, exc.t
         if not sample_t:  # stopped before the first step: keep the initial sample
             t0, y0, loop0, modes0, mems0 = start
-            record(lambda ts: np.tile(y0[:, None], len(ts)), t0, t0, True, loop0, modes0, mems0)
+            record([t0], [y0], loop0, modes0, mems0)
         warnings.warn(f"{name + ': ' if name else ''}{message}", DivergenceWarning, stacklevel=2)
 
     t_arr = np.asarray(sample_t, dtype=float)
