@@ -77,7 +77,8 @@ class Guard:
     target: int
     latch: Callable[..., object] | None = None
     on_rate: bool = False
-    #: The guard's index ``j`` in its mode's declaration (``switch(mode, j)``).
+    #: The mode the guard leaves, and its index ``j`` there (``switch(mode, j)``).
+    mode: int = 0
     index: int = 0
 
 
@@ -191,7 +192,7 @@ class HybridElement(Part):
                     self.call("latch", int(mode), j, mem, np.asarray(z, dtype=float), float(v),
                               float(vd))
                     return self.memory_value(mem)
-            out.append(Guard(surface, int(direction), int(target), latch, bool(on_rate), j))
+            out.append(Guard(surface, int(direction), int(target), latch, bool(on_rate), mode, j))
         return tuple(out)
 
     def initial_state(self, v: float, vdot: float = 0.0) -> tuple[int, object]:

@@ -84,11 +84,16 @@ class HybridLoop:
 
     def guard_value(self, i, guard, t, y, modes, mems) -> float:
         """The value of slot ``i``'s ``guard`` at (t, y)."""
-        z = self.element_states(y)[i]
+        y = np.asarray(y, dtype=float)
+        el = self.slots[i].element
+        lo, hi = self._element_ranges[i]
         if guard.on_rate:
             v, vdot = self.slot_inputs(t, y, modes, mems)
-            return guard.surface(v[i], vdot[i], mems[i], z)
-        return guard.surface(self._slot_values(t, y)[i], 0.0, mems[i], z)
+            vd = float(vdot[i])
+        else:
+            v, vd = self._slot_values(t, y), 0.0
+        return float(el.bind("surface", 6)(guard.mode, guard.index, el.memory_array(mems[i]),
+                                           y[lo:hi], float(v[i]), vd))
 
     def rate_along_flow(self, fn, t, y, modes, mems) -> float:
         """d/dt of ``fn(t, y)`` along the flow of the discrete state, by central differences."""

@@ -273,7 +273,7 @@ def _integrate_piece(fun, t, y, t_bound, opts, events: _Events, budget: _Budget,
         inside = _inside_crossing(events, dense, fun, opts.guard_samples, start, stop, ts[0])
         t_end, y_end = stop.t, stop.y
         if inside is not None:
-            fired, t_end = inside
+            t_end, fired = inside
             y_end = dense(t_end)
         if fired is None and not reason and solver.status != "finished":
             take(dense, int(np.searchsorted(t_samples, t_new, side="right")))
