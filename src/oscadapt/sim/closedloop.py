@@ -10,6 +10,7 @@ only says what the vector field, the element inputs and the outputs are at ``(t,
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import functools
 from dataclasses import dataclass
@@ -30,6 +31,14 @@ class HybridLoop:
     law's gates): guard values, rates along the flow and sliding, from the loop's
     ``slots``, ``_slot_values(t, y)``, ``slot_inputs(t, y, modes, mems)``, ``derivative`` and
     the offset ``_element_offset`` of the elements' internal states in y."""
+
+    def with_command(self, command) -> "HybridLoop":
+        """The same loop following ``command`` (a smooth command between two jumps of the
+        loop's own: see :meth:`oscadapt.control.command.Command.between`)."""
+        new = copy.copy(self)
+        object.__setattr__(new, "command", command)
+        new.__dict__.pop("_wiring", None)
+        return new
 
     def _robust_gates(self) -> tuple:
         """The slots of the robust law's gates (none without a law)."""

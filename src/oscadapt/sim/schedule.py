@@ -119,6 +119,27 @@ class Segment:
     loop: ClosedLoop
 
 
+def cut_at_jumps(segments: tuple[Segment, ...]) -> tuple[Segment, ...]:
+    """The segments cut at every instant where their loop's command jumps, each piece with the
+    smooth command the loop follows there (:meth:`~oscadapt.control.command.Command.jumps`,
+    :meth:`~oscadapt.control.command.Command.between`): the engines stop at each segment's end
+    exactly, so a jump is never stepped over. Smooth commands leave the segments as they are."""
+    out: list[Segment] = []
+    for seg in segments:
+        command = seg.loop.command
+        cuts = [seg.t_start, *command.jumps(seg.t_start, seg.t_end).tolist(), seg.t_end]
+        for a, b in zip(cuts[:-1], cuts[1:]):
+            smooth = command.between(a, b)
+            if smooth is command:
+                out.append(Segment(a, b, seg.loop))
+                continue
+            loop = seg.loop.with_command(smooth)
+            if out and out[-1].loop == loop:
+                loop = out[-1].loop
+            out.append(Segment(a, b, loop))
+    return tuple(out)
+
+
 @dataclass(frozen=True)
 class Schedule:
     """Consecutive segments, the initial values by state name, and the output grid."""
@@ -134,6 +155,7 @@ class Schedule:
     def __post_init__(self):
         # read-only: a scenario hands out its one schedule again and again
         object.__setattr__(self, "initial", MappingProxyType(dict(self.initial)))
+        object.__setattr__(self, "segments", cut_at_jumps(tuple(self.segments)))
         self.check_budget()
 
     def __getstate__(self) -> dict:
