@@ -57,11 +57,25 @@ def param(default: Any = dataclasses.MISSING, check: str = "real", shape: str = 
         raise ValueError(f"unknown check {check!r}")
     if shape not in ("scalar", "vector", "matrix"):
         raise ValueError(f"unknown shape {shape!r}")
+    if not _plain_default(default):
+        raise TypeError(f"a parameter's default must be a number, a tuple of numbers (rows of "
+                        f"numbers for a matrix) or None, not {type(default).__name__} {default!r:.60}: "
+                        "parts are immutable and their defaults are shared by every instance")
     meta = {"check": check, "shape": shape, "doc": doc}
     if isinstance(default, (list, tuple)):
         value = tuple(default)
         return field(default_factory=lambda: value, metadata=meta)
     return field(default=default, metadata=meta)
+
+
+def _plain_default(value: Any) -> bool:
+    """A default a parameter may have: none, None, a number, or a (nested) tuple or list of
+    numbers."""
+    if value is dataclasses.MISSING or value is None:
+        return True
+    if isinstance(value, (list, tuple)):
+        return all(_plain_default(v) and v is not None for v in value)
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
 def _checked_scalar(name: str, value: Any, check: str) -> float:
@@ -89,6 +103,7 @@ class Part:
     """
 
     def __post_init__(self):
+        check_declaration(type(self))
         for f in params_of(type(self)):
             value = getattr(self, f.name)
             check, shape = f.metadata["check"], f.metadata["shape"]
@@ -205,6 +220,7 @@ def declared_arity(cls, name: str, n_fixed: int) -> int:
 
     Cached per class: the reference engine asks on every call of a declared method.
     """
+    check_declaration(cls)
     fn = getattr(cls, name)
     try:
         n = len(inspect.signature(fn).parameters)
@@ -216,6 +232,40 @@ def declared_arity(cls, name: str, n_fixed: int) -> int:
                         f"(without parameters) or {n_fixed + n_params} (then "
                         + ", ".join(f.name for f in params_of(cls)) + ")")
     return n
+
+
+@functools.lru_cache(maxsize=None)
+def check_declaration(cls) -> None:
+    """Refuse a part class whose declared static methods take its parameters other than as
+    their last arguments, by name, in field order (checked once per class, when its first part
+    is made: a method reading its parameters in another order would compute with the wrong
+    values, and the engines could not tell).
+
+    Raises
+    ------
+    TypeError
+        Naming the part, the method, the parameters it takes and the order expected.
+    """
+    fields = [f.name for f in params_of(cls)]
+    if not fields:
+        return
+    for klass in cls.__mro__:
+        if klass is Part or not issubclass(klass, Part):
+            continue
+        for name, member in vars(klass).items():
+            if not isinstance(member, staticmethod) or getattr(cls, name) is not member.__func__:
+                continue
+            try:
+                names = [p.name for p in inspect.signature(member.__func__).parameters.values()
+                         if p.kind is p.POSITIONAL_OR_KEYWORD]
+            except (TypeError, ValueError):
+                continue
+            if not set(names) & set(fields):
+                continue
+            if names[len(names) - len(fields):] != fields:
+                raise TypeError(f"{cls.__qualname__}.{name}({', '.join(names)}) takes the parameters of "
+                                f"{cls.__qualname__} out of order: a declared method takes all of them "
+                                f"as its last arguments, in field order ({', '.join(fields)}), or none")
 
 
 def _with_trailing(fn, n_fixed: int, args: tuple):

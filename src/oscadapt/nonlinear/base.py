@@ -307,6 +307,10 @@ def register(kind: str):
     """Class decorator that enters an element in the catalogue under ``kind``."""
 
     def deco(cls):
+        known = CATALOGUE.get(kind)
+        if known is not None and (known.__module__, known.__qualname__) != (cls.__module__, cls.__qualname__):
+            raise TypeError(f"the catalogue kind {kind!r} is {known.__module__}.{known.__qualname__} "
+                            f"already: register {cls.__qualname__} under another name")
         KIND_OF[cls] = kind
         CATALOGUE[kind] = cls
         return cls
