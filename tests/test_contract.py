@@ -103,3 +103,60 @@ def test_every_part_of_the_package_keeps_the_contract():
     assert len(checked) > 30
     for cls in checked:
         check_declaration(cls)
+
+
+# --- a forgotten guard: the modes the guards walk through against the declared start() ------
+def _walked_and_started(el: HybridElement, t: np.ndarray):
+    """The modes of ``el`` along v(t) = 2.5 sin t + 0.3 sin 3.1t: walked from guard to guard
+    (as the engines switch), and from the declared ``start`` at each sample."""
+    v = 2.5 * np.sin(t) + 0.3 * np.sin(3.1 * t)
+    vd = 2.5 * np.cos(t) + 0.93 * np.cos(3.1 * t)
+    started = np.array([el.initial_state(a, b)[0] for a, b in zip(v, vd)])
+    walked = np.empty_like(started)
+    mode, memory = el.initial_state(v[0], vd[0])
+    walked[0] = mode
+    for k in range(1, t.size):
+        for _ in range(el.guard_count() + 2):
+            for guard in el.guards(mode):
+                g0 = guard.surface(v[k - 1], vd[k - 1], memory)
+                g1 = guard.surface(v[k], vd[k], memory)
+                if (g0 < 0.0 <= g1) if guard.direction > 0 else (g0 > 0.0 >= g1):
+                    mode = guard.target
+                    break
+            else:
+                break
+        walked[k] = mode
+    return walked, started
+
+
+def _disagreements(el: HybridElement) -> int:
+    """Samples, away from the instants where start()'s mode changes, where the walked mode is
+    not start()'s."""
+    t = np.linspace(0.0, 20.0, 20001)
+    walked, started = _walked_and_started(el, t)
+    settled = np.ones(t.size, dtype=bool)
+    changes = np.nonzero(np.diff(started))[0]
+    for c in changes:
+        settled[max(0, c - 1):c + 3] = False
+    return int(np.sum((walked != started) & settled))
+
+
+MEMORYLESS = sorted(k for k, cls in CATALOGUE.items()
+                    if not cls.has_memory and not cls().state_names() and cls().guard_count())
+
+
+@pytest.mark.parametrize("kind", MEMORYLESS)
+def test_the_guards_of_every_memoryless_element_cover_its_mode_changes(kind):
+    assert _disagreements(CATALOGUE[kind]()) == 0
+
+
+@dataclass(frozen=True)
+class _ForgetfulDeadzone(CATALOGUE["deadzone"]):
+    """The deadzone with its last guard forgotten (n_guards one too small)."""
+
+    n_guards = CATALOGUE["deadzone"].n_guards - 1
+
+
+def test_a_forgotten_guard_is_caught():
+    assert MEMORYLESS and "deadzone" in MEMORYLESS
+    assert _disagreements(_ForgetfulDeadzone()) > 1000
