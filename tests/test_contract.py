@@ -160,3 +160,42 @@ class _ForgetfulDeadzone(CATALOGUE["deadzone"]):
 def test_a_forgotten_guard_is_caught():
     assert MEMORYLESS and "deadzone" in MEMORYLESS
     assert _disagreements(_ForgetfulDeadzone()) > 1000
+
+
+# --- every claim measure is taken on every run, or says in one line why not ------------------
+def _claims_of(sid, overrides, claim):
+    import copy
+    import warnings
+
+    import oscadapt as oa
+    from oscadapt.claims import check_claims
+
+    sc = oa.load_scenario(sid)
+    data = copy.deepcopy(sc.data)
+    data["claims"] = [claim]
+    sc = oa.Scenario(data).with_overrides(dict(overrides, t_end=2.0, events=[]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return check_claims(sc, {"main": oa.simulate(sc)})
+
+
+@pytest.mark.parametrize("sid, overrides, claim, why", [
+    ("hardening-spring", {"plant.stiffness": {"kind": "relay_hysteresis", "M": 1.0, "delta": 0.1}},
+     {"id": "phi", "says": "s", "measure": "phi_static_force_error", "op": "<", "threshold": 0.01},
+     "claims.phi: .*relay_hysteresis.* has memory"),
+    ("stick-slip", {}, {"id": "sign", "says": "s", "measure": "sign_disagreement", "op": ">", "threshold": 0.01},
+     "claims.sign: .*reads f_u"),
+    ("hardening-spring", {}, {"id": "sig", "says": "s", "measure": "max", "signal": "zeta", "op": ">",
+                              "threshold": 0.0, "window": [0.0, 1.0]},
+     "claims.sig: .*reads zeta"),
+])
+def test_a_claim_that_cannot_be_measured_on_its_run_says_why_in_one_line(sid, overrides, claim, why):
+    import oscadapt as oa
+
+    try:
+        _claims_of(sid, overrides, claim)
+    except oa.ScenarioError as exc:
+        assert "\n" not in str(exc)
+        assert __import__("re").search(why, str(exc)), str(exc)
+    else:
+        pytest.fail("the claim was measured on a run that lacks what it reads")

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import ScenarioError
 from .scenarios import Claim, Scenario
 from .sim import Trajectory
 
@@ -119,12 +120,48 @@ def measure(claim: Claim, traj: Trajectory, scenario: Scenario) -> float:
     raise ValueError(f"unknown measure {m!r}")
 
 
+#: The columns of a run that each measure reads besides ``claim.signal``.
+_READS = {"err": ("x1", "x2"), "phi_static_force_error": ("phi", "r_des"), "circle_deviation": ("r", "rdot"),
+          "sign_disagreement": ("u", "f_u")}
+#: The measures that read ``claim.signal``.
+_SIGNAL = ("max", "min", "max_abs", "slope", "fit_r2", "peak_relative_error", "abs_error_at")
+
+
+def unmeasurable(claim: Claim, traj: Trajectory, scenario: Scenario) -> str:
+    """Why ``claim``'s measure cannot be taken on this run (a column it reads is not one of the
+    run's, a static force of a stiffness with memory), or "" when it can."""
+    needs = list(_READS.get(claim.measure, ())) + ([claim.signal] if claim.measure in _SIGNAL else [])
+    missing = [name for name in needs if name not in traj]
+    if missing:
+        return (f"measure {claim.measure!r} reads {', '.join(missing)}, which the run {claim.run!r} does "
+                f"not have (its columns: {', '.join(traj.columns)})")
+    if claim.measure == "phi_static_force_error":
+        plant = scenario.schedule().segments[-1].loop.plant
+        stiffness = getattr(plant, "stiffness", None)
+        if stiffness is None or stiffness.has_memory or stiffness.state_names():
+            what = (f"its stiffness {stiffness.kind!r} has memory" if stiffness is not None
+                    else f"the plant {type(plant).__name__} has no stiffness")
+            return (f"measure 'phi_static_force_error' needs the static force of a memoryless "
+                    f"stiffness: {what}")
+    return ""
+
+
 def check_claims(scenario: Scenario, runs: dict[str, Trajectory]) -> list[ClaimResult]:
-    """Evaluate every claim of ``scenario`` on its runs (``{"main": traj, variant: traj, ...}``)."""
+    """Evaluate every claim of ``scenario`` on its runs (``{"main": traj, variant: traj, ...}``).
+
+    Raises
+    ------
+    ScenarioError
+        Naming the claim and why, when its measure cannot be taken on its run.
+    """
     results = []
     for claim in scenario.claims:
         traj = runs[claim.run]
-        value = measure(claim, traj, scenario.variant(claim.run))
+        run_scenario = scenario.variant(claim.run)
+        why = unmeasurable(claim, traj, run_scenario)
+        if why:
+            raise ScenarioError(f"claims.{claim.id}: {why}")
+        value = measure(claim, traj, run_scenario)
         holds = bool(_OPS[claim.op](value, claim.threshold))
         results.append(ClaimResult(scenario.id, claim, value, holds))
     return results
