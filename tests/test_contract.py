@@ -199,3 +199,29 @@ def test_a_claim_that_cannot_be_measured_on_its_run_says_why_in_one_line(sid, ov
         assert __import__("re").search(why, str(exc)), str(exc)
     else:
         pytest.fail("the claim was measured on a run that lacks what it reads")
+
+
+# --- the hybrid semantics' tolerances are defined once ----------------------------------------
+def test_every_tolerance_of_the_hybrid_semantics_is_defined_in_one_module_only():
+    import ast
+    from pathlib import Path
+
+    import oscadapt
+    from oscadapt import hybrid
+
+    names = {n for n in vars(hybrid) if n.isupper()}
+    assert {"GUARD_BAND", "SLIDE_BAND", "ON_SURFACE", "CROSSING_RATE", "FD_STEP", "SLIDE_KEPT",
+            "SHORT_STEPS"} <= names
+    package = Path(oscadapt.__file__).parent
+    twice = []
+    for path in package.rglob("*.py"):
+        if path.name == "hybrid.py" and path.parent == package:
+            continue
+        for node in ast.parse(path.read_text(encoding="utf-8")).body:
+            targets = node.targets if isinstance(node, ast.Assign) else (
+                [node.target] if isinstance(node, ast.AnnAssign) else [])
+            for target in targets:
+                name = getattr(target, "id", "")
+                if name.lstrip("_") in names:
+                    twice.append(f"{path.relative_to(package)}: {name}")
+    assert not twice, twice

@@ -286,7 +286,8 @@ def test_a_declaration_that_does_not_match_its_parameters_is_refused_naming_the_
 
     loop = oa.load_scenario("hardening-spring").schedule().segments[0].loop
     bad = dataclasses.replace(loop, plant=dataclasses.replace(loop.plant, stiffness=BadCubic()))
-    with pytest.raises(TypeError, match=r"BadCubic.map takes 5 arguments: expected 4 .* or 6"):
+    with pytest.raises(TypeError, match=r"BadCubic.map\(mode, mem, z, v, k1\) takes the parameters of "
+                                        r"BadCubic out of order: .* \(k1, k3\), or none"):
         generate(bad)
 
 

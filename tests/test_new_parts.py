@@ -182,7 +182,7 @@ def test_an_edited_declaration_is_compiled_afresh(tmp_path):
     assert r_plain == run(plain)        # the cached module of the unedited copy is reused
 
 
-@pytest.mark.parametrize("edited", ["sim/fast/codes.py", "sim/guard_model.py"])
+@pytest.mark.parametrize("edited", ["sim/fast/codes.py", "sim/guard_model.py", "hybrid.py"])
 def test_an_edit_of_what_the_integrator_compiles_in_stops_its_import(tmp_path, edited):
     """numba's cache of the integrator is invalidated by edits of integrator.py only; the
     constants of codes.py and the guard model are compiled into it, so a copy of the package

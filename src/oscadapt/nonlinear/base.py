@@ -43,13 +43,8 @@ from typing import Callable, ClassVar
 
 import numpy as np
 
+from ..hybrid import SLIDE, SLIDE_KEPT
 from ..parts import Part
-
-#: The sliding mode of elements with ``slides = True``.
-SLIDE = 0
-#: A slide is kept across a scheduled change while its switching value is within this distance
-#: (relative to max(1, |v|)) of its surface (the compiled engine has the same constant).
-SLIDE_KEPT = 1e-9
 
 
 @dataclass(frozen=True)

@@ -19,11 +19,10 @@ import numpy as np
 
 from ..control.robust import GatedSaturation, HoldGate
 from ..errors import ParameterError
+from ..hybrid import FD_STEP
 from ..nonlinear import SLIDE, Saturation
 from ..plants.base import Slot
 
-#: Relative step of the central differences used for sliding (equivalent values).
-_FD_STEP = 1e-7
 
 
 class HybridLoop:
@@ -108,7 +107,7 @@ class HybridLoop:
         """d/dt of ``fn(t, y)`` along the flow of the discrete state, by central differences."""
         f = self.derivative(t, y, modes, mems)
         scale = max(1.0, abs(t), float(np.max(np.abs(y))))
-        eps = _FD_STEP * scale / max(float(np.max(np.abs(f))), 1.0)
+        eps = FD_STEP * scale / max(float(np.max(np.abs(f))), 1.0)
         y = np.asarray(y, dtype=float)
         return (fn(t + eps, y + eps * f) - fn(t - eps, y - eps * f)) / (2.0 * eps)
 

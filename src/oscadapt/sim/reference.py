@@ -20,6 +20,10 @@ from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, Radau
 from scipy.optimize import brentq
 
 from ..errors import DivergenceWarning
+from ..hybrid import (
+    CROSSING_RATE, FD_STEP, GUARD_BAND, ON_SURFACE, ROOT_AT_START, SAME_INSTANT, SAMPLE_EDGE, SHORT_STEPS,
+    SLIDE_BAND, ZENO_SWITCHES,
+)
 from ..nonlinear import SLIDE
 from .closedloop import ClosedLoop
 from .guard_model import EXCURSION_ITERATIONS, bump
@@ -34,10 +38,6 @@ class _Stop(Exception):
         self.t = t
         self.message = message
         self.status = status
-
-
-#: Steps in a row shorter than ``solver.min_step`` that stop a run.
-SHORT_STEPS = 10
 
 
 def _initial_discrete(loop: ClosedLoop, t, y):
@@ -63,18 +63,6 @@ def _reconcile(loop: ClosedLoop, t, y, modes, mems):
     return out_m, out_mem
 
 
-#: Half-width of the band around a surface within which a non-sliding guard does not fire,
-#: relative to the state's size: a trajectory creeping along a kink at rounding level would
-#: otherwise switch back and forth without time advancing. The maps are continuous or have
-#: hysteresis there, so firing this late costs an error of the same (rounding) order.
-_GUARD_BAND = 1e-12
-#: The same for a sign switch that can slide, much narrower (it enters its slide at the
-#: crossing): at a restart just after a crossing its new guard sits on the surface at rounding
-#: level, and without a band that rounding could put it on the far side already, so that its
-#: next crossing within the first step would not be a sign change and be missed.
-SLIDE_BAND = 1e-13
-
-
 class _Events:
     """The terminal events of one discrete state, evaluated together at a point: each guard
     of each slot (its surface, less a band in its direction), the ends of each slide, and the
@@ -86,7 +74,7 @@ class _Events:
         self.actions, self.directions, offsets = [], [], []
         self.kinds = []  # per event: 0 value guard, 1 rate guard, 2 end of a slide, 3 divergence
         self.calls = []  # per guard: (slot, mode, index, memory array, bound surface)
-        band = _GUARD_BAND * scale
+        band = GUARD_BAND * scale
         slide_band = SLIDE_BAND * scale
         for i, slot in enumerate(loop.slots):
             el = slot.element
@@ -215,10 +203,6 @@ def _active(g, g_new, direction) -> np.ndarray:
     return np.nonzero((up & (direction > 0)) | (down & (direction < 0)))[0]
 
 
-#: Output samples within this distance of a piece's end belong to the next piece.
-_SAMPLE_EDGE = 1e-12
-
-
 def _integrate_piece(fun, t, y, t_bound, opts, events: _Events, budget: _Budget,
                      first_step: float | None, t_samples: np.ndarray,
                      run_ends_at_bound: bool) -> tuple[_Piece, object]:
@@ -237,7 +221,7 @@ def _integrate_piece(fun, t, y, t_bound, opts, events: _Events, budget: _Budget,
     ts = [t]  # the step ends
     y = np.asarray(y, dtype=float)
     start = _StepEnd(t, y, events.values(t, y), solver.f if fsal else None)
-    cursor = int(np.searchsorted(t_samples, t - _SAMPLE_EDGE, side="left"))
+    cursor = int(np.searchsorted(t_samples, t - SAMPLE_EDGE, side="left"))
     got_t, got_y = [], []
 
     def take(dense, hi: int) -> None:
@@ -281,12 +265,12 @@ def _integrate_piece(fun, t, y, t_bound, opts, events: _Events, budget: _Budget,
             start = end
             continue
         if fired is None and not reason and run_ends_at_bound:
-            take(dense, int(np.searchsorted(t_samples, t_end + _SAMPLE_EDGE, side="right")))
+            take(dense, int(np.searchsorted(t_samples, t_end + SAMPLE_EDGE, side="right")))
         else:
-            take(dense, int(np.searchsorted(t_samples, t_end - _SAMPLE_EDGE, side="left")))
+            take(dense, int(np.searchsorted(t_samples, t_end - SAMPLE_EDGE, side="left")))
         if not (len(ts) > 1 and t_end == ts[-1]):  # (a root at the previous step's end)
             ts.append(t_end)
-        at_start = fired is not None and inside is None and t_end <= ts[0] + 1e-13 * max(1.0, abs(ts[0]))
+        at_start = fired is not None and inside is None and t_end <= ts[0] + ROOT_AT_START * max(1.0, abs(ts[0]))
         return piece(t_end, y_end, fired, budget=reason, root_at_start=at_start), solver
 
 
@@ -380,9 +364,9 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                         modes, mems = _switch(loop, t, y, modes, mems, k, guard_k.target, guard_k, diag)
                         event_log.append((t, loop.slots[k].name, before[k], modes[k]))
                         diag["events"] += 1
-                    if t - last_event_t < 1e-12 * max(1.0, abs(t)):
+                    if t - last_event_t < SAME_INSTANT * max(1.0, abs(t)):
                         same_time_events += 1
-                        if same_time_events > 50:
+                        if same_time_events > ZENO_SWITCHES:
                             raise _Stop(t, f"Zeno switching at t = {t:.9g}: slot {loop.slots[i].name!r} "
                                            "switches without time advancing", "failed")
                     else:
@@ -409,15 +393,11 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                       diagnostics=diag, events=event_log, name=name)
 
 
-#: Relative step of the central differences of a guard along the flow (closedloop._FD_STEP).
-_FD_STEP = 1e-7
-
-
 def _guard_rate(fn, t, y, f):
     """d/dt of ``fn(t, y)`` along the field ``f`` at (t, y), by central differences (the step
     ends' fields are known: this costs two guard evaluations)."""
     scale = max(1.0, abs(t), float(np.max(np.abs(y))))
-    eps = _FD_STEP * scale / max(float(np.max(np.abs(f))), 1.0)
+    eps = FD_STEP * scale / max(float(np.max(np.abs(f))), 1.0)
     return (fn(t + eps, y + eps * f) - fn(t - eps, y - eps * f)) / (2.0 * eps)
 
 
@@ -537,14 +517,6 @@ def _switch(loop, t, y, modes, mems, i, target, guard, diag):
         return new_modes, new_mems
     diag["grazings"] = diag.get("grazings", 0) + 1
     return list(modes), list(mems)
-
-
-#: A guard is on its surface within this distance (relative to max(1, |y|)) ...
-ON_SURFACE = 1e-9
-#: ... and crosses it at once when moving across at least this fast (relative to max(1, |y|)):
-#: a guard entered where its surface's rate is itself zero (a projection released as its
-#: update changes sign) is not crossed at once, whatever the rounding of that rate.
-CROSSING_RATE = 1e-8
 
 
 def _coincident(loop, t, y, modes, mems):

@@ -8,6 +8,8 @@ their cache key includes this file's text, so a change here never runs stale com
 
 from __future__ import annotations
 
+from ...hybrid import SHORT_STEPS  # noqa: F401 - steps in a row shorter than solver.min_step, for the integrator
+
 # -- integer flags per segment (columns of ``ip``) -------------------------------------------
 IP_ADAPTING = 0     # 1 while the controller adapts
 IP_RECONCILE = 1    # 1 when the closed loop differs from the previous segment's
@@ -56,8 +58,6 @@ STATUS_MIN_STEP = 6
 STATUS_INTERRUPTED = 7     # the caller set the interrupt flag (Ctrl-C)
 #: Accepted steps between two looks at the interrupt flag.
 INTERRUPT_EVERY = 1024
-#: Steps in a row shorter than solver.min_step that stop a run (as the reference engine).
-SHORT_STEPS = 10
 
 # -- diagnostics counters (columns of ``diag``) ----------------------------------------------
 DIAG_KEYS = ("nfev", "njev", "nlu", "steps", "events", "restarts", "sliding_entries", "grazings",

@@ -71,6 +71,11 @@ from .codes import (
     STATUS_MIN_STEP, STATUS_INTERRUPTED, INTERRUPT_EVERY, SHORT_STEPS, OPT_GUARD_SAMPLES,
 )
 
+from ... import hybrid  # noqa: F401 - one of COMPILED_FROM
+from ...hybrid import (
+    CROSSING_RATE, FD_STEP, GUARD_BAND, ON_SURFACE, ROOT_AT_START, SAME_INSTANT, SLIDE, SLIDE_BAND,
+    SLIDE_KEPT, ZENO_SWITCHES, SAMPLE_EDGE as T_TOL,
+)
 from .. import guard_model
 from ..guard_model import EXCURSION_ITERATIONS
 
@@ -78,8 +83,8 @@ from ..guard_model import EXCURSION_ITERATIONS
 #: functions are frozen into it), and their digest. numba's on-disk cache is invalidated when
 #: this file changes, not when they do: an edit of one of them must change this file too, so
 #: importing with another digest is an error that says what to write here.
-COMPILED_FROM = ("sim/fast/codes.py", "sim/guard_model.py")
-COMPILED_FROM_DIGEST = "5ab9a453f6d70965"
+COMPILED_FROM = ("sim/fast/codes.py", "sim/guard_model.py", "hybrid.py")
+COMPILED_FROM_DIGEST = "bc1869c6957980b7"
 
 
 def compiled_from_digest() -> str:
@@ -268,30 +273,10 @@ _hot = njit(cache=True, _nrt=False, error_model="numpy")
 #: them carry these flags: nothing in them depends on the order of additions.
 _hot_sums = njit(cache=True, _nrt=False, error_model="numpy", fastmath={"reassoc", "contract"})
 
-#: The sliding mode of sign switches (oscadapt.nonlinear.SLIDE).
-SLIDE = 0
-#: A slide is kept across a scheduled change while its switching value is within this
-#: (relative) distance of its surface (oscadapt.nonlinear.base.SLIDE_KEPT).
-SLIDE_KEPT = 1e-9
-#: Relative step of the central differences for equivalent values (as in closedloop._FD_STEP).
-FD_STEP = 1e-7
 #: Kinds of event functions.
 EV_GUARD = 0
 EV_ALPHA = 1
 EV_DIVERGE = 2
-#: Sample-time tolerance (as the reference engine's).
-T_TOL = 1e-12
-#: Half-width of the band around a surface within which a non-sliding guard does not fire,
-#: relative to max(1, |y|) at the restart (as reference._GUARD_BAND).
-GUARD_BAND = 1e-12
-#: The same for a sign switch that can slide, much narrower (as reference.SLIDE_BAND).
-SLIDE_BAND = 1e-13
-#: A guard within this (relative) distance of its surface counts as on it (reference._fires_at_once).
-ON_SURFACE = 1e-9
-#: ... and moving across it at least this fast (relative to max(1, |y|)): a guard entered where
-#: its surface's rate is itself zero (a projection released as its update changes sign) is
-#: not crossed at once (as reference.CROSSING_RATE).
-CROSSING_RATE = 1e-8
 EPS = np.finfo(np.float64).eps
 #: The error below which a run counts as settled (the claims' converged threshold).
 SETTLE_TOL = 0.01
@@ -1575,7 +1560,7 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                 finite = finite and math.isfinite(y[k])
             h = hh
             restart = True
-            if te <= t_piece + 1e-13 * max(1.0, abs(t)) and not retry_small:
+            if te <= t_piece + ROOT_AT_START * max(1.0, abs(t)) and not retry_small:
                 # a root at the restart point itself: a guard sits on its surface there and a
                 # large first step crossed it again later; retry with a tiny first step
                 retry_small = True
@@ -1602,9 +1587,9 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                 entries += entered
                 grazings += grazed
                 nev = _log_event(evlog, r, nev, cap, t, k, old_k, modes[k])
-            if t - last_event_t < 1e-12 * max(1.0, abs(t)):
+            if t - last_event_t < SAME_INSTANT * max(1.0, abs(t)):
                 same_time += 1
-                if same_time > 50:
+                if same_time > ZENO_SWITCHES:
                     status = STATUS_ZENO
             else:
                 same_time = 0
