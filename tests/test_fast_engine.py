@@ -285,10 +285,10 @@ def test_a_declaration_that_does_not_match_its_parameters_is_refused_naming_the_
     from oscadapt.sim.fast.codegen import generate
 
     loop = oa.load_scenario("hardening-spring").schedule().segments[0].loop
-    bad = dataclasses.replace(loop, plant=dataclasses.replace(loop.plant, stiffness=BadCubic()))
     with pytest.raises(TypeError, match=r"BadCubic.map\(mode, mem, z, v, k1\) takes the parameters of "
                                         r"BadCubic out of order: .* \(k1, k3\), or none"):
-        generate(bad)
+        # refused when the part is made (before, only when the loop was compiled)
+        generate(dataclasses.replace(loop, plant=dataclasses.replace(loop.plant, stiffness=BadCubic())))
 
 
 def test_fast_engine_refuses_a_callable_plant_with_a_one_line_message():
