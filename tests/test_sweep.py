@@ -199,12 +199,14 @@ def test_folder_file_resume_and_refusals(hardening, grid_ds, tmp_path):
     chunks = sorted((out / "chunks").iterdir())
     assert len(chunks) == 3
     chunks[1].unlink()
-    (out / "chunks" / ".runs-x.npz.tmp").write_bytes(b"partial")
+    dead = 2**22 + 12345  # above Linux's default pid_max: a killed writer's temporary
+    (out / "chunks" / f".runs-000000000004-000000000008.npz.{dead}.abc123.tmp").write_bytes(b"partial")
+    (out / "chunks" / ".notes.tmp").write_bytes(b"a user's")  # not a writer's name: kept
     again, done = run_plan(Plan(hardening, [parse_axis("grid", f"{k}={v}") for k, v in GRID.items()]),
                            chunk=3, out=out)
     assert done.resumed == 8 and again.identical(grid_ds)
-    assert not list((out / "chunks").glob(".*"))
-    names = sorted(p.name for p in (out / "chunks").iterdir())
+    assert [p.name for p in (out / "chunks").glob(".*")] == [".notes.tmp"]
+    names = sorted(p.name for p in (out / "chunks").glob("runs-*"))
     assert names[1:3] == ["runs-000000000004-000000000007.npz", "runs-000000000007-000000000008.npz"]
     for kw, text in [(dict(grid={**GRID, "controller.p": "0.5:4:4"}), "the axes"),
                      (dict(grid=GRID, samples={"plant.b": "uniform:2:4"}, n=2), "the axes"),
@@ -229,14 +231,19 @@ def test_inconsistent_chunks_and_definitions_are_named(hardening, tmp_path):
     plan = Plan(hardening, [parse_axis("grid", "controller.p=1:2:4")])
     definition = {**plan.definition(), "oscadapt": oa.__version__}
     store = Store(tmp_path / "o", definition, plan.size)
-    for names, text in [(("runs-000000000000-000000000002.npz", "runs-000000000001-000000000003.npz"),
-                         "overlap"), (("runs-000000000002-000000000009.npz",), "outside the 4 runs")]:
-        for name in names:
-            (store.chunks / name).write_bytes(b"")
-        with pytest.raises(OscadaptError, match=text):
-            store.done()
-        for name in names:
-            (store.chunks / name).unlink()
+    store.prepare()
+    # chunks that cannot be this sweep's are recomputed, each named in a warning (issue 16)
+    for name, text in [("runs-000000000000-000000000002.npz", "cannot be read"),
+                       ("runs-000000000002-000000000009.npz", "not runs of this sweep of 4")]:
+        (store.chunks / name).write_bytes(b"")
+        with pytest.warns(oa.errors.SweepWarning, match=f"{name}: it {text}|{name}: runs"):
+            assert store.done() == []
+        (store.chunks / name).unlink()
+    # overlapping chunks of the same sweep (two runs with different --chunk) are both used
+    results = {k: np.zeros(4, dtype=d) for k, (d, _) in VARIABLES.items()}
+    store.write_chunk(0, 3, {k: v[:3] for k, v in results.items()})
+    store.write_chunk(1, 4, {k: v[1:] for k, v in results.items()})
+    assert store.done() == [(0, 3), (1, 4)] and missing(store.done(), 4, 2) == []
     other = {**definition, "scenario": "input-relay", "seed": 3, "oscadapt": "9.9"}
     assert [d.split(" (")[0] for d in differences(definition, other)] == [
         "the scenario", "--seed", "the oscadapt version"]

@@ -18,7 +18,7 @@ from typing import Any, Sequence
 
 from . import ENGINES, __version__, load_scenario, simulate
 from .scenarios import all_ids
-from .errors import DivergenceWarning, OscadaptError, ScenarioError, shown
+from .errors import DivergenceWarning, OscadaptError, ScenarioError, SweepWarning, shown
 
 EXIT_OK, EXIT_DIVERGED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 #: The longest message printed for an error.
@@ -191,11 +191,16 @@ def _add_sweep_parser(sub) -> None:
                     help="run on the Dask scheduler at ADDRESS (e.g. tcp://127.0.0.1:8786)")
     sw.add_argument("--chunk", type=int, default=None, metavar="N",
                     help="runs per task (default: about 64 chunks of 500-5000 runs)")
+    sw.add_argument("--max-runs", type=int, default=None, metavar="N",
+                    help="budget of runs per sweep (default 10000000)")
+    sw.add_argument("--max-memory-mb", type=int, default=None, metavar="MIB",
+                    help="budget of the dataset's memory (default 4096)")
     sw.add_argument("--out", required=True, metavar="DIR", help="output folder (resumable)")
 
 
 def _cmd_sweep(args) -> int:
-    from .sweeps import Plan, parse_axis, run_plan
+    from .sweeps import MAX_MEMORY_MB, MAX_RUNS, Plan, parse_axis, run_plan
+    from .sweeps.execute import ClusterLost
 
     scenario = load_scenario(args.scenario).variant(args.variant)
     sets = parse_sets(args.sets)
@@ -205,9 +210,18 @@ def _cmd_sweep(args) -> int:
     for axis in axes:
         if axis.key in sets:
             raise ScenarioError(f"{axis.key} is given both as --set and as {axis.argument}")
-    plan = Plan(scenario, axes, n=args.samples, seed=args.seed)
-    ds, done = run_plan(plan, workers=args.workers, scheduler=args.scheduler, chunk=args.chunk,
-                        out=args.out, progress=True)
+    plan = Plan(scenario, axes, n=args.samples, seed=args.seed,
+                max_runs=MAX_RUNS if args.max_runs is None else args.max_runs,
+                max_memory_mb=MAX_MEMORY_MB if args.max_memory_mb is None else args.max_memory_mb)
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", SweepWarning)  # a recovered fault: one line each
+        warnings.showwarning = lambda message, *a, **k: _error(str(message), "warning")
+        try:
+            ds, done = run_plan(plan, workers=args.workers, scheduler=args.scheduler,
+                                chunk=args.chunk, out=args.out, progress=True)
+        except ClusterLost as exc:  # not bad input: the same command again resumes
+            _error(str(exc))
+            return EXIT_DIVERGED
     print(f"sweep {scenario.name}: {done.runs} runs ({done.resumed} resumed) in {done.seconds:.1f} s: "
           f"{int(ds.converged.sum())} converged, {int(ds.diverged.sum())} diverged; wrote "
           + " and ".join(str(p) for p in done.files), file=sys.stderr)
@@ -275,12 +289,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             signal.signal(signal.SIGINT, previous)
 
 
-def _error(message: str) -> None:
-    """Print an error on one line of stderr, cut at :data:`MAX_MESSAGE` characters."""
+def _error(message: str, kind: str = "error") -> None:
+    """Print an error (or warning) on one line of stderr, cut at :data:`MAX_MESSAGE` characters."""
     line = message.replace("\r", " ").replace("\n", " ")
     if len(line) > MAX_MESSAGE:
         line = line[:MAX_MESSAGE - 3] + "..."
-    print(f"oscadapt: error: {line}", file=sys.stderr)
+    print(f"oscadapt: {kind}: {line}", file=sys.stderr)
 
 
 if __name__ == "__main__":

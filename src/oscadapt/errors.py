@@ -86,6 +86,11 @@ class DivergenceWarning(UserWarning):
     """A simulation diverged or stopped early; the trajectory up to there is kept."""
 
 
+class SweepWarning(UserWarning):
+    """A sweep recovered from a fault and goes on: a chunk file that is corrupt or from another
+    sweep (its runs are recomputed), or a figure that could not be drawn (the dataset is kept)."""
+
+
 def check_real(name: str, value: Any, *, positive: bool = False, nonnegative: bool = False,
                nonzero: bool = False) -> float:
     """Return ``value`` (a Python or numpy real number) as a finite float, or raise

@@ -19,14 +19,15 @@ import xarray as xr
 from ..scenarios import Scenario, load_scenario
 from .dataset import VARIABLES
 from .run import run_plan
-from .spec import Axis, Plan, axes_from_mappings, parse_axis
+from .spec import MAX_MEMORY_MB, MAX_RUNS, Axis, Plan, axes_from_mappings, parse_axis
 
 
 def sweep(scenario: Scenario | str, grid: Mapping[str, Any] | None = None,
           values: Mapping[str, Any] | None = None, samples: Mapping[str, Any] | None = None,
           n: int | None = None, seed: int = 0, workers: int | None = None,
           scheduler: str | None = None, chunk: int | None = None, out=None, *,
-          progress: bool = False) -> xr.Dataset:
+          progress: bool = False, max_runs: int = MAX_RUNS,
+          max_memory_mb: int = MAX_MEMORY_MB) -> xr.Dataset:
     """Run a scenario over a grid and/or Monte-Carlo samples of its dotted keys.
 
     Parameters
@@ -45,9 +46,11 @@ def sweep(scenario: Scenario | str, grid: Mapping[str, Any] | None = None,
     n, seed
         Number of draws and their seed.
     workers
-        Run on a new ``dask.distributed`` LocalCluster of this many processes on 127.0.0.1.
+        Run on a new ``dask.distributed`` LocalCluster of this many processes on 127.0.0.1
+        (at most the CPUs this process may use); their scratch space is inside ``out``.
     scheduler
-        Run on the Dask scheduler at this address (refused after 5 s without an answer).
+        Run on the Dask scheduler at this address, ``tcp://HOST:PORT`` or ``HOST:PORT``
+        (refused after 5 s without a Dask scheduler's answer, or without a worker).
     chunk
         Runs per task (default: about 64 chunks, 500 to 5000 runs each); the results do not
         depend on it.
@@ -56,6 +59,9 @@ def sweep(scenario: Scenario | str, grid: Mapping[str, Any] | None = None,
         ``sweep.nc`` and ``sweep.png``. None: keep everything in memory.
     progress
         Show a progress bar on stderr when it is a terminal.
+    max_runs, max_memory_mb
+        Budgets, checked before anything is allocated: the number of runs (default 10 000 000)
+        and an estimate of the dataset's memory in MiB (default 4096).
 
     Returns
     -------
@@ -69,17 +75,25 @@ def sweep(scenario: Scenario | str, grid: Mapping[str, Any] | None = None,
     ------
     OscadaptError
         For a malformed axis, an unknown key, a key that changes the loop's structure (it cannot
-        vary in a batch), a loop the fast engine cannot run, an unreachable scheduler or a
-        folder that holds something else; the message names the argument.
+        vary in a batch), a loop the fast engine cannot run, a sweep beyond a budget
+        (:class:`~oscadapt.errors.BudgetError`), an unreachable scheduler or one lost mid-sweep,
+        or a folder that holds something else; the message names the argument.
+
+    Warns
+    -----
+    SweepWarning
+        For a chunk file in ``out`` that is corrupt or from another sweep (its runs are
+        recomputed), or a figure that cannot be drawn (the dataset is written first).
 
     Notes
     -----
     Keys are the scenario's dotted keys, or entries of an array-valued key such as
-    ``plant.A[0][1]``.
+    ``plant.A[0][1]`` (one spelling: ``plant.A[00][1]`` is the same key).
     """
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
-    plan = Plan(scenario, axes_from_mappings(grid, values, samples), n=n, seed=seed)
+    plan = Plan(scenario, axes_from_mappings(grid, values, samples), n=n, seed=seed,
+                max_runs=max_runs, max_memory_mb=max_memory_mb)
     return run_plan(plan, workers=workers, scheduler=scheduler, chunk=chunk, out=out,
                     progress=progress)[0]
 

@@ -4,13 +4,15 @@ from __future__ import annotations
 
 import json
 from importlib import metadata
-from typing import Mapping
+from typing import TYPE_CHECKING, Mapping
 
 import numpy as np
 import xarray as xr
 
 from ..scenarios import Scenario
-from .spec import Plan
+
+if TYPE_CHECKING:
+    from .spec import Plan
 
 #: A run has *converged* when err (max over the final 10% of the performance variables) is below.
 CONVERGED_BELOW = 0.01
@@ -30,6 +32,13 @@ VARIABLES: dict[str, tuple[str, str]] = {
     "steps": ("int64", "accepted integration steps"),
     "events": ("int64", "switching events"),
 }
+
+
+def dataset_bytes(runs: int, sample_axes: int) -> int:
+    """An estimate of the memory of a sweep's dataset: its variables (twice: the arrays, and
+    their copy while the file is written) and the drawn values of ``sample_axes`` keys."""
+    per_run = sum(np.dtype(d).itemsize for d, _ in VARIABLES.values())
+    return runs * (2 * per_run + 8 * sample_axes)
 
 
 def run_chunk(scenario: Scenario, overrides: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:

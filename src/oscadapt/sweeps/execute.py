@@ -5,15 +5,26 @@ finish (in any order). The runs of a chunk are independent and deterministic, so
 ran does not change its results. On Dask, the client builds each chunk's overrides (a few
 numbers per run) and sends them with the scenario; at most :data:`IN_FLIGHT` chunks per worker
 thread are submitted at a time, so the client's memory stays flat in the number of runs.
+
+Every wait for a scheduler given by address is bounded by :data:`SCHEDULER_TIMEOUT`, whatever
+answers: the address is parsed first (``tcp://HOST:PORT`` or ``HOST:PORT``), then this process
+reads the handshake a Dask scheduler sends on connection, with a deadline and a size limit (a
+port that accepts and never answers, an HTTP server, a server that speaks another protocol),
+then the client connects, and a scheduler with no workers is refused after the same time.
 """
 
 from __future__ import annotations
 
 import logging
+import os
+import socket
+import struct
 import threading
+import time
 from contextlib import contextmanager
 from itertools import islice
 from typing import Iterator, Sequence
+from urllib.parse import urlsplit
 
 import numpy as np
 
@@ -22,8 +33,13 @@ from ..scenarios import Scenario
 from .dataset import run_chunk
 from .spec import Plan
 
-#: Seconds to wait for a scheduler given by address.
+#: Seconds to wait for a scheduler given by address (to answer, and to have a worker).
 SCHEDULER_TIMEOUT = 5
+#: The largest handshake read from a scheduler (a Dask scheduler's is a few hundred bytes).
+HANDSHAKE_MAX_BYTES = 2**20
+#: Schemes oscadapt connects to (TLS and UCX need settings it does not pass).
+SCHEMES = ("tcp",)
+ADDRESS_FORM = "an address tcp://HOST:PORT or HOST:PORT, e.g. tcp://127.0.0.1:8786"
 #: Chunks submitted per worker thread ahead of the results.
 IN_FLIGHT = 2
 #: One chunk at a time per worker process: the fast engine's thread pool is not re-entrant.
@@ -52,35 +68,164 @@ def _dask_task(scenario: Scenario, overrides: dict[str, np.ndarray]) -> dict[str
             raise ScenarioError(str(exc)) from None
 
 
+def parse_scheduler(address: str) -> tuple[str, int, str]:
+    """The host, port and ``tcp://`` address of a scheduler's address, or
+    :class:`ParameterError` saying how it is malformed."""
+    text = address.strip()
+    scheme, sep, rest = text.partition("://")
+    if not sep:
+        scheme, rest = "tcp", text
+    if scheme.lower() not in SCHEMES:
+        raise ParameterError("--scheduler", address, f"{ADDRESS_FORM} ({scheme}:// addresses need "
+                             "security or transport settings that oscadapt does not pass)")
+    try:
+        parts = urlsplit(f"//{rest}")
+        host, port = parts.hostname, parts.port
+    except ValueError:
+        host = port = None
+    if not host or port is None or not 0 < port < 65536 or parts.path or parts.query:
+        raise ParameterError("--scheduler", address, ADDRESS_FORM)
+    return host, port, f"tcp://{rest}"
+
+
+def _handshake(address: str, host: str, port: int, timeout: float) -> None:
+    """Read the handshake a Dask scheduler sends on connection, within ``timeout`` seconds and
+    :data:`HANDSHAKE_MAX_BYTES`; :class:`OscadaptError` saying what answered instead."""
+    where = f"--scheduler {address!r}"
+    deadline = time.monotonic() + timeout
+
+    def receive(sock: socket.socket, n: int) -> bytes:
+        data = b""
+        while len(data) < n:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise TimeoutError
+            sock.settimeout(left)
+            part = sock.recv(n - len(data))
+            if not part:
+                raise ConnectionResetError("the connection was closed")
+            data += part
+        return data
+
+    try:
+        with socket.create_connection((host, port), timeout=timeout) as sock:
+            (length,) = struct.unpack("<Q", receive(sock, 8))
+            if not 8 <= length <= HANDSHAKE_MAX_BYTES:
+                raise OscadaptError(f"{where}: the server there answered, but not as a Dask "
+                                    "scheduler does")
+            receive(sock, length)
+    except OscadaptError:
+        raise
+    except (TimeoutError, socket.timeout):
+        raise OscadaptError(f"{where}: no Dask scheduler answered within {timeout:g} s (the "
+                            "address may be another kind of server, or blocked)") from None
+    except OSError as exc:
+        raise OscadaptError(f"{where}: no Dask scheduler answered ({exc.strerror or exc})") from None
+
+
+def _connect(address: str, timeout: float):
+    """A ``distributed.Client`` of the scheduler at ``address`` that has at least one worker,
+    within about ``timeout`` seconds (a watchdog bounds the client's own waits)."""
+    from distributed import Client
+
+    where = f"--scheduler {address!r}"
+    host, port, url = parse_scheduler(address)
+    _handshake(address, host, port, timeout)
+    found: dict = {}
+
+    def connect() -> None:
+        try:
+            found["client"] = Client(url, timeout=timeout)
+        except BaseException as exc:  # reported by the caller
+            found["error"] = exc
+
+    thread = threading.Thread(target=connect, name="oscadapt-dask-connect", daemon=True)
+    thread.start()
+    thread.join(2 * timeout + 1)
+    if "client" not in found:
+        exc = found.get("error")
+        detail = f" ({type(exc).__name__}: {exc})".replace("\n", " ") if exc else ""
+        raise OscadaptError(f"{where}: no Dask scheduler answered within {timeout:g} s{detail}")
+    client = found["client"]
+    try:
+        client.wait_for_workers(1, timeout=timeout)
+    except BaseException as exc:
+        client.close(timeout=timeout)
+        if isinstance(exc, KeyboardInterrupt):
+            raise
+        raise OscadaptError(f"{where}: the scheduler has no workers (none joined within "
+                            f"{timeout:g} s); start some with: dask worker {address.strip()}") from None
+    return client
+
+
+def cpus() -> int:
+    """The CPUs this process may use: the most ``--workers`` a LocalCluster gets."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
 @contextmanager
-def dask_client(workers: int | None = None, scheduler: str | None = None):
+def dask_client(workers: int | None = None, scheduler: str | None = None,
+                scratch: str | os.PathLike | None = None):
     """A ``distributed.Client``: of a new LocalCluster of ``workers`` processes on 127.0.0.1
-    (one thread each), or of the scheduler at ``scheduler``.
+    (one thread each, their scratch space in ``scratch``), or of the scheduler at
+    ``scheduler``.
 
     Raises
     ------
     OscadaptError
-        When the scheduler does not answer within :data:`SCHEDULER_TIMEOUT` seconds.
+        For a malformed address, or when no Dask scheduler with a worker answers within
+        :data:`SCHEDULER_TIMEOUT` seconds.
     """
-    from distributed import Client, LocalCluster
-
     if workers is not None:
+        from distributed import Client, LocalCluster
+
         with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                          host="127.0.0.1", dashboard_address=None,
+                          host="127.0.0.1", dashboard_address=None, local_directory=scratch,
                           silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
             yield client
         return
+    client = _connect(scheduler, SCHEDULER_TIMEOUT)
     try:
-        client = Client(scheduler, timeout=SCHEDULER_TIMEOUT)
-    except (OSError, TimeoutError, ValueError) as exc:
-        raise OscadaptError(f"--scheduler {scheduler!r}: no Dask scheduler answered within "
-                            f"{SCHEDULER_TIMEOUT} s ({type(exc).__name__}: {exc})".replace("\n", " ")) from None
-    with client:
         yield client
+    finally:
+        try:
+            client.close(timeout=SCHEDULER_TIMEOUT)
+        except Exception:  # the scheduler is gone: nothing to close
+            pass
+
+
+class ClusterLost(OscadaptError):
+    """The Dask scheduler or its connection was lost while a sweep ran."""
 
 
 def run_on_dask(plan: Plan, ranges: Ranges, client) -> Finished:
-    """Run the chunks as tasks of a Dask cluster, yielding each as it finishes."""
+    """Run the chunks as tasks of a Dask cluster, yielding each as it finishes.
+
+    Raises
+    ------
+    ClusterLost
+        When the scheduler is lost (killed, or its connection cut): the chunks already yielded
+        are whole, the others never arrive.
+    """
+    try:
+        yield from _run_on_dask(plan, ranges, client)
+    except OscadaptError:
+        raise
+    except BaseException as exc:  # a lost future is cancelled: CancelledError is a BaseException
+        from asyncio import CancelledError
+
+        from distributed.comm.core import CommClosedError
+
+        if isinstance(exc, (CancelledError, CommClosedError, OSError, TimeoutError)):
+            raise ClusterLost(f"the Dask scheduler was lost ({type(exc).__name__}: {exc})"
+                              .replace("\n", " ")) from None
+        raise
+
+
+def _run_on_dask(plan: Plan, ranges: Ranges, client) -> Finished:
     from distributed import as_completed
 
     window = IN_FLIGHT * max(1, sum(client.nthreads().values()))
@@ -112,7 +257,10 @@ def check_executor(workers: int | None, scheduler: str | None) -> None:
         raise ScenarioError("--workers and --scheduler exclude each other: give one (or neither, "
                             "to run in this process)")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, (int, np.integer))
-                                or workers < 1):
-        raise ParameterError("--workers", workers, "a whole number >= 1")
-    if scheduler is not None and (not isinstance(scheduler, str) or not scheduler.strip()):
-        raise ParameterError("--scheduler", scheduler, "an address such as tcp://127.0.0.1:8786")
+                                or not 1 <= workers <= cpus()):
+        raise ParameterError("--workers", workers, f"a whole number from 1 to {cpus()}, the CPUs "
+                             "this process may use (or --scheduler, for a cluster of more)")
+    if scheduler is not None:
+        if not isinstance(scheduler, str) or not scheduler.strip():
+            raise ParameterError("--scheduler", scheduler, ADDRESS_FORM)
+        parse_scheduler(scheduler)

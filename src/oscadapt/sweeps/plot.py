@@ -6,7 +6,9 @@
 - Monte-Carlo: the converged fraction with its 95% (Wilson) interval, overall or along one grid
   axis (or a heat map over two), and histograms of the settle time, err, max |u| and max |K|.
 
-More than two grid axes are shown as the converged fraction over the first two.
+More than two grid axes are shown as the converged fraction over the first two. An axis whose
+values matplotlib cannot scale (magnitudes near the largest float, e.g. ``initial.r=-1.7e308,
+1.7e308``) is drawn at evenly spaced positions labelled with its values.
 """
 
 from __future__ import annotations
@@ -22,21 +24,53 @@ from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 #: Two-sided 95% normal quantile, for the Wilson interval.
 Z95 = 1.959963984540054
 FIGSIZE, DPI = (10.0, 7.0), 110
+#: Coordinates beyond this magnitude are drawn at evenly spaced positions (a span of them, and
+#: matplotlib's margins around them, would overflow).
+HUGE = 1e300
 HISTOGRAMS = (("settle_time", "settle time [s]", False), ("err", "err (final 10%)", True),
               ("max_abs_u", "max |u|", True), ("max_abs_gain", "max |K|", True))
 
 
 def wilson(k: np.ndarray, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The 95% Wilson score interval of a fraction k / n."""
+    """The 95% Wilson score interval of a fraction k / n: ``lo <= k / n <= hi`` always (the
+    interval holds its fraction; rounding alone could put an end a hair past it when k is 0 or
+    n, and a negative error bar is refused by matplotlib)."""
     k, n = np.asarray(k, float), np.asarray(n, float)
     p = k / n
     centre = (p + Z95 ** 2 / (2 * n)) / (1 + Z95 ** 2 / n)
     half = Z95 * np.sqrt(p * (1 - p) / n + Z95 ** 2 / (4 * n ** 2)) / (1 + Z95 ** 2 / n)
-    return np.clip(centre - half, 0.0, 1.0), np.clip(centre + half, 0.0, 1.0)
+    return np.clip(centre - half, 0.0, p), np.clip(centre + half, p, 1.0)
 
 
 def _is_log(ds: xr.Dataset, dim: str) -> bool:
     return str(ds[dim].attrs.get("axis", "")).endswith(":log")
+
+
+def _huge(ds: xr.Dataset, dim: str) -> bool:
+    values = np.asarray(ds[dim].values, dtype=float)
+    return bool(values.size and np.max(np.abs(values)) > HUGE)
+
+
+def _drawable(values) -> np.ndarray:
+    """``values`` as floats, NaN where they cannot be drawn (not finite, or beyond HUGE)."""
+    v = np.asarray(values, dtype=float)
+    return np.where(np.isfinite(v) & (np.abs(v) <= HUGE), v, np.nan)
+
+
+def _bins(v: np.ndarray, log: bool, n: int = 40):
+    """Histogram bin edges over ``v`` (finite, > 0 if ``log``): ``n`` bins, fewer where the
+    values span too few floats to make ``n`` distinct edges, one around a single value."""
+    lo, hi = v.min(), v.max()
+    edges = np.unique(np.geomspace(lo, hi, n + 1) if log else np.linspace(lo, hi, n + 1))
+    if edges.size >= 2:
+        return edges
+    width = abs(lo) * 0.01 or 0.5  # one bin around the single value, 1% of it wide
+    return np.array([lo - width, lo + width])
+
+
+def _coordinate(ds: xr.Dataset, dim: str) -> np.ndarray:
+    """Where the values of axis ``dim`` are drawn: the values, or their positions when huge."""
+    return np.arange(ds.sizes[dim], dtype=float) if _huge(ds, dim) else ds[dim].values
 
 
 def _log(ax, which: str) -> None:
@@ -57,16 +91,20 @@ def _log(ax, which: str) -> None:
 
 def _label(ax, ds: xr.Dataset, dim: str, which: str) -> None:
     getattr(ax, f"set_{which}label")(dim)
-    if _is_log(ds, dim):
+    if _huge(ds, dim):
+        values = ds[dim].values
+        picks = np.unique(np.linspace(0, values.size - 1, min(values.size, 6)).round().astype(int))
+        getattr(ax, f"set_{which}ticks")(picks, [f"{values[i]:.3g}" for i in picks])
+    elif _is_log(ds, dim):
         _log(ax, which)
 
 
 def _lines(fig: Figure, ds: xr.Dataset, dim: str) -> None:
-    x = ds[dim].values
+    x = _coordinate(ds, dim)
     diverged = ds.diverged.values
     axes = fig.subplots(len(HISTOGRAMS), 1, sharex=True)
     for ax, (var, label, log) in zip(axes, HISTOGRAMS):
-        y = ds[var].values.astype(float)
+        y = _drawable(ds[var].values)
         ax.plot(x, y, "o-", ms=3)
         if diverged.any():
             ax.plot(x[diverged], np.where(np.isfinite(y[diverged]), y[diverged], np.nan), "rx",
@@ -84,8 +122,8 @@ def _heat(fig: Figure, ax, ds: xr.Dataset, field: xr.DataArray, label: str, cmap
     """A heat map of ``field`` (dims y, x) with the 0.5 contours of the ``boundaries`` masks
     (name: mask, colour, line style)."""
     ydim, xdim = field.dims
-    x, y = ds[xdim].values, ds[ydim].values
-    mesh = ax.pcolormesh(x, y, field.values.astype(float), shading="nearest",
+    x, y = _coordinate(ds, xdim), _coordinate(ds, ydim)
+    mesh = ax.pcolormesh(x, y, _drawable(field.values), shading="nearest",
                          cmap=matplotlib.colormaps[cmap].with_extremes(bad="0.75"))
     fig.colorbar(mesh, ax=ax, label=label)
     if x.size > 1 and y.size > 1:
@@ -104,7 +142,7 @@ def _fraction_along(ax, ds: xr.Dataset, dim: str, converged: xr.DataArray) -> No
     k = converged.sum("sample").values
     n = converged.sizes["sample"]
     lo, hi = wilson(k, n)
-    x = ds[dim].values
+    x = _coordinate(ds, dim)
     ax.fill_between(x, lo, hi, alpha=0.3, label="95% interval")
     ax.plot(x, k / n, "o-", ms=3, label="converged fraction")
     ax.set_ylim(-0.02, 1.02)
@@ -131,13 +169,12 @@ def _monte_carlo(fig: Figure, ds: xr.Dataset, grid: list[str]) -> None:
         frac = converged.mean([d for d in converged.dims if d not in grid[:2]]).transpose(*grid[1::-1])
         _heat(fig, top, ds, frac, "converged fraction", "viridis", {})
     for ax, (var, label, log) in zip(axes.ravel()[1:], HISTOGRAMS):
-        v = ds[var].values.astype(float).ravel()
+        v = _drawable(ds[var].values).ravel()
         v = v[np.isfinite(v)]
         if log:
             v = v[v > 0]
         if v.size:
-            bins = (np.geomspace(v.min(), v.max(), 40) if log and v.max() > v.min() else 40)
-            ax.hist(v, bins=bins)
+            ax.hist(v, bins=_bins(v, log))
             if log:
                 _log(ax, "x")
         ax.set_xlabel(label)
@@ -151,7 +188,8 @@ def _monte_carlo(fig: Figure, ds: xr.Dataset, grid: list[str]) -> None:
 def plot_sweep(ds: xr.Dataset, fh: BinaryIO | str) -> None:
     """Draw the figure of ``ds`` (see the module docstring) as PNG into ``fh``."""
     grid = [d for d in ds.converged.dims if d != "sample"]
-    with matplotlib.rc_context({"font.size": 9, "axes.titlesize": 9, "legend.fontsize": 8}):
+    with matplotlib.rc_context({"font.size": 9, "axes.titlesize": 9, "legend.fontsize": 8}), \
+            np.errstate(all="ignore"):
         fig = Figure(figsize=FIGSIZE, dpi=DPI, layout="constrained")
         if "sample" in ds.converged.dims:
             _monte_carlo(fig, ds, grid)

@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import math
+import os
 import sys
+import tempfile
 import time
-from contextlib import nullcontext
+import warnings
+from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -13,12 +16,12 @@ import numpy as np
 import xarray as xr
 
 from .. import __version__
-from ..errors import OscadaptError, ParameterError, ScenarioError, SimulationError
+from ..errors import OscadaptError, ParameterError, ScenarioError, SimulationError, SweepWarning
 from ..output import atomic_file
 from .dataset import empty_results, run_chunk, to_dataset
-from .execute import check_executor, dask_client, run_here, run_on_dask
+from .execute import ClusterLost, check_executor, dask_client, run_here, run_on_dask
 from .spec import Plan
-from .store import FIGURE, Store, missing
+from .store import Store, missing
 
 #: Bounds of the default chunk size (runs per task): about 64 chunks per sweep, within these.
 CHUNK_MIN, CHUNK_MAX = 500, 5000
@@ -91,25 +94,59 @@ class _Progress:
             self.bar.close()
 
 
+#: The most chunk files a sweep may write (``--chunk`` raises the runs per file).
+MAX_CHUNKS = 100_000
+
+
+def _check_out(out) -> Path | None:
+    if out is None:
+        return None
+    if not isinstance(out, (str, os.PathLike)) or not str(os.fspath(out)).strip():
+        raise ParameterError("--out", out, "a folder: a non-empty path (str or os.PathLike)")
+    path = os.fspath(out)
+    if isinstance(path, bytes) or "\0" in path:
+        raise ParameterError("--out", out, "a folder: a path as text, without NUL characters")
+    return Path(path)
+
+
 def run_plan(plan: Plan, workers: int | None = None, scheduler: str | None = None,
              chunk: int | None = None, out=None, progress: bool = False) -> tuple[xr.Dataset, Outcome]:
-    """Run ``plan`` (see :func:`oscadapt.sweep`) and return its dataset and what was done."""
+    """Run ``plan`` (see :func:`oscadapt.sweep`) and return its dataset and what was done.
+
+    Everything is checked before anything is written: the arguments, the runs (:func:`probe`),
+    the folder (:class:`Store`) and a scheduler given by address; then the folder is created,
+    the missing chunks run, and the dataset is written before its figure (a figure that cannot
+    be drawn is a :class:`SweepWarning`, never a lost study).
+    """
     t0 = time.perf_counter()
     check_executor(workers, scheduler)
+    out = _check_out(out)
     if chunk is None:
         chunk = default_chunk(plan.size)
     elif isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
         raise ParameterError("--chunk", chunk, "a whole number >= 1")
+    if out is not None and math.ceil(plan.size / chunk) > MAX_CHUNKS:
+        raise ParameterError("--chunk", chunk, f"at least {math.ceil(plan.size / MAX_CHUNKS)} "
+                             f"runs per chunk, so that the {plan.size} runs make at most "
+                             f"{MAX_CHUNKS} chunk files")
     probe(plan)
     store = Store(out, {**plan.definition(), "oscadapt": __version__}, plan.size) if out else None
     done = store.done() if store else []
-    resumed = sum(b - a for a, b in done)
+    resumed = plan.size - sum(b - a for a, b in missing(done, plan.size, plan.size))
     todo = missing(done, plan.size, int(chunk))
     results = None if store else empty_results(plan.size)
     bar = _Progress(progress, plan.size, resumed)
-    distributed = workers is not None or scheduler is not None
     try:
-        with dask_client(workers, scheduler) if distributed and todo else nullcontext() as client:
+        with ExitStack() as stack:
+            client = None
+            if scheduler is not None and todo:  # refused before the folder is created
+                client = stack.enter_context(dask_client(scheduler=scheduler))
+            if store:
+                store.prepare()
+            if workers is not None and todo:
+                scratch = stack.enter_context(store.scratch() if store else
+                                              tempfile.TemporaryDirectory(prefix="oscadapt-dask-"))
+                client = stack.enter_context(dask_client(workers=workers, scratch=scratch))
             chunks = run_on_dask(plan, todo, client) if client is not None else run_here(plan, todo)
             for start, stop, res in chunks:
                 if store:
@@ -118,14 +155,24 @@ def run_plan(plan: Plan, workers: int | None = None, scheduler: str | None = Non
                     for k, v in res.items():
                         results[k][start:stop] = v
                 bar.update(stop - start)
+    except ClusterLost as exc:
+        kept = (f"; the finished chunks are kept in {store.chunks}: the same command again "
+                "resumes" if store else "")
+        raise ClusterLost(f"--scheduler {scheduler!r}: {exc}{kept}" if scheduler else f"{exc}{kept}") from None
     finally:
         bar.close()
     ds = to_dataset(plan, store.read_all() if store else results)
     files: tuple[Path, ...] = ()
     if store:
-        from .plot import plot_sweep
+        files = (store.write_dataset(ds),)
+        figure = store.figure()
+        try:
+            from .plot import plot_sweep
 
-        with atomic_file(store.root / FIGURE, "wb") as fh:
-            plot_sweep(ds, fh)
-        files = (store.write_dataset(ds), store.root / FIGURE)
+            with atomic_file(figure, "wb") as fh:
+                plot_sweep(ds, fh)
+            files += (figure,)
+        except Exception as exc:  # a figure error must not lose the study: the dataset is written
+            warnings.warn(f"{figure} could not be drawn ({type(exc).__name__}: {exc}); the dataset "
+                          f"is in {files[0]}".replace("\n", " "), SweepWarning, stacklevel=2)
     return ds, Outcome(plan.size, resumed, time.perf_counter() - t0, files)

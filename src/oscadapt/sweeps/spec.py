@@ -9,26 +9,50 @@ the chunking. Monte-Carlo draws are made once, up front, from
 
 Keys are the scenario's dotted keys (``controller.lambda3``, ``plant.input.M``) or an entry of an
 array-valued key, ``plant.A[0][1]``: all entries of one array vary together as one override of
-the whole array (shape (N, ...) per run).
+the whole array (shape (N, ...) per run). An entry has one spelling: its indices are written
+as plain decimal numbers (``plant.A[00][1]`` is ``plant.A[0][1]``).
+
+Sizes are checked before anything is allocated: a grid's points are made only once the plan's
+number of runs (:data:`MAX_RUNS`, ``--max-runs``) and the memory of its dataset
+(:data:`MAX_MEMORY_MB`, ``--max-memory-mb``) are within their budgets.
 """
 
 from __future__ import annotations
 
 import math
 import re
+from collections.abc import Mapping as MappingABC
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from ..errors import ParameterError, ScenarioError
+from ..errors import FLOAT_MAX, BudgetError, ParameterError, ScenarioError
 from ..scenarios import Scenario
+from .dataset import dataset_bytes
 
 DISTRIBUTIONS = {"uniform": ("LO", "HI"), "normal": ("MEAN", "SD"), "lognormal": ("MEDIAN", "SIGMA")}
 GRID_FORM = "KEY=START:STOP:NUM or KEY=START:STOP:NUM:log"
 VALUES_FORM = "KEY=V1,V2,... with numbers V1, V2, ..."
 SAMPLE_FORM = "KEY=uniform:LO:HI, KEY=normal:MEAN:SD or KEY=lognormal:MEDIAN:SIGMA"
-_ENTRY = re.compile(r"^(?P<base>[^\[\]]+)(?P<index>(\[\d+\])+)$")
+_ENTRY = re.compile(r"^(?P<base>[^\[\]]+)(?P<index>(\[[0-9]+\])+)$")
+#: Default budget of runs per sweep (``--max-runs``).
+MAX_RUNS = 10_000_000
+#: Default budget of a sweep's dataset in memory, in MiB (``--max-memory-mb``).
+MAX_MEMORY_MB = 4096
+
+
+def canonical_key(key: object, argument: str) -> str:
+    """``key`` (a dotted key or an array entry) in its one spelling: stripped, with plain
+    decimal indices; :class:`ParameterError` naming ``argument`` for a key that is not a string."""
+    if not isinstance(key, str) or not key.strip():
+        raise ParameterError(argument, key, "a dotted key such as controller.p or plant.A[0][1]")
+    key = key.strip()
+    m = _ENTRY.match(key)
+    if m is None:
+        return key
+    return m["base"] + "".join(f"[{int(i)}]" for i in re.findall(r"[0-9]+", m["index"]))
 
 
 @dataclass(frozen=True)
@@ -43,14 +67,28 @@ class Axis:
         ``"grid"`` (``--grid``), ``"values"`` (``--values``) or ``"sample"`` (``--sample``).
     spec
         Its definition as ``--grid``/``--values``/``--sample`` text after the ``=``.
-    values
-        The grid's or value list's points (None for a sample axis).
+    size
+        The number of points of a grid or value axis (None for a sample axis).
+    given
+        A value list's points; for a grid, ``(start, stop, log)``.
     """
 
     key: str
     kind: str
     spec: str
-    values: np.ndarray | None = None
+    size: int | None = None
+    given: tuple | None = None
+
+    @cached_property
+    def values(self) -> np.ndarray | None:
+        """The grid's or value list's points (None for a sample axis), made when first asked
+        for: after the plan has checked its size."""
+        if self.kind == "values":
+            return np.array(self.given, dtype=float)
+        if self.kind == "grid":
+            start, stop, log = self.given
+            return (np.geomspace if log else np.linspace)(start, stop, self.size)
+        return None
 
     @property
     def argument(self) -> str:
@@ -60,11 +98,17 @@ class Axis:
     def draw(self, rng: np.random.Generator, n: int) -> np.ndarray:
         """``n`` draws of a sample axis."""
         name, a, b = _split_sample(self.spec, self.argument)
-        if name == "uniform":
-            return rng.uniform(a, b, n)
-        if name == "normal":
-            return rng.normal(a, b, n)
-        return rng.lognormal(math.log(a), b, n)
+        with np.errstate(all="ignore"):
+            if name == "uniform":
+                drawn = rng.uniform(a, b, n)
+            elif name == "normal":
+                drawn = rng.normal(a, b, n)
+            else:
+                drawn = rng.lognormal(math.log(a), b, n)
+        if not np.all(np.isfinite(drawn)):
+            raise ParameterError(self.argument.partition("=")[0], self.spec,
+                                 "a distribution whose draws are finite numbers")
+        return drawn
 
 
 def _number(text: str, argument: str, what: str, form: str) -> float:
@@ -84,10 +128,20 @@ def _key_and_spec(text: str, argument: str, form: str) -> tuple[str, str]:
     return key.strip(), spec.strip()
 
 
+def _parts(key: str, spec: Any, argument: str, sep: str, form: str) -> list[str]:
+    """The parts of an axis's text (split at ``sep``) or of a sequence of numbers."""
+    if isinstance(spec, str):
+        return spec.split(sep)
+    if isinstance(spec, (list, tuple, np.ndarray)) and np.ndim(spec) == 1:
+        return [str(p) for p in spec]
+    raise ParameterError(f"{argument} {key}", spec, form)
+
+
 def grid_axis(key: str, spec: str | Sequence[Any], argument: str = "--grid") -> Axis:
     """A grid axis from ``START:STOP:NUM[:log]`` (or a tuple ``(start, stop, num[, "log"])``)."""
-    parts = spec.split(":") if isinstance(spec, str) else [str(p) for p in spec]
+    key = canonical_key(key, argument)
     where = f"{argument} {key}"
+    parts = _parts(key, spec, argument, ":", "'START:STOP:NUM[:log]' or a tuple (start, stop, num[, 'log'])")
     text = ":".join(parts)
     if len(parts) not in (3, 4) or (len(parts) == 4 and parts[3] != "log"):
         raise ParameterError(where, text, "START:STOP:NUM or START:STOP:NUM:log")
@@ -102,18 +156,21 @@ def grid_axis(key: str, spec: str | Sequence[Any], argument: str = "--grid") -> 
     log = len(parts) == 4
     if log and not (start > 0 and stop > 0):
         raise ParameterError(where, text, "START > 0 and STOP > 0 on a log axis")
-    values = np.geomspace(start, stop, num) if log else np.linspace(start, stop, num)
-    return Axis(key, "grid", f"{parts[0]}:{parts[1]}:{num}" + (":log" if log else ""), values)
+    if not log and num > 1 and not abs(stop / 2 - start / 2) <= FLOAT_MAX / 2:
+        raise ParameterError(where, text, f"START and STOP at most {FLOAT_MAX:.4g} apart")
+    return Axis(key, "grid", f"{parts[0]}:{parts[1]}:{num}" + (":log" if log else ""), num,
+                (start, stop, log))
 
 
 def values_axis(key: str, spec: str | Sequence[Any], argument: str = "--values") -> Axis:
     """A value-list axis from ``V1,V2,...`` (or a sequence of numbers)."""
-    parts = spec.split(",") if isinstance(spec, str) else [str(v) for v in spec]
+    key = canonical_key(key, argument)
     where = f"{argument} {key}"
+    parts = _parts(key, spec, argument, ",", "'V1,V2,...' or a list of numbers")
     if not parts or any(not p.strip() for p in parts):
         raise ParameterError(where, ",".join(parts), "V1,V2,... (numbers, at least one)")
-    values = np.array([_number(p, where, "a value", VALUES_FORM) for p in parts])
-    return Axis(key, "values", ",".join(repr(float(v)) for v in values), values)
+    values = tuple(_number(p, where, "a value", VALUES_FORM) for p in parts)
+    return Axis(key, "values", ",".join(repr(v) for v in values), len(values), values)
 
 
 def _split_sample(spec: str, argument: str) -> tuple[str, float, float]:
@@ -129,6 +186,8 @@ def _split_sample(spec: str, argument: str) -> tuple[str, float, float]:
     b = _number(parts[2], argument, names[1], form)
     if parts[0] == "uniform" and not a < b:
         raise ParameterError(argument, spec, "uniform:LO:HI with LO < HI")
+    if parts[0] == "uniform" and not b / 2 - a / 2 <= FLOAT_MAX / 2:
+        raise ParameterError(argument, spec, f"uniform:LO:HI with HI - LO at most {FLOAT_MAX:.4g}")
     if parts[0] == "normal" and not b > 0:
         raise ParameterError(argument, spec, "normal:MEAN:SD with SD > 0")
     if parts[0] == "lognormal" and not (a > 0 and b > 0):
@@ -139,11 +198,14 @@ def _split_sample(spec: str, argument: str) -> tuple[str, float, float]:
 def sample_axis(key: str, spec: str | Sequence[Any], argument: str = "--sample") -> Axis:
     """A sample axis from ``uniform:LO:HI`` | ``normal:MEAN:SD`` | ``lognormal:MEDIAN:SIGMA``
     (or a tuple ``("uniform", lo, hi)``)."""
-    text = spec if isinstance(spec, str) else ":".join(str(p) for p in spec)
+    key = canonical_key(key, argument)
+    text = ":".join(_parts(key, spec, argument, ":", "'uniform:LO:HI', 'normal:MEAN:SD', "
+                           "'lognormal:MEDIAN:SIGMA' or a tuple such as ('uniform', lo, hi)"))
     name, a, b = _split_sample(text, f"{argument} {key}")
     return Axis(key, "sample", f"{name}:{a!r}:{b!r}")
 
 
+_EXAMPLES = {"grid": "0.5:4:8", "values": [1.0, 2.0], "sample": "uniform:0.5:4"}
 PARSERS = {"grid": (grid_axis, GRID_FORM), "values": (values_axis, VALUES_FORM),
            "sample": (sample_axis, SAMPLE_FORM)}
 
@@ -187,10 +249,13 @@ class Plan:
         Number of Monte-Carlo draws (required with sample axes, refused without).
     seed
         Seed of the draws.
+    max_runs, max_memory_mb
+        Budgets of the number of runs and of the dataset's memory (an estimate), checked before
+        anything is allocated; :class:`BudgetError` names the number and the option.
     """
 
     def __init__(self, scenario: Scenario, axes: Sequence[Axis], n: int | None = None,
-                 seed: int = 0):
+                 seed: int = 0, max_runs: int = MAX_RUNS, max_memory_mb: int = MAX_MEMORY_MB):
         if not axes:
             raise ScenarioError("a sweep needs at least one --grid, --values or --sample axis")
         keys = [a.key for a in axes]
@@ -206,11 +271,22 @@ class Plan:
             raise ParameterError("--samples", n, "a whole number >= 1")
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ParameterError("--seed", seed, "a whole number >= 0")
+        for name, value in (("--max-runs", max_runs), ("--max-memory-mb", max_memory_mb)):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ParameterError(name, value, "a whole number >= 1")
         self.scenario = scenario
         self.grid_axes = tuple(a for a in axes if a.kind != "sample")
         self.sample_axes = tuple(sampled)
         self.n = int(n) if n is not None else None
         self.seed = int(seed)
+        if self.size > max_runs:
+            raise BudgetError(f"the sweep has {self.size} runs ({' x '.join(map(str, self.shape))}), "
+                              f"more than --max-runs {max_runs}; raise --max-runs to run it")
+        mib = dataset_bytes(self.size, len(self.sample_axes)) / 2**20
+        if mib > max_memory_mb:
+            raise BudgetError(f"the dataset of the sweep's {self.size} runs would take about "
+                              f"{mib:.0f} MiB, more than --max-memory-mb {max_memory_mb}; raise "
+                              "--max-memory-mb to run it")
         rng = np.random.Generator(np.random.PCG64(self.seed))
         self.draws = {a.key: a.draw(rng, self.n) for a in self.sample_axes}
         self._entries = {a.key: _entry(a.key) for a in self.axes}
@@ -230,7 +306,7 @@ class Plan:
 
     @property
     def shape(self) -> tuple[int, ...]:
-        return tuple(a.values.size for a in self.grid_axes) + ((self.n,) if self.sample_axes else ())
+        return tuple(a.size for a in self.grid_axes) + ((self.n,) if self.sample_axes else ())
 
     @property
     def size(self) -> int:
@@ -287,7 +363,7 @@ class Plan:
                 column = self.draws[axis.key]
                 picks = np.unique([np.argmin(column), np.argmax(column)])
             else:
-                picks = np.arange(axis.values.size)
+                picks = np.arange(axis.size)
             point = np.zeros((len(shape), picks.size), dtype=np.int64)
             point[dim] = picks
             out.append((axis, np.ravel_multi_index(tuple(point), shape)))
@@ -308,6 +384,10 @@ def axes_from_mappings(grid: Mapping[str, Any] | None, values: Mapping[str, Any]
     axes = []
     for kind, mapping in (("grid", grid), ("values", values), ("sample", samples)):
         parse = PARSERS[kind][0]
+        argument = kind if kind != "sample" else "samples"
+        if mapping is not None and not isinstance(mapping, MappingABC):
+            raise ParameterError(argument, mapping, "a mapping of dotted keys to axes, e.g. "
+                                 f"{{'controller.p': {_EXAMPLES[kind]!r}}}")
         for key, spec in (mapping or {}).items():
-            axes.append(parse(key, spec, argument=kind if kind != "sample" else "samples"))
+            axes.append(parse(key, spec, argument=argument))
     return axes
