@@ -215,7 +215,15 @@ def _cmd_sweep(args) -> int:
                 max_memory_mb=MAX_MEMORY_MB if args.max_memory_mb is None else args.max_memory_mb)
     with warnings.catch_warnings():
         warnings.simplefilter("always", SweepWarning)  # a recovered fault: one line each
-        warnings.showwarning = lambda message, *a, **k: _error(str(message), "warning")
+        shown_as = warnings.showwarning
+
+        def show(message, category, *rest, **kw):
+            if issubclass(category, SweepWarning):
+                _error(str(message), "warning")
+            else:
+                shown_as(message, category, *rest, **kw)
+
+        warnings.showwarning = show
         try:
             ds, done = run_plan(plan, workers=args.workers, scheduler=args.scheduler,
                                 chunk=args.chunk, out=args.out, progress=True)

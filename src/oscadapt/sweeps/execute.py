@@ -180,21 +180,36 @@ def dask_client(workers: int | None = None, scheduler: str | None = None,
         :data:`SCHEDULER_TIMEOUT` seconds.
     """
     if workers is not None:
+        import dask
         from distributed import Client, LocalCluster
 
-        with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                          host="127.0.0.1", dashboard_address=None, local_directory=scratch,
-                          silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+        # every scratch file of the cluster (the workers' spill space and lock files) in scratch
+        with dask.config.set({"temporary-directory": os.fspath(scratch) if scratch else None}), \
+                LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                             host="127.0.0.1", dashboard_address=None, local_directory=scratch,
+                             silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
             yield client
         return
-    client = _connect(scheduler, SCHEDULER_TIMEOUT)
+    import distributed  # noqa: F401  (configures its loggers on import)
+
+    # a lost scheduler is reported once, by ClusterLost, not by the client's logs of its retries
+    quiet = [logging.getLogger(name) for name in list(logging.root.manager.loggerDict)
+             if name == "distributed" or name.startswith("distributed.")]
+    levels = [q.level for q in quiet]
+    for q in quiet:
+        q.setLevel(logging.CRITICAL)
     try:
-        yield client
-    finally:
+        client = _connect(scheduler, SCHEDULER_TIMEOUT)
         try:
-            client.close(timeout=SCHEDULER_TIMEOUT)
-        except Exception:  # the scheduler is gone: nothing to close
-            pass
+            yield client
+        finally:
+            try:
+                client.close(timeout=SCHEDULER_TIMEOUT)
+            except Exception:  # the scheduler is gone: nothing to close
+                pass
+    finally:
+        for q, level in zip(quiet, levels):
+            q.setLevel(level)
 
 
 class ClusterLost(OscadaptError):
@@ -214,14 +229,14 @@ def run_on_dask(plan: Plan, ranges: Ranges, client) -> Finished:
         yield from _run_on_dask(plan, ranges, client)
     except OscadaptError:
         raise
-    except BaseException as exc:  # a lost future is cancelled: CancelledError is a BaseException
-        from asyncio import CancelledError
+    except BaseException as exc:  # asyncio's CancelledError is a BaseException
+        from asyncio import CancelledError as AsyncCancelled
+        from concurrent.futures import CancelledError
 
         from distributed.comm.core import CommClosedError
 
-        if isinstance(exc, (CancelledError, CommClosedError, OSError, TimeoutError)):
-            raise ClusterLost(f"the Dask scheduler was lost ({type(exc).__name__}: {exc})"
-                              .replace("\n", " ")) from None
+        if isinstance(exc, (CancelledError, AsyncCancelled, CommClosedError, OSError, TimeoutError)):
+            raise ClusterLost(f"the Dask scheduler was lost mid-sweep ({type(exc).__name__})") from None
         raise
 
 

@@ -47,7 +47,7 @@ def canonical_key(key: object, argument: str) -> str:
     """``key`` (a dotted key or an array entry) in its one spelling: stripped, with plain
     decimal indices; :class:`ParameterError` naming ``argument`` for a key that is not a string."""
     if not isinstance(key, str) or not key.strip():
-        raise ParameterError(argument, key, "a dotted key such as controller.p or plant.A[0][1]")
+        raise ParameterError(f"{argument} key", key, "a dotted key such as controller.p or plant.A[0][1]")
     key = key.strip()
     m = _ENTRY.match(key)
     if m is None:
@@ -280,8 +280,9 @@ class Plan:
         self.n = int(n) if n is not None else None
         self.seed = int(seed)
         if self.size > max_runs:
-            raise BudgetError(f"the sweep has {self.size} runs ({' x '.join(map(str, self.shape))}), "
-                              f"more than --max-runs {max_runs}; raise --max-runs to run it")
+            shape = f" ({' x '.join(map(str, self.shape))})" if len(self.shape) > 1 else ""
+            raise BudgetError(f"the sweep has {self.size} runs{shape}, more than --max-runs "
+                              f"{max_runs}; raise --max-runs to run it")
         mib = dataset_bytes(self.size, len(self.sample_axes)) / 2**20
         if mib > max_memory_mb:
             raise BudgetError(f"the dataset of the sweep's {self.size} runs would take about "
