@@ -1,7 +1,8 @@
 """The ``oscadapt`` command line: list, show, run and reproduce the paper's experiments.
 
 Exit status: 0 ok; 1 a run diverged or failed (its CSV is kept, and stderr says where it
-stopped) or a claim of ``reproduce`` is not as expected; 2 bad usage or bad input, refused
+stopped), a claim of ``reproduce`` is not as expected, or the scheduler of a ``sweep`` was lost
+(its finished chunks are kept: the same command resumes); 2 bad usage or bad input, refused
 before anything runs, or an output file that cannot be written (one line on stderr, no
 traceback); 130 interrupted (Ctrl-C; no partial file is left).
 """
