@@ -12,7 +12,6 @@ servers and a short :data:`oscadapt.sweeps.execute.SCHEDULER_TIMEOUT`.
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 import socket
 import subprocess
@@ -27,7 +26,7 @@ import xarray as xr
 
 import oscadapt as oa
 from oscadapt.cli import main
-from oscadapt.errors import BudgetError, OscadaptError, OutputError, ParameterError, SweepWarning
+from oscadapt.errors import BudgetError, OscadaptError, OutputError, SweepWarning
 from oscadapt.output import MARKER
 from oscadapt.sweeps import Plan, execute
 from oscadapt.sweeps.plot import plot_sweep, wilson
@@ -151,6 +150,75 @@ def test_temporaries_are_matched_by_their_writers_names_only(tmp_path):
     assert all(p.read_text() == "x" for p in theirs)
 
 
+@pytest.mark.parametrize("name, make", [("chunks", "file"), ("sweep.nc", "dir"), ("sweep.png", "dir"),
+                                        ("sweep.json", "dir")])
+def test_a_recorded_name_of_the_wrong_kind_is_refused_up_front(tmp_path, capsys, name, make):
+    out = finished(tmp_path)
+    path = out / name
+    if path.is_dir():
+        for p in path.iterdir():
+            p.unlink()
+        path.rmdir()
+    else:
+        path.unlink()
+    path.write_text("x") if make == "file" else path.mkdir()
+    before = snapshot(tmp_path)
+    code, err = cli(capsys, *ARGV, "--out", str(out))
+    assert code == 2 and f"{name} is not a" in one_line(err)
+    assert snapshot(tmp_path) == before
+
+
+def test_out_that_cannot_be_a_sweeps_folder_is_one_line(tmp_path, capsys):
+    (tmp_path / "dangling").symlink_to(tmp_path / "nowhere")
+    (tmp_path / "file").write_text("x")
+    for out, text in [("dangling", "symbolic link to nothing"), ("file", "is a file"),
+                      (".", "did not write")]:
+        code, err = cli(capsys, *ARGV, "--out", str(tmp_path / out))
+        assert code == 2 and text in one_line(err)
+    assert not (tmp_path / "nowhere").exists()
+
+
+def test_stale_scratch_of_a_killed_cluster_is_removed_and_links_left(tmp_path):
+    out = finished(tmp_path)
+    marker = out / MARKER
+    marker.write_text(marker.read_text() + "dask-scratch\n")  # as a run with --workers records it
+    stale = out / f".dask-scratch.{DEAD}.abc.tmp"
+    (stale / "worker-1").mkdir(parents=True)
+    (stale / "worker-1" / "spill").write_text("x")
+    victim = tmp_path / "victim"
+    victim.mkdir()
+    (victim / "keep").write_text("x")
+    (out / f".dask-scratch.{DEAD}.lnk.tmp").symlink_to(victim)
+    oa.sweep(HS, values=VALUES, chunk=2, out=out)
+    assert not stale.exists() and (victim / "keep").exists()
+    assert (out / f".dask-scratch.{DEAD}.lnk.tmp").is_symlink()
+
+
+def test_disk_full_mid_sweep_names_the_chunk_and_the_rerun_resumes(tmp_path, capsys, monkeypatch,
+                                                                   reference):
+    import errno
+
+    savez, calls = np.savez, []
+
+    def full(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return savez(*args, **kwargs)
+
+    monkeypatch.setattr(np, "savez", full)
+    out = tmp_path / "full"
+    code, err = cli(capsys, *ARGV, "--out", str(out))
+    assert code == 2 and "No space left on device" in one_line(err)
+    assert "runs-000000000002-000000000004.npz" in err and ".tmp" not in err
+    assert sorted(p.name for p in (out / "chunks").iterdir()) == ["runs-000000000000-000000000002.npz"]
+    monkeypatch.setattr(np, "savez", savez)
+    code, err = cli(capsys, *ARGV, "--out", str(out))
+    assert code == 0 and "(2 resumed)" in err
+    with xr.open_dataset(out / "sweep.nc") as back:
+        assert back.load().identical(reference)
+
+
 # -- 2. chunks carry their sweep's identity and are checked when read ----------------------------
 def _corrupt(path: Path, how: str, foreign: Path) -> None:
     data = dict(np.load(path))
@@ -228,6 +296,40 @@ def test_two_runs_with_different_chunks_share_a_folder(tmp_path, reference):
     with xr.open_dataset(out / "sweep.nc") as back:
         assert back.load().identical(reference)
     assert oa.sweep(HS, values=VALUES, chunk=2, out=out).identical(reference)
+
+
+def test_two_different_sweeps_started_at_once_into_one_new_folder(tmp_path):
+    """One of them takes the folder; the other is refused naming what differs, and nothing of
+    it is in the folder."""
+    out = tmp_path / "j"
+    base = [sys.executable, "-m", "oscadapt", "sweep", HS, "--out", str(out), "--values"]
+    procs = [subprocess.Popen(base + [f"controller.p={v}"], stderr=subprocess.PIPE, text=True)
+             for v in ("1,2,3", "4,5,6")]
+    codes = sorted(p.wait(300) for p in procs)
+    errs = [p.stderr.read() for p in procs]
+    assert codes == [0, 2], errs
+    assert any("holds a different sweep" in e and len(e.strip().splitlines()) == 1 for e in errs)
+    assert [p.name for p in (out / "chunks").iterdir()] == ["runs-000000000000-000000000003.npz"]
+
+
+def test_sigint_mid_sweep_exits_130_leaves_whole_chunks_and_resumes(tmp_path):
+    import signal
+    import time
+
+    out = tmp_path / "i"
+    argv = [sys.executable, "-c", "import signal, sys; signal.signal(signal.SIGINT, "
+            "signal.default_int_handler); from oscadapt.cli import main; sys.exit(main(sys.argv[1:]))",
+            "sweep", HS, "--grid", "controller.p=0.5:4:200", "--chunk", "5", "--out", str(out)]
+    proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (out / "chunks").is_dir() or len(list((out / "chunks").iterdir())) < 2:
+        assert time.monotonic() < deadline and proc.poll() is None
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(60) == 130 and proc.stderr.read().strip() == "oscadapt: interrupted"
+    assert not [p for p in out.rglob("*") if p.name.endswith(".tmp")]
+    ds = oa.sweep(HS, grid={"controller.p": "0.5:4:200"}, chunk=5, out=out)
+    assert ds.identical(oa.sweep(HS, grid={"controller.p": "0.5:4:200"}))
 
 
 @pytest.mark.parametrize("text", ["[1, 2]", "null", "{}", '{"scenario": 1}', "7", '"sweep"',

@@ -100,6 +100,11 @@ class OutputDir:
         lines = (self.path / MARKER).read_text(encoding="utf-8", errors="replace").splitlines()
         return {line for line in lines[1:] if _PLAIN_NAME.fullmatch(line)}
 
+    def locked(self):
+        """A context that holds the folder's lock (for a check-then-write of one of its files
+        that concurrent writers must not interleave)."""
+        return _locked(self.path)
+
     def _claim(self, name: str) -> Path:
         check_file_name("output file name", name)
         target = self.path / name
@@ -191,6 +196,8 @@ def check_output_dir(out: Path) -> bool:
     """Refuse ``out`` (without writing anything) unless it is missing, empty or oscadapt's;
     True when it exists and is oscadapt's."""
     try:
+        if out.is_symlink() and not out.exists():
+            raise OscadaptError(f"--out {str(out)!r} is a symbolic link to nothing; choose a folder")
         if out.exists() and not out.is_dir():
             raise OscadaptError(f"--out {str(out)!r} is a file, not a folder")
         if not out.is_dir():

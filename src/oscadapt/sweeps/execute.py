@@ -139,6 +139,8 @@ def _connect(address: str, timeout: float):
         except BaseException as exc:  # reported by the caller
             found["error"] = exc
 
+    # the handshake above bounds the usual waits; this bounds the client's own (a server that
+    # answers the handshake and then stalls): past it, the thread is left to its socket
     thread = threading.Thread(target=connect, name="oscadapt-dask-connect", daemon=True)
     thread.start()
     thread.join(2 * timeout + 1)
@@ -170,8 +172,8 @@ def cpus() -> int:
 def dask_client(workers: int | None = None, scheduler: str | None = None,
                 scratch: str | os.PathLike | None = None):
     """A ``distributed.Client``: of a new LocalCluster of ``workers`` processes on 127.0.0.1
-    (one thread each, their scratch space in ``scratch``), or of the scheduler at
-    ``scheduler``.
+    (one thread each, their scratch space in ``scratch``, else in a temporary folder removed
+    after), or of the scheduler at ``scheduler``.
 
     Raises
     ------
@@ -180,11 +182,18 @@ def dask_client(workers: int | None = None, scheduler: str | None = None,
         :data:`SCHEDULER_TIMEOUT` seconds.
     """
     if workers is not None:
+        import tempfile
+
         import dask
         from distributed import Client, LocalCluster
 
+        if scratch is None:  # no folder of the caller's: a temporary one, removed after
+            with tempfile.TemporaryDirectory(prefix="oscadapt-dask-") as tmp, \
+                    dask_client(workers, scratch=tmp) as client:
+                yield client
+            return
         # every scratch file of the cluster (the workers' spill space and lock files) in scratch
-        with dask.config.set({"temporary-directory": os.fspath(scratch) if scratch else None}), \
+        with dask.config.set({"temporary-directory": os.fspath(scratch)}), \
                 LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                              host="127.0.0.1", dashboard_address=None, local_directory=scratch,
                              silence_logs=logging.ERROR) as cluster, Client(cluster) as client:

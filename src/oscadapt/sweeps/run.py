@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 import os
 import sys
-import tempfile
 import time
 import warnings
 from contextlib import ExitStack
@@ -144,8 +143,7 @@ def run_plan(plan: Plan, workers: int | None = None, scheduler: str | None = Non
             if store:
                 store.prepare()
             if workers is not None and todo:
-                scratch = stack.enter_context(store.scratch() if store else
-                                              tempfile.TemporaryDirectory(prefix="oscadapt-dask-"))
+                scratch = stack.enter_context(store.scratch()) if store else None
                 client = stack.enter_context(dask_client(workers=workers, scratch=scratch))
             chunks = run_on_dask(plan, todo, client) if client is not None else run_here(plan, todo)
             for start, stop, res in chunks:

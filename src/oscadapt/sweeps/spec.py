@@ -28,7 +28,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from ..errors import FLOAT_MAX, BudgetError, ParameterError, ScenarioError
+from ..errors import FLOAT_MAX, BudgetError, ParameterError, ScenarioError, shown
 from ..scenarios import Scenario
 from .dataset import dataset_bytes
 
@@ -280,13 +280,13 @@ class Plan:
         self.n = int(n) if n is not None else None
         self.seed = int(seed)
         if self.size > max_runs:
-            shape = f" ({' x '.join(map(str, self.shape))})" if len(self.shape) > 1 else ""
-            raise BudgetError(f"the sweep has {self.size} runs{shape}, more than --max-runs "
-                              f"{max_runs}; raise --max-runs to run it")
-        mib = dataset_bytes(self.size, len(self.sample_axes)) / 2**20
+            shape = f" ({' x '.join(map(shown, self.shape))})" if len(self.shape) > 1 else ""
+            raise BudgetError(f"the sweep has {shown(self.size)} runs{shape}, more than "
+                              f"--max-runs {max_runs}; raise --max-runs to run it")
+        mib = dataset_bytes(self.size, len(self.sample_axes)) // 2**20
         if mib > max_memory_mb:
-            raise BudgetError(f"the dataset of the sweep's {self.size} runs would take about "
-                              f"{mib:.0f} MiB, more than --max-memory-mb {max_memory_mb}; raise "
+            raise BudgetError(f"the dataset of the sweep's {shown(self.size)} runs would take about "
+                              f"{shown(mib)} MiB, more than --max-memory-mb {max_memory_mb}; raise "
                               "--max-memory-mb to run it")
         rng = np.random.Generator(np.random.PCG64(self.seed))
         self.draws = {a.key: a.draw(rng, self.n) for a in self.sample_axes}

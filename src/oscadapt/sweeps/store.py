@@ -153,6 +153,11 @@ class Store:
             if os.path.lexists(path) and name not in written:
                 raise OutputError(f"{path} exists and oscadapt did not write it; move it away or "
                                   "choose another --out")
+            kind_ok = path.is_dir() if name == CHUNKS else is_regular_file(path)
+            if os.path.lexists(path) and not kind_ok:
+                what = "a folder" if name == CHUNKS else "a file"
+                raise OutputError(f"{path} is not {what}, as oscadapt wrote it; move it away or "
+                                  "choose another --out")
 
     def _compare(self, there: Mapping[str, Any]) -> None:
         diff = differences(self.definition, there)
@@ -168,10 +173,11 @@ class Store:
         for name in (DATASET, FIGURE):
             self._dir.file(name)
         path = self._dir.file(DEFINITION)
-        if path.exists():  # another process of the same sweep may have written it meanwhile
-            self._compare(_read_definition(path, self.where))
-        else:
-            write_text_atomic(path, json.dumps(self.definition, indent=1, sort_keys=True) + "\n")
+        with self._dir.locked():  # two processes starting at once: one writes, the other compares
+            if path.exists():
+                self._compare(_read_definition(path, self.where))
+            else:
+                write_text_atomic(path, json.dumps(self.definition, indent=1, sort_keys=True) + "\n")
         self.chunks = self._dir.folder(CHUNKS)
         self._dir.remove_stale_temporaries(self.chunks, owned=lambda n: bool(_CHUNK.fullmatch(n)))
         for bad in self._bad:
