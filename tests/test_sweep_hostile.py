@@ -234,6 +234,20 @@ def _corrupt(path: Path, how: str, foreign: Path) -> None:
         path.write_bytes(bytes(raw))
     elif how == "foreign":
         path.write_bytes(foreign.read_bytes())
+    elif how in ("header-claims-huge", "header-fortran"):  # a .npy header that lies
+        import io
+        import zipfile
+
+        head = io.BytesIO()
+        np.lib.format.write_array_header_1_0(head, {
+            "descr": "<f8", "fortran_order": how == "header-fortran",
+            "shape": (10**12,) if how == "header-claims-huge" else (2,)})
+        with zipfile.ZipFile(path, "w") as archive:
+            for k, v in data.items():
+                member = io.BytesIO()
+                np.save(member, v)
+                archive.writestr(f"{k}.npy", head.getvalue() + b"\0" * 16 if k == "err"
+                                 else member.getvalue())
     else:
         if how == "short":
             data["err"] = data["err"][:1]
@@ -255,7 +269,7 @@ def _corrupt(path: Path, how: str, foreign: Path) -> None:
 
 @pytest.mark.parametrize("how", ["truncated", "random", "empty", "flipped", "foreign", "short",
                                  "missing", "object", "dtype", "renamed", "extra",
-                                 "compressed-huge"])
+                                 "compressed-huge", "header-claims-huge", "header-fortran"])
 def test_corrupt_or_foreign_chunks_are_recomputed_with_a_warning(tmp_path, capsys, reference, how):
     out = finished(tmp_path)
     other = tmp_path / "other"

@@ -107,6 +107,16 @@ def _read_definition(path: Path, where: str) -> dict:
     return there
 
 
+def _npy_header(member) -> tuple:
+    """``(shape, fortran_order, dtype)`` of a .npy member, read without its data."""
+    version = np.lib.format.read_magic(member)
+    if version == (1, 0):
+        return np.lib.format.read_array_header_1_0(member)
+    if version == (2, 0):
+        return np.lib.format.read_array_header_2_0(member)
+    raise ValueError(f"npy format {version} is not one np.savez writes")
+
+
 class Store:
     """The folder of one sweep; refuses a folder that holds anything else.
 
@@ -208,24 +218,25 @@ class Store:
                     "sweep": (np.dtype("<U64"), ()), "runs": (np.dtype(np.int64), (2,))}
         try:
             fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
-            with os.fdopen(fd, "rb") as fh:
-                with zipfile.ZipFile(fh) as archive:
-                    members = {i.filename: i.file_size for i in archive.infolist()}
+            with os.fdopen(fd, "rb") as fh, zipfile.ZipFile(fh) as archive:
+                members = {i.filename: i.file_size for i in archive.infolist()}
                 if set(members) != {f"{k}.npy" for k in expected}:
                     missing = sorted(set(expected) - {m.removesuffix(".npy") for m in members})
                     return ("it lacks " + ", ".join(missing) if missing
                             else "it holds variables a chunk does not have")
+                arrays = {}
                 for k, (dtype, shape) in expected.items():
+                    # sizes and headers first: nothing is allocated for what a header claims
                     if members[f"{k}.npy"] > dtype.itemsize * int(np.prod(shape)) + _NPY_HEADER:
                         return f"its {k} is larger than {n} runs"
-                fh.seek(0)
-                with np.load(fh, allow_pickle=False) as data:
-                    arrays = {k: data[k] for k in expected}
+                    with archive.open(f"{k}.npy") as member:
+                        header = _npy_header(member)
+                        if header != (shape, False, dtype):
+                            return f"its {k} is not {dtype.name} of shape {shape}"
+                        member.seek(0)
+                        arrays[k] = np.lib.format.read_array(member, allow_pickle=False)
         except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, RuntimeError) as exc:
             return f"it cannot be read ({type(exc).__name__}: {exc})"
-        for k, (dtype, shape) in expected.items():
-            if arrays[k].dtype != dtype or arrays[k].shape != shape:
-                return f"its {k} is not {dtype.name} of shape {shape}"
         if str(arrays["sweep"]) != self.identity:
             return "it was written by another sweep"
         if arrays["runs"].tolist() != [start, stop]:
