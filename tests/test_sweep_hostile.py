@@ -542,7 +542,8 @@ def test_a_scheduler_without_workers_is_refused_and_one_lost_mid_sweep_is_one_li
                                      "inproc://x", "http://127.0.0.1:80", "tcp://127.0.0.1",
                                      "tcp://:8786", "tcp://127.0.0.1:0", "tcp://127.0.0.1:70000",
                                      "tcp://127.0.0.1:87a6", "127.0.0.1:8786/path", "tcp://",
-                                     "tcp://[::1", "  "])
+                                     "tcp://[::1", "tcp://u:p@127.0.0.1:8786",
+                                     "tcp://127.0.0.1:8786#x", "tcp://127.0.0.1:8786?a=1", "  "])
 def test_malformed_scheduler_addresses_are_one_line(tmp_path, capsys, address):
     out = tmp_path / "m"
     code, err = cli(capsys, *ARGV, "--scheduler", address, "--out", str(out))

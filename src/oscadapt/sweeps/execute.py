@@ -83,7 +83,8 @@ def parse_scheduler(address: str) -> tuple[str, int, str]:
         host, port = parts.hostname, parts.port
     except ValueError:
         host = port = None
-    if not host or port is None or not 0 < port < 65536 or parts.path or parts.query:
+    if (not host or port is None or not 0 < port < 65536 or parts.path or parts.query
+            or parts.fragment or "@" in rest):
         raise ParameterError("--scheduler", address, ADDRESS_FORM)
     return host, port, f"tcp://{rest}"
 
