@@ -492,10 +492,26 @@ def bounded(call, seconds: float = 60):
     return found["value"]
 
 
-@pytest.mark.parametrize("kind", ["silent", "banner", "huge-frame", "short-frame", "close"])
+class HTTPServer:
+    """An HTTP server on 127.0.0.1 (it waits for a request line that Dask never sends)."""
+
+    def __init__(self):
+        import http.server
+
+        self.server = http.server.ThreadingHTTPServer(("127.0.0.1", 0),
+                                                      http.server.BaseHTTPRequestHandler)
+        self.address = f"tcp://127.0.0.1:{self.server.server_address[1]}"
+        threading.Thread(target=self.server.serve_forever, daemon=True).start()
+
+    def close(self) -> None:
+        self.server.shutdown()
+        self.server.server_close()
+
+
+@pytest.mark.parametrize("kind", ["silent", "banner", "huge-frame", "short-frame", "close", "http"])
 def test_a_scheduler_that_is_not_one_is_refused_in_bounded_time(tmp_path, monkeypatch, kind):
     monkeypatch.setattr(execute, "SCHEDULER_TIMEOUT", 1)
-    server = Server(kind)
+    server = HTTPServer() if kind == "http" else Server(kind)
     out = tmp_path / "s"
     try:
         message = api_error(lambda: bounded(lambda: oa.sweep(HS, values=VALUES, scheduler=server.address,
