@@ -535,8 +535,12 @@ def test_a_scheduler_without_workers_is_refused_and_one_lost_mid_sweep_is_one_li
         message = api_error(lambda: bounded(lambda: oa.sweep(HS, values=VALUES, scheduler=empty.scheduler_address,
                                                               out=tmp_path / "e")), "no workers")
         assert "dask worker" in message and not (tmp_path / "e").exists()
+    import dask
+
     kw["n_workers"] = 1
-    with LocalCluster(**kw, threads_per_worker=1) as cluster:
+    # the worker left without its scheduler gives up after 1 s, not the default 30 s
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}), \
+            LocalCluster(**kw, threads_per_worker=1) as cluster:
         write = store.Store.write_chunk
 
         def write_then_lose(self, start, stop, results):
