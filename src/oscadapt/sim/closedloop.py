@@ -322,17 +322,21 @@ class _Wiring:
         self._memories = (key, arrays)
         return arrays
 
+    def _measured(self, t, k: int, e0: float, e1: float) -> np.ndarray:
+        """The error (k = 0) or its rate (k = 1) as the controller measures it: the true
+        ``[e0, e1]`` plus the noise's k-th derivative."""
+        out = np.empty(2)
+        out[0] = e0
+        out[1] = e1
+        if self.noise is not None:
+            out[0] += self.noise(t, k, 0, 2)
+            out[1] += self.noise(t, k, 1, 2)
+        return out
+
     def _error(self, t, y):
         """(r_des, r_des', x as the controller measures it, its controller states c)."""
-        lvl = self.level
-        r0, r1 = float(lvl(t, 0)), float(lvl(t, 1))
-        x = np.empty(2)
-        x[0] = y[0] - r0
-        x[1] = y[1] - r1
-        if self.noise is not None:
-            x[0] += self.noise(t, 0, 0, 2)
-            x[1] += self.noise(t, 0, 1, 2)
-        return r0, r1, x, y[self.npl:self.npl + self.nc]
+        r0, r1 = float(self.level(t, 0)), float(self.level(t, 1))
+        return r0, r1, self._measured(t, 0, y[0] - r0, y[1] - r1), y[self.npl:self.npl + self.nc]
 
     def _values(self, t, y, x, c):
         """(u, the plant's input, the slots' inputs v)."""
@@ -393,13 +397,7 @@ class _Wiring:
         if self.adapting:
             self.adapt_into(x, c, dc, w[self.nps:], vd[self.nps:])
         if rates or self.state_rates:
-            r2 = float(self.level(t, 2))
-            xdot = np.empty(2)
-            xdot[0] = dyp[0] - r1
-            xdot[1] = dyp[1] - r2
-            if self.noise is not None:
-                xdot[0] += self.noise(t, 1, 0, 2)
-                xdot[1] += self.noise(t, 1, 1, 2)
+            xdot = self._measured(t, 1, dyp[0] - r1, dyp[1] - float(self.level(t, 2)))
             udot = float(self.feedback_rate(x, xdot, c, dc))
             if self.matched:
                 udot = udot + float(self.disturbance(t, 1, 0, 1))
