@@ -82,6 +82,12 @@ class SimulationError(OscadaptError, RuntimeError):
     stopped: those return their trajectory with the status "diverged" or "failed")."""
 
 
+class AnalysisError(OscadaptError, ValueError):
+    """The describing-function analysis does not apply (two non-linearities in the loop, a
+    forced loop, no periodic response of an element at the amplitude asked, ...); the message
+    says why."""
+
+
 class DivergenceWarning(UserWarning):
     """A simulation diverged or stopped early; the trajectory up to there is kept."""
 
