@@ -138,10 +138,12 @@ def sweep(scenario: Scenario | str, *args, **kwargs):
     return _sweep(scenario, *args, **kwargs)
 
 
+from . import analysis  # noqa: E402  (describing functions, limit cycles: oa.analysis)
+
 __all__ = [
     "Claim", "ClosedLoop", "DivergenceWarning", "ENGINES", "OscadaptError", "ParameterError",
     "Scenario", "ScenarioError", "Schedule", "Segment", "SimulationError", "SolverOptions",
     "Trajectory", "load_scenario", "paper_ids", "simulate", "simulate_many", "simulate_reference",
-    "sweep",
+    "sweep", "analysis",
 ]
 __version__ = "0.1.0"

@@ -17,6 +17,7 @@ import warnings
 from typing import Any, Sequence
 
 from . import ENGINES, __version__, load_scenario, simulate
+from .analysis.cli import add_analyze_parser, cmd_analyze
 from .scenarios import all_ids
 from .errors import DivergenceWarning, OscadaptError, ScenarioError, shown
 
@@ -86,6 +87,7 @@ def _build_parser() -> argparse.ArgumentParser:
                      help="also run the scenarios beyond the paper (robust laws, unknown sign of b, "
                           "noise, disturbances, actuator limits)")
     _add_sweep_parser(sub)
+    add_analyze_parser(sub)
     return p
 
 
@@ -216,7 +218,7 @@ def _cmd_sweep(args) -> int:
 
 
 COMMANDS = {"list": _cmd_list, "show": _cmd_show, "run": _cmd_run, "reproduce": _cmd_reproduce,
-            "sweep": _cmd_sweep}
+            "sweep": _cmd_sweep, "analyze": cmd_analyze}
 
 
 class _Interrupt:

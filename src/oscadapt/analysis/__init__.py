@@ -6,8 +6,14 @@ else the first harmonic of the element's event-located periodic response);
 where G(j omega) meets -1/N(A), with Loeb's stability criterion. See docs/analysis.md.
 """
 
+from .check import Check, Oscillation, check_prediction, fixed_scenario, measure_oscillation
 from .describing import (CLOSED_FORMS, PeriodicResponse, describing_function,
                          numerical_describing_function, periodic_response, switching_threshold)
+from .limitcycles import (FixedLoop, LimitCycle, Prediction, damping_describing_function,
+                          fixed_loop, harmonic_balance, limit_cycles, plot_prediction)
 
-__all__ = ["CLOSED_FORMS", "PeriodicResponse", "describing_function",
-           "numerical_describing_function", "periodic_response", "switching_threshold"]
+__all__ = ["CLOSED_FORMS", "Check", "FixedLoop", "LimitCycle", "Oscillation", "PeriodicResponse",
+           "Prediction", "check_prediction", "damping_describing_function", "describing_function",
+           "fixed_loop", "fixed_scenario", "harmonic_balance", "limit_cycles",
+           "measure_oscillation", "numerical_describing_function", "periodic_response",
+           "plot_prediction", "switching_threshold"]

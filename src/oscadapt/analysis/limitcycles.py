@@ -104,12 +104,14 @@ class FixedLoop:
     how: str
 
     def G(self, s) -> np.ndarray:
-        """G(s) (vectorised)."""
-        return np.polyval(self.num, s) / np.polyval(self.den, s)
+        """G(s) (vectorised; infinite at its poles)."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.polyval(self.num, s) / np.polyval(self.den, s)
 
     def inverse_G(self, s) -> np.ndarray:
         """1 / G(s) = den(s) / num(s) (vectorised; finite at the poles of G)."""
-        return np.polyval(self.den, s) / np.polyval(self.num, s)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.polyval(self.den, s) / np.polyval(self.num, s)
 
     def N(self, A: float) -> complex:
         """The describing function the search uses (for a damping law, n(A) = N(A, omega) /
@@ -468,39 +470,53 @@ def limit_cycles(scenario, variant: str = "main", freeze_gains=None) -> Predicti
 
 def plot_prediction(pred: Prediction, path) -> "object":
     """The Nyquist curve G(j omega) with -1/N(A) and the predicted cycles marked, written to
-    ``path`` (PNG) whole or not at all; returns the path."""
+    ``path`` (PNG) whole or not at all; returns the path.
+
+    Where a cycle sits at a pole of G on the imaginary axis (Van der Pol: G(j1) and -1/N(2)
+    both infinite) the inverse plane is drawn instead: -1/G(j omega) with N(A), which meet at
+    the same (A, omega).
+    """
     from matplotlib.figure import Figure
 
     from ..output import atomic_file
 
     lp = pred.loop
-    G = lp.G(1j * pred.omega)
-    pts = [complex(lp.G(1j * c.frequency)) for c in pred.cycles]
+    damping = lp.where == "damping"
+    inverse = not all(np.isfinite(complex(lp.G(1j * c.frequency))) for c in pred.cycles)
+    if inverse:
+        curve, other = -lp.inverse_G(1j * pred.omega), -1.0 / pred.minus_inverse_N
+        names = (r"$-1/G(j\omega)$", r"$N(A)$" if not damping else r"$n(A)$")
+        pts = [complex(-lp.inverse_G(1j * c.frequency)) for c in pred.cycles]
+    else:
+        curve, other = lp.G(1j * pred.omega), pred.minus_inverse_N
+        names = (r"$G(j\omega)$, $\omega > 0$" if not damping else r"$s\,G(s)$ at $s = j\omega$",
+                 r"$-1/N(A)$" if not damping else r"$-1/n(A)$")
+        pts = [complex(lp.G(1j * c.frequency)) for c in pred.cycles]
     R = max([2.0] + [3.0 * abs(p) for p in pts])
     fig = Figure(figsize=(7.0, 5.5), dpi=110)
     ax = fig.add_subplot()
-    keep = np.abs(G) <= 4 * R
-    ax.plot(np.where(keep, G.real, np.nan), np.where(keep, G.imag, np.nan), color="C0",
-            label=r"$G(j\omega)$, $\omega > 0$" if lp.where != "damping" else r"$s\,G(s)$ at $j\omega$")
-    mi = pred.minus_inverse_N
-    keep = np.isfinite(mi) & (np.abs(mi) <= 4 * R)
-    ax.plot(np.where(keep, mi.real, np.nan), np.where(keep, mi.imag, np.nan), color="C3", ls="--",
-            label=r"$-1/N(A)$" if lp.where != "damping" else r"$-1/n(A)$")
-    for c, p in zip(pred.cycles, pts):
+    for values, name, style in ((curve, names[0], {"color": "C0"}),
+                                (other, names[1], {"color": "C3", "ls": "--"})):
+        keep = np.isfinite(values) & (np.abs(values) <= 4 * R)
+        ax.plot(np.where(keep, values.real, np.nan), np.where(keep, values.imag, np.nan),
+                label=name, **style)
+    for n, (c, p) in enumerate(zip(pred.cycles, pts)):
         ax.plot(p.real, p.imag, "o", ms=8, mfc="C2" if c.stable else "white", mec="C2", mew=1.5,
                 zorder=5)
         ax.annotate(f"A = {c.amplitude:.3g}, $\\omega$ = {c.frequency:.3g}\n"
                     f"({'stable' if c.stable else 'unstable'})", (p.real, p.imag),
-                    textcoords="offset points", xytext=(8, 8), fontsize=8)
+                    textcoords="offset points", xytext=(8, 8 if n % 2 == 0 else -30), fontsize=8)
     ax.axhline(0, color="0.7", lw=0.6)
     ax.axvline(0, color="0.7", lw=0.6)
-    ax.plot([-1], [0], "+", color="0.4")
+    if not inverse:
+        ax.plot([-1], [0], "+", color="0.4")
     ax.set_xlim(-R, R)
     ax.set_ylim(-R, R)
     ax.set_xlabel("Re")
     ax.set_ylabel("Im")
     title = f"{lp.name}: {lp.where} {getattr(lp.element, 'kind', type(lp.element).__name__)}"
-    ax.set_title(title + ("" if pred.cycles else " (no cycle predicted)"), fontsize=9)
+    ax.set_title(title + ("" if pred.cycles else " (no cycle predicted)")
+                 + (" (inverse plane)" if inverse else ""), fontsize=9)
     ax.legend(loc="lower right", fontsize=8)
     with atomic_file(path, "wb") as fh:
         fig.savefig(fh, format="png")
