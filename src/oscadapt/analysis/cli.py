@@ -21,6 +21,14 @@ def parse_gains(text: str) -> tuple[float, ...]:
     return values
 
 
+def parse_amplitude(text: str) -> float:
+    """``--amplitude`` as a float (its checks, > 0 and finite, are the describing function's)."""
+    try:
+        return float(text)
+    except ValueError:
+        raise ParameterError("--amplitude", text, "a finite number > 0") from None
+
+
 def add_analyze_parser(sub) -> None:
     """The ``analyze`` subparser."""
     an = sub.add_parser(
@@ -34,6 +42,9 @@ def add_analyze_parser(sub) -> None:
     an.add_argument("--freeze-gains", default=None, metavar="K1,K2,phi",
                     help="freeze the adaptive gains at these values (write --freeze-gains=-2,-4,0 "
                          "when the first is negative)")
+    an.add_argument("--amplitude", default=None, metavar="A",
+                    help="also print the describing function N(A) of the loop's non-linearity at "
+                         "the amplitude A of its input")
     an.add_argument("--out", default="oscadapt-out", metavar="DIR",
                     help="output folder (default: oscadapt-out)")
 
@@ -45,7 +56,18 @@ def cmd_analyze(args) -> int:
     from .limitcycles import limit_cycles, plot_prediction
 
     gains = None if args.freeze_gains is None else parse_gains(args.freeze_gains)
+    amplitude = None if args.amplitude is None else parse_amplitude(args.amplitude)
     pred = limit_cycles(load_scenario(args.scenario), args.variant, gains)
+    if amplitude is not None:
+        try:
+            N = pred.loop.N(amplitude)
+        except ParameterError as exc:
+            raise ParameterError("--amplitude", args.amplitude, exc.allowed) from None
+        if pred.loop.where == "damping":
+            print(f"N(A = {amplitude:g}, omega) = j omega ({N.real:.10g}) for the {pred.loop.element_text()} damping")
+        else:
+            print(f"N(A = {amplitude:g}) = {N.real:.10g} {'+' if N.imag >= 0 else '-'} "
+                  f"{abs(N.imag):.10g}j for {pred.loop.element_text()}")
     out = prepare_output_dir(args.out)
     stem = pred.loop.name.replace(":", "--")
     png = plot_prediction(pred, out.file(f"{stem}-nyquist.png"))

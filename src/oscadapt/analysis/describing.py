@@ -32,7 +32,7 @@ from scipy import integrate, optimize
 
 from ..errors import AnalysisError, ParameterError, check_real
 from ..nonlinear import catalogue as cat
-from ..nonlinear.base import HybridElement
+from ..nonlinear.base import KIND_OF, HybridElement
 
 TWO_PI = 2.0 * math.pi
 #: Grid points per period on which guard surfaces are scanned for sign changes before Brent's
@@ -139,6 +139,11 @@ CLOSED_FORMS: dict[type, Callable[[HybridElement, float], complex]] = {
 }
 
 
+def element_name(element) -> str:
+    """The element's scenario-file kind, or its class name for an element not in the catalogue."""
+    return KIND_OF.get(type(element), type(element).__name__)
+
+
 def switching_threshold(element: HybridElement) -> float:
     """The amplitude at or below which an element with memory never switches (0 for others).
 
@@ -163,7 +168,7 @@ def check_amplitude(element: HybridElement, A) -> float:
     A = check_real("A", A, positive=True)
     lo = switching_threshold(element)
     if A <= lo:
-        raise ParameterError("A", A, f"an amplitude > {lo:g}, where the {element.kind} element "
+        raise ParameterError("A", A, f"an amplitude > {lo:g}, where the {element_name(element)} element "
                              "switches: below it its output is a constant set by its past, with "
                              "no periodic response to the sinusoid")
     return A
@@ -363,7 +368,7 @@ class _Walker:
             switches.append((thc, mode))
             th = thc
             if len(switches) > MAX_SWITCHES:
-                raise AnalysisError(f"the {self.el.kind} element switches more than {MAX_SWITCHES} "
+                raise AnalysisError(f"the {element_name(self.el)} element switches more than {MAX_SWITCHES} "
                                     f"times in one period at A = {self.A:g}: a chattering response")
 
     def memoryless_or_latched(self) -> PeriodicResponse:
@@ -372,7 +377,7 @@ class _Walker:
             pieces, switches, end_mode, end_mem = self.period(mode, mem)
             if end_mode == mode and np.allclose(end_mem, mem, rtol=1e-12, atol=1e-14 * self.A):
                 if self.el.has_memory and not switches:
-                    raise AnalysisError(f"the {self.el.kind} element never switches at A = "
+                    raise AnalysisError(f"the {element_name(self.el)} element never switches at A = "
                                         f"{self.A:g}: its output is a constant set by its past, "
                                         "with no periodic response to the sinusoid")
                 N, mean = self.fourier(pieces)
@@ -444,7 +449,7 @@ class _Walker:
                                       atol=1e-15, events=events or None,
                                       max_step=TWO_PI / 64)
             if sol.status == -1:
-                raise AnalysisError(f"the {el.kind} element's response at A = {self.A:g} could "
+                raise AnalysisError(f"the {element_name(el)} element's response at A = {self.A:g} could "
                                     f"not be integrated: {sol.message}")
             fired = [(sol.t_events[i][0], i) for i in range(len(events)) if len(sol.t_events[i])]
             if sol.status == 1 and fired:
@@ -455,7 +460,7 @@ class _Walker:
                 switches.append((thc, mode))
                 th = thc
                 if len(switches) > MAX_SWITCHES:
-                    raise AnalysisError(f"the {el.kind} element switches more than {MAX_SWITCHES} "
+                    raise AnalysisError(f"the {element_name(el)} element switches more than {MAX_SWITCHES} "
                                         f"times in one period at A = {self.A:g}")
             else:
                 y = sol.y[:, -1].copy()
@@ -464,6 +469,6 @@ class _Walker:
         return N, y[nz + 2] / TWO_PI, mode, mem, y[:nz], switches
 
     def _no_periodic(self) -> AnalysisError:
-        return AnalysisError(f"the {self.el.kind} element has no periodic response to "
+        return AnalysisError(f"the {element_name(self.el)} element has no periodic response to "
                              f"{self.A:g} sin({self.omega:g} t): its state does not return after "
                              f"{MAX_PERIODS} periods")

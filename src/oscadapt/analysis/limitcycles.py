@@ -39,7 +39,7 @@ from ..errors import AnalysisError, ParameterError, check_real
 from ..nonlinear import HybridElement, Identity, Linear
 from ..plants.oscillator import LinearDamping, Oscillator
 from ..sim.closedloop import ClosedLoop
-from .describing import describing_function, switching_threshold
+from .describing import describing_function, element_name, switching_threshold
 
 #: Amplitudes on the -1/N curve scanned for intersections: closed forms, numerical elements.
 N_AMPLITUDES, N_AMPLITUDES_NUMERICAL = 600, 80
@@ -139,7 +139,7 @@ class FixedLoop:
     def element_text(self) -> str:
         """The element as ``kind(p=..., ...)``."""
         el = self.element
-        kind = getattr(el, "kind", None) or type(el).__name__
+        kind = element_name(el)
         params = ", ".join(f"{k}={_fmt(v)}" for k, v in vars(el).items() if not k.startswith("_"))
         return f"{kind}({params})" if params else kind
 
@@ -248,7 +248,7 @@ def fixed_loop(scenario, freeze_gains=None) -> FixedLoop:
         raise AnalysisError(f"{name}: the loop is linear (no non-linearity in the stiffness, the "
                             "damping or the input): a linear loop has no limit cycle")
     if len(nonlinear) > 1:
-        listed = ", ".join(f"{w} {getattr(el, 'kind', type(el).__name__)}" for w, el in nonlinear)
+        listed = ", ".join(f"{w} {element_name(el)}" for w, el in nonlinear)
         raise AnalysisError(f"{name}: {len(nonlinear)} non-linearities in the loop ({listed}): the "
                             "describing-function method here takes one")
     where, element = nonlinear[0]
@@ -514,7 +514,7 @@ def plot_prediction(pred: Prediction, path) -> "object":
     ax.set_ylim(-R, R)
     ax.set_xlabel("Re")
     ax.set_ylabel("Im")
-    title = f"{lp.name}: {lp.where} {getattr(lp.element, 'kind', type(lp.element).__name__)}"
+    title = f"{lp.name}: {lp.where} {element_name(lp.element)}"
     ax.set_title(title + ("" if pred.cycles else " (no cycle predicted)")
                  + (" (inverse plane)" if inverse else ""), fontsize=9)
     ax.legend(loc="lower right", fontsize=8)
