@@ -350,3 +350,39 @@ def test_cli_analyze_where_the_method_does_not_apply(capsys, tmp_path):
         code, out, err = run_cli(capsys, "analyze", target, "--out", str(tmp_path / "o"))
         assert code == 2 and err.count("\n") == 1 and message in err
     assert not (tmp_path / "o").exists()  # refused before anything is written
+
+
+@dataclass(frozen=True)
+class FirstOrderLag(HybridElement):
+    """A user's element with an internal state, w = z, z' = (v - z) / tau: N = 1 / (1 + j w tau),
+    a describing function that depends on the frequency."""
+
+    tau: float = param(0.5, "positive")
+
+    def state_names(self):
+        return ("z",)
+
+    @staticmethod
+    def map(mode, mem, z, v, tau):
+        return z[0]
+
+    @staticmethod
+    def rates(mode, mem, z, v, vd, dz, tau):
+        dz[0] = (v - z[0]) / tau
+
+
+def test_internal_states_and_a_frequency_dependent_element():
+    from oscadapt.nonlinear.base import CATALOGUE as cat_table, KIND_OF, register
+
+    el = FirstOrderLag(tau=0.5)
+    for A, omega in ((0.3, 0.5), (2.0, 4.0)):
+        assert abs(describing_function(el, A, omega) - 1 / (1 + 0.5j * omega)) <= 1e-10
+    register("first_order_lag_test")(FirstOrderLag)
+    try:
+        sc = oa.load_scenario("relay-stiffness").with_overrides(
+            {"plant.stiffness": {"kind": "first_order_lag_test", "tau": 0.5}})
+        with pytest.raises(AnalysisError, match="depends on the frequency"):
+            fixed_loop(sc)
+    finally:
+        cat_table.pop("first_order_lag_test", None)
+        KIND_OF.pop(FirstOrderLag, None)

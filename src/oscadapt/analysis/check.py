@@ -29,10 +29,11 @@ HARMONICS = 25
 def fixed_scenario(scenario, freeze_gains=None, t_end: float | None = None, output_dt: float | None = None):
     """The scenario run with its loop fixed as :func:`~.limitcycles.fixed_loop` reads it: the
     gains frozen (``freeze_gains``, written into the initial values) or held (adaptation
-    starts at ``t_end``: never), the scheduled events removed, over ``t_end``."""
+    starts at ``t_end``: never), the scheduled events, variants and claims removed, over
+    ``t_end``."""
     names = tuple(scenario.schedule().segments[0].loop.controller.state_names)
     t_end = float(scenario.t_end if t_end is None else t_end)
-    sets: dict = {"t_end": t_end, "events": None}
+    sets: dict = {"t_end": t_end, "events": None, "variants": None, "claims": None}
     if output_dt is not None:
         sets["output_dt"] = float(output_dt)
     if names:
@@ -147,12 +148,14 @@ class Check:
 
 
 def check_prediction(scenario, variant: str = "main", freeze_gains=None, periods: float = 150.0,
-                     engine: str = "reference", min_t_end: float = 100.0) -> Check:
+                     engine: str = "reference", min_t_end: float = 100.0,
+                     initial: dict | None = None) -> Check:
     """Predict the fixed loop's cycles and simulate it to steady state.
 
     The run lasts ``periods`` periods of the slowest stable predicted cycle, at least
-    ``min_t_end`` s, with 400 samples per period of the fastest one (or the scenario's
-    ``output_dt``, if finer); the signal measured is the non-linearity's input (r or u).
+    ``min_t_end`` s, with 400 samples per period of the fastest one (1 ms when none is
+    predicted; the scenario's ``output_dt`` if finer), from the scenario's initial state (``initial`` replaces values by
+    name, e.g. ``{"r": -2.5}``); the signal measured is the non-linearity's input (r or u).
     """
     from .. import _scenario, simulate
 
@@ -160,8 +163,13 @@ def check_prediction(scenario, variant: str = "main", freeze_gains=None, periods
     pred = harmonic_balance(fixed_loop(sc, freeze_gains))
     stable = [c for c in pred.cycles if c.stable]
     t_end = max(min_t_end, periods * max((c.period for c in stable), default=0.0))
-    dt = min([float(sc.data.get("output_dt", 0.01))] + [c.period / 400 for c in stable])
+    # 400 samples per period of a predicted cycle; 1 ms when none is predicted (a chattering
+    # cycle the method misses is then still resolved)
+    dt = min([float(sc.data.get("output_dt", 0.01))]
+             + ([c.period / 400 for c in stable] if stable else [1e-3]))
     run = fixed_scenario(sc, freeze_gains, t_end, dt)
+    if initial:
+        run = run.with_overrides({f"initial.{k}": v for k, v in initial.items()})
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DivergenceWarning)
         traj = simulate(run, engine=engine)

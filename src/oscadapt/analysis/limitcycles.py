@@ -39,7 +39,7 @@ from ..errors import AnalysisError, ParameterError, check_real
 from ..nonlinear import HybridElement, Identity, Linear
 from ..plants.oscillator import LinearDamping, Oscillator
 from ..sim.closedloop import ClosedLoop
-from .describing import describing_function, element_name, switching_threshold
+from .describing import CLOSED_FORMS, describing_function, element_name, switching_threshold
 
 #: Amplitudes on the -1/N curve scanned for intersections: closed forms, numerical elements.
 N_AMPLITUDES, N_AMPLITUDES_NUMERICAL = 600, 80
@@ -128,8 +128,6 @@ class FixedLoop:
     @property
     def numerical(self) -> bool:
         """True when N comes from the numerical first harmonic (slower: fewer amplitudes)."""
-        from .describing import CLOSED_FORMS
-
         return self.where == "damping" or type(self.element) not in CLOSED_FORMS
 
     def signal_ratio(self, omega: float) -> float:
@@ -267,6 +265,14 @@ def fixed_loop(scenario, freeze_gains=None) -> FixedLoop:
             if abs(n1.real) > 1e-9 * abs(n1) or abs(n2 - 2 * n1) > 1e-9 * abs(n1):
                 raise AnalysisError(f"{name}: the damping law is not of the form g(r) r': its "
                                     "describing function is not j omega n(A)")
+    if where != "damping" and type(element) not in CLOSED_FORMS and (element.uses_rate
+                                                                     or element.state_names()):
+        A = 2.0 * max(switching_threshold(element), 0.5)
+        n1, n3 = describing_function(element, A, 1.0), describing_function(element, A, 3.0)
+        if abs(n1 - n3) > 1e-9 * max(1.0, abs(n1)):
+            raise AnalysisError(f"{name}: the {element_name(element)} element's describing "
+                                f"function depends on the frequency (N({A:g}, 1) = {n1:.6g}, "
+                                f"N({A:g}, 3) = {n3:.6g}): the search here takes N(A) alone")
     return FixedLoop(name, where, signal, element, tuple(float(x) for x in num),
                      tuple(float(x) for x in den), (float(K1), float(K2)), how)
 
