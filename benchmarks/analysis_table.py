@@ -21,7 +21,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-from oscadapt.analysis import check_prediction, limit_cycles, plot_prediction  # noqa: E402
+from oscadapt.analysis import (check_prediction, cycle_study, limit_cycles,  # noqa: E402
+                               plot_cycle_study, plot_prediction)
 from oscadapt.errors import OscadaptError  # noqa: E402
 
 DOC = ROOT / "docs" / "analysis.md"
@@ -46,6 +47,9 @@ CASES = [
 REFUSED = [("hardening-spring", "main"), ("vanderpol-tracking", "main"), ("stick-slip", "main"),
            ("input-quadratic", "main"), ("drift", "main"), ("disturbance", "main"),
            ("unknown-sign", "linear"), ("unknown-sign-third-order", "main")]
+#: The parameter study: scenario, key, values, figure.
+STUDY = ("relay-stiffness", "plant.stiffness.delta", [0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4],
+         "analysis-study-relay-delta.png")
 #: The figures: (scenario, variant, frozen gains, file name).
 FIGS = [("relay-stiffness", "main", None, "analysis-relay-stiffness.png"),
         ("input-relay", "linear", None, "analysis-input-relay-linear.png")]
@@ -107,19 +111,37 @@ def table() -> str:
     return "\n".join(rows)
 
 
+def study() -> str:
+    """The study's table; writes its figure."""
+    sid, key, values, name = STUDY
+    ds = cycle_study(sid, key, values)
+    plot_cycle_study(ds, FIGURES / name)
+    rows = [f"| {key} | A predicted | A simulated | error A | omega predicted | omega simulated "
+            "| error omega | distortion |", "|---|---|---|---|---|---|---|---|"]
+    for i, v in enumerate(values):
+        a, am = float(ds.predicted_amplitude[i]), float(ds.simulated_amplitude[i])
+        w, wm = float(ds.predicted_frequency[i]), float(ds.simulated_frequency[i])
+        rows.append(f"| {v:g} | {a:.4g} | {am:.4g} | {100 * (a / am - 1):+.2f} % | {w:.4g} | "
+                    f"{wm:.4g} | {100 * (w / wm - 1):+.2f} % | {100 * float(ds.distortion[i]):.2f} % |")
+    return "\n".join(rows)
+
+
+def _fill(text: str, what: str, body: str) -> str:
+    start, end = f"<!-- {what}: written by benchmarks/analysis_table.py -->", f"<!-- end of {what} -->"
+    if start not in text or end not in text:
+        raise SystemExit(f"{DOC} has no {start} ... {end} markers")
+    return re.sub(re.escape(start) + ".*?" + re.escape(end),
+                  lambda _: f"{start}\n{body}\n{end}", text, flags=re.S)
+
+
 def main() -> None:
     t0 = time.perf_counter()
     text = DOC.read_text(encoding="utf-8")
-    start, end = "<!-- table: written by benchmarks/analysis_table.py -->", "<!-- end of table -->"
-    if start not in text or end not in text:
-        raise SystemExit(f"{DOC} has no {start} ... {end} markers")
-    body = table()
-    text = re.sub(re.escape(start) + ".*?" + re.escape(end),
-                  lambda _: f"{start}\n{body}\n{end}", text, flags=re.S)
+    text = _fill(_fill(text, "table", table()), "study", study())
     DOC.write_text(text, encoding="utf-8")
     for sid, variant, gains, name in FIGS:
         plot_prediction(limit_cycles(sid, variant, gains), FIGURES / name)
-    print(f"wrote {DOC} and {len(FIGS)} figures in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    print(f"wrote {DOC} and {len(FIGS) + 1} figures in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
 
 
 if __name__ == "__main__":

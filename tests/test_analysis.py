@@ -386,3 +386,33 @@ def test_internal_states_and_a_frequency_dependent_element():
     finally:
         cat_table.pop("first_order_lag_test", None)
         KIND_OF.pop(FirstOrderLag, None)
+
+
+# -- across a parameter ------------------------------------------------------------------------
+def test_cycle_study_predicted_beside_simulated(tmp_path):
+    ds = oa.analysis.cycle_study("relay-stiffness", "plant.stiffness.delta", [0.05, 0.2],
+                                 periods=20, min_t_end=30)
+    assert list(ds["simulated_status"].values) == ["periodic", "periodic"]
+    rel_a = ds.predicted_amplitude / ds.simulated_amplitude - 1
+    rel_w = ds.predicted_frequency / ds.simulated_frequency - 1
+    assert float(abs(rel_a).max()) < 0.03 and float(abs(rel_w).max()) < 0.02
+    # a wider band: a larger, slower cycle, in both
+    assert ds.predicted_amplitude[1] > ds.predicted_amplitude[0]
+    assert ds.simulated_frequency[1] < ds.simulated_frequency[0]
+    png = oa.analysis.plot_cycle_study(ds, tmp_path / "study.png")
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    with pytest.raises(ParameterError, match="values"):
+        oa.analysis.cycle_study("relay-stiffness", "plant.stiffness.delta", [])
+    with pytest.raises(ParameterError, match=r"plant.stiffness.delta = -0.1: .*delta"):
+        oa.analysis.cycle_study("relay-stiffness", "plant.stiffness.delta", [-0.1])
+
+
+def test_a_sweep_carries_the_predictions():
+    ds = oa.sweep("relay-stiffness", grid={"plant.stiffness.delta": "0.05:0.2:3"})
+    out = oa.analysis.add_predictions(ds)
+    for i, delta in enumerate(ds["plant.stiffness.delta"].values):
+        (cy,) = limit_cycles(oa.load_scenario("relay-stiffness").with_overrides(
+            {"plant.stiffness.delta": float(delta)})).cycles
+        assert out.predicted_amplitude.values[i] == cy.amplitude
+        assert out.predicted_frequency.values[i] == cy.frequency
+    assert "converged" in out and "predicted_amplitude" not in ds

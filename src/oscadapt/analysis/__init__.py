@@ -11,8 +11,10 @@ from .describing import (CLOSED_FORMS, PeriodicResponse, describing_function,
                          numerical_describing_function, periodic_response, switching_threshold)
 from .limitcycles import (FixedLoop, LimitCycle, Prediction, damping_describing_function,
                           fixed_loop, harmonic_balance, limit_cycles, plot_prediction)
+from .study import add_predictions, cycle_study, plot_cycle_study, predicted_cycle
 
-__all__ = ["CLOSED_FORMS", "Check", "FixedLoop", "LimitCycle", "Oscillation", "PeriodicResponse",
+__all__ = ["CLOSED_FORMS", "Check", "add_predictions", "cycle_study", "plot_cycle_study",
+           "predicted_cycle", "FixedLoop", "LimitCycle", "Oscillation", "PeriodicResponse",
            "Prediction", "check_prediction", "damping_describing_function", "describing_function",
            "fixed_loop", "fixed_scenario", "harmonic_balance", "limit_cycles",
            "measure_oscillation", "numerical_describing_function", "periodic_response",

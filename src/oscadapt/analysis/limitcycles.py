@@ -36,7 +36,7 @@ from scipy import integrate, optimize
 
 from ..control.command import Constant
 from ..errors import AnalysisError, ParameterError, check_real
-from ..nonlinear import HybridElement, Identity, Linear
+from ..nonlinear import Identity, Linear
 from ..plants.oscillator import LinearDamping, Oscillator
 from ..sim.closedloop import ClosedLoop
 from .describing import CLOSED_FORMS, describing_function, element_name, switching_threshold
