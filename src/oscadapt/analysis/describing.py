@@ -396,12 +396,8 @@ class _Walker:
             count[0] += 1
             return self.integrate_period(mode0, mem0, np.asarray(z, dtype=float))
 
-        out = None
         for _ in range(3):  # settle the discrete state and come near the orbit
-            out = period_map(z0)
-            if out[2] != mode0:
-                mode0 = out[2]
-            z0 = out[4]
+            _, _, mode0, mem0, z0, _ = period_map(z0)
         if np.all(np.isfinite(z0)):
             sol = optimize.root(lambda z: period_map(z)[4] - z, z0, method="hybr",
                                 options={"xtol": 1e-14})
