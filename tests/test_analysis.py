@@ -416,3 +416,16 @@ def test_a_sweep_carries_the_predictions():
         assert out.predicted_amplitude.values[i] == cy.amplitude
         assert out.predicted_frequency.values[i] == cy.frequency
     assert "converged" in out and "predicted_amplitude" not in ds
+
+
+@pytest.mark.parametrize("sid", oa.paper_ids())
+def test_cli_analyze_every_paper_scenario(capsys, tmp_path, sid):
+    """Every paper scenario: its predictions (exit 0, the figure written) or one line saying why
+    the method does not apply (exit 2, nothing written)."""
+    code, out, err = run_cli(capsys, "analyze", sid, "--out", str(tmp_path / "o"))
+    if code == 0:
+        assert ("cycle 1:" in out or "no cycle predicted" in out) and err == ""
+        assert (tmp_path / "o" / f"{sid}-nyquist.png").is_file()
+    else:
+        assert code == 2 and out == "" and err.count("\n") == 1 and sid in err
+        assert not (tmp_path / "o").exists()
