@@ -18,6 +18,7 @@ import warnings
 from typing import Any, Sequence
 
 from . import ENGINES, __version__, load_scenario, simulate
+from .analysis.cli import add_analyze_parser, cmd_analyze
 from .scenarios import all_ids
 from .errors import DivergenceWarning, OscadaptError, ScenarioError, SweepWarning, shown
 
@@ -89,6 +90,7 @@ def _build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--jobs", type=int, default=None, metavar="N",
                      help="worker processes that run the experiments (default: one per available core)")
     _add_sweep_parser(sub)
+    add_analyze_parser(sub)
     return p
 
 
@@ -241,7 +243,7 @@ def _cmd_sweep(args) -> int:
 
 
 COMMANDS = {"list": _cmd_list, "show": _cmd_show, "run": _cmd_run, "reproduce": _cmd_reproduce,
-            "sweep": _cmd_sweep}
+            "sweep": _cmd_sweep, "analyze": cmd_analyze}
 
 
 class _Interrupt:
