@@ -1,4 +1,5 @@
-"""The paper's claims as checks computed from simulated trajectories (SPEC section 4a).
+"""The paper's claims as checks computed from simulated trajectories (docs/assumptions.md,
+"How the claims are checked").
 
 Definitions: err[a, b] = max over t in [a, b] of max(|x1|, |x2|); *converged* means err over the
 final 10% of the run < 0.01; a *sustained limit cycle* before adaptation starts at t_on means the

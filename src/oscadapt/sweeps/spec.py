@@ -149,7 +149,7 @@ PARSERS = {"grid": (grid_axis, GRID_FORM), "values": (values_axis, VALUES_FORM),
 
 
 def parse_axis(kind: str, text: str) -> Axis:
-    """An axis from a command-line argument ``KEY=SPEC`` of ``--grid``, ``--values`` or ``--sample``."""
+    """An axis from a command-line argument ``KEY=FORM`` of ``--grid``, ``--values`` or ``--sample``."""
     parse, form = PARSERS[kind]
     key, spec = _key_and_spec(text, f"--{kind}", form)
     return parse(key, spec)
