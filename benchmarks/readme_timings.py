@@ -122,7 +122,8 @@ class Tree:
 
         head = self.head()
         dirty = git("status", "--porcelain", "--", "src")
-        subject = git("log", "-1", "--format=%s")[:90]
+        subject = git("log", "-1", "--format=%s")
+        subject = subject if len(subject) <= 90 else subject[:87].rsplit(" ", 1)[0] + " ..."
         state = "src/ clean" if not dirty else f"{len(dirty.splitlines())} uncommitted change(s) under src/"
         return f"`{self.root}` at {head} ({state}): {subject}"
 
@@ -172,7 +173,7 @@ def measure_tree(tree: Tree, suite: bool) -> dict:
         if suite:
             r = run(tree, SUITE_COMMAND, {}, timeout=7200)
             out["suite"] = {"wall": r.wall, "cpu": r.cpu, "load": (r.load_before, r.load_after),
-                            "rc": r.returncode, "summary": r.last_line()}
+                            "rc": r.returncode, "summary": r.last_line(), "head": tree.head()}
     return out
 
 
@@ -294,7 +295,7 @@ def write_results(trees: list[Tree], meta: dict) -> str:
              f"- Threads: {meta['threads']}",
              f"- Load average (1, 5, 15 min): {meta['load_start']} at the start, {meta['load_end']} at the end; "
              "each command's load before and after is in its row.",
-             *[f"- {t.label}: {t.describe()}" for t in trees], ""]
+             *[f"- {t.label}: {meta['described'][t.label]}" for t in trees], ""]
     if meta.get("note"):
         lines += [meta["note"], ""]
     if len(trees) == 2:
@@ -317,7 +318,7 @@ def write_results(trees: list[Tree], meta: dict) -> str:
     if "suite" in main.rounds[0]:
         suite = main.rounds[-1]["suite"]
         lines += ["", f"{SUITE_LINE}{suite_minutes(med(main, 'suite', 'wall'))}** ({fmt_s(suite['wall'])} wall, "
-                  f"{fmt_s(suite['cpu'])} CPU; this checkout only, with its own caches, at {main.head()} on "
+                  f"{fmt_s(suite['cpu'])} CPU; this checkout only, with its own caches, at {suite['head']} on "
                   f"{meta['date']}, load {fmt_load(suite['load'][0][:1])} -> {fmt_load(suite['load'][1][:1])}): "
                   f"{suite['summary']} (exit {suite['rc']})."]
     elif meta.get("suite_previous"):
@@ -414,6 +415,7 @@ def main(argv: list[str] | None = None) -> None:
     meta = {"date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
             "load_start": fmt_load(os.getloadavg()), "machine": machine(), "versions": versions(),
             "threads": threads(), "note": args.note, "suite_previous": previous_suite(args.out),
+            "described": {t.label: t.describe() for t in trees},
             "argv": "".join(" " + shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))}
     for k in range(args.rounds):
         for tree in (trees if k % 2 == 0 else trees[::-1]):

@@ -12,25 +12,20 @@ well defined).
 
 from __future__ import annotations
 
-import functools
-import warnings
-
 import numpy as np
 import pytest
 
 import oscadapt as oa
 from oscadapt.claims import check_claims
-from oscadapt.reproduce import run_scenario
 from oscadapt.scenarios import scenario_ids
+
+from conftest import scenario_runs
 
 BEYOND = scenario_ids("beyond")
 
 
-@functools.lru_cache(maxsize=None)
 def _runs(sid: str, engine: str):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", oa.DivergenceWarning)
-        return run_scenario(oa.load_scenario(sid), engine)
+    return scenario_runs(sid, engine)
 
 
 def test_the_collection_is_not_empty():
