@@ -304,6 +304,33 @@ ASSUMPTIONS: list[tuple[str, str, str, Callable[[dict], float]]] = [
      lambda r: _variant_run("input-deadzone", "main", {"solver.rtol": 1e-6}).diagnostics["events"]),
 ]
 
+#: The README's measured numbers of the scenarios beyond the paper (the same form as ASSUMPTIONS).
+README_MEASURED: list[tuple[str, str, str, Callable[[dict], float]]] = [
+    ("K1 drifts linearly (-1.2e-3 per s", "-1.2e-3", "drift", lambda r: _claim(r, "drift", "plain-K1-drifts")),
+    ("R^2 0.9997)", "0.9997", "drift", lambda r: _claim(r, "drift", "plain-K1-drift-linear")),
+    ("|K2| at 4.9 instead of 28.6", "4.9", "saturation", lambda r: _claim(r, "saturation", "hold-smaller-gains")),
+    ("|K2| at 4.9 instead of 28.6", "28.6", "saturation", lambda r: _claim(r, "saturation", "plain-large-gains")),
+]
+
+
+@pytest.mark.parametrize("words, number, sid, how", README_MEASURED, ids=[f"{a[2]}:{a[1]}" for a in README_MEASURED])
+def test_readme_numbers_of_runs_are_measured(words, number, sid, how):
+    text = " ".join(README.read_text(encoding="utf-8").split())
+    assert words in text, f"README.md no longer says {words!r}: update README_MEASURED"
+    _assert_written(number, float(how(runs(sid))), words)
+
+
+def _assert_written(number: str, value: float, words: str) -> None:
+    """``value`` rounds to ``number`` as written (its decimals, or its digits in e-notation)."""
+    written = float(number)
+    if "e" in number.lower():  # 1.6e-4: the digits of the mantissa
+        mantissa = number.lower().split("e")[0]
+        tol = half_unit(mantissa) * abs(written / float(mantissa))
+    else:
+        tol = half_unit(number)
+    assert abs(value - written) <= tol * (1 + 1e-9), f"{words!r}: measured {value:.6g}"
+
+
 #: input-deadzone at rtol 1e-6 without its scenario's max_step (docs/assumptions.md, "No maximum step").
 UNBOUNDED_STEP = {"solver.rtol": 1e-6, "solver.max_step": 1e9}
 
@@ -324,13 +351,7 @@ def _claim(r: dict, sid: str, claim_id: str) -> float:
 def test_assumptions_numbers_are_measured(words, number, sid, how):
     text = " ".join((ROOT / "docs" / "assumptions.md").read_text(encoding="utf-8").split())
     assert words in text, f"docs/assumptions.md no longer says {words!r}: update ASSUMPTIONS"
-    value = float(how(runs(sid)))
-    written = float(number)
-    if number.lower().count("e"):  # 1.6e-4: two significant digits
-        tol = 0.5 * 10 ** (math.floor(math.log10(abs(written))) - 1)
-    else:
-        tol = half_unit(number)
-    assert abs(value - written) <= tol * (1 + 1e-9), f"{words!r}: measured {value:.6g}"
+    _assert_written(number, float(how(runs(sid))), words)
 
 
 def test_readme_marked_numbers_are_the_timings_files():
