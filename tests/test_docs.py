@@ -2,7 +2,7 @@
 
 - No shipped file (README.md, docs/, src/, examples/, the benchmark results) cites the
   project's internal specification: a decision cites the paper, a section of
-  docs/assumptions.md or the outside source.
+  docs/assumptions.md or the outside source; nor an issue of the project's tracker.
 - Every number in a claim's ``says`` and ``reason`` is part of its check (threshold, target,
   time, window), a setting of its scenario, or a number measured on a run: those are listed in
   :data:`QUOTES` with what they measure, and measured again here.
@@ -55,6 +55,17 @@ def test_no_shipped_file_cites_the_internal_specification():
             for p in shipped_files()
             for n, line in enumerate(p.read_text(encoding="utf-8").splitlines(), start=1)
             if re.search(r"\bSPEC\b", line)]
+    assert hits == []
+
+
+def test_what_users_read_cites_no_internal_issue():
+    """The README, docs/ and the scenario files (which ``oscadapt show`` prints) cite no
+    issue of the project's tracker, which users cannot open."""
+    files = [README, *sorted((ROOT / "docs").rglob("*.md")), *sorted((ROOT / "src").rglob("*.toml"))]
+    hits = [f"{p.relative_to(ROOT)}:{n}: {line.strip()}"
+            for p in files
+            for n, line in enumerate(p.read_text(encoding="utf-8").splitlines(), start=1)
+            if re.search(r"\bissues? \d+", line, flags=re.I)]
     assert hits == []
 
 
