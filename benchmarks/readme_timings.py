@@ -215,13 +215,19 @@ def readme_values(tree: Tree, meta: dict) -> dict[str, str]:
         "new_structure": fmt_s(med(tree, "new", "first_s")),
         "new_structure_run": fmt_s(med(tree, "new", "second_s")),
         "load": fmt_load(tree.rounds[0]["reference"]["load"][0][:1]),
-        **({"suite": suite_minutes(med(tree, "suite", "wall"))} if "suite" in tree.rounds[0] else
-           {"suite": meta["suite_previous"].split("**")[0]} if meta.get("suite_previous") else {}),
+        **({"suite": suite_minutes(med(tree, "suite", "wall")), "suite_cpu": suite_minutes(med(tree, "suite", "cpu"))}
+           if "suite" in tree.rounds[0] else previous_suite_values(meta.get("suite_previous"))),
     }
 
 
-def suite_minutes(wall: float) -> str:
-    return f"{wall / 60:.0f} minutes"
+def suite_minutes(seconds: float) -> str:
+    return f"{seconds / 60:.0f} minutes"
+
+
+def previous_suite_values(line: str | None) -> dict[str, str]:
+    """``suite`` and ``suite_cpu`` from an earlier run's line (see :func:`write_results`)."""
+    m = re.match(r"(\d+ minutes)\*\* \(.*?wall, .*?CPU = (\d+ minutes)", line or "")
+    return {"suite": m.group(1), "suite_cpu": m.group(2)} if m else {}
 
 
 #: How the results file starts its line on the test suite (read back by the next run).
@@ -252,6 +258,7 @@ README_KEYS = {
     "new_structure_run": "the same loop's second `simulate` (the run alone)",
     "load": "1-minute load average before the reference-engine reproduce",
     "suite": "the whole test suite (`--suite`), wall, in minutes",
+    "suite_cpu": "the same, CPU time (user + system), in minutes",
 }
 
 
@@ -318,7 +325,7 @@ def write_results(trees: list[Tree], meta: dict) -> str:
     if "suite" in main.rounds[0]:
         suite = main.rounds[-1]["suite"]
         lines += ["", f"{SUITE_LINE}{suite_minutes(med(main, 'suite', 'wall'))}** ({fmt_s(suite['wall'])} wall, "
-                  f"{fmt_s(suite['cpu'])} CPU; this checkout only, with its own caches, at {suite['head']} on "
+                  f"{fmt_s(suite['cpu'])} CPU = {suite_minutes(med(main, 'suite', 'cpu'))}; this checkout only, with its own caches, at {suite['head']} on "
                   f"{meta['date']}, load {fmt_load(suite['load'][0][:1])} -> {fmt_load(suite['load'][1][:1])}): "
                   f"{suite['summary']} (exit {suite['rc']})."]
     elif meta.get("suite_previous"):
