@@ -181,7 +181,15 @@ SETTINGS: dict[str, Callable[[], bool]] = {
     "one row every `output_dt` (0.01 s)": lambda: oa.load_scenario("input-relay").schedule().output_dt == 0.01,
     "`solver.max_memory_mb`, 4096 MiB": lambda: SolverOptions().max_memory_mb == 4096,
     "with noise 0.1 for 400 s": lambda: oa.load_scenario("drift").t_end == 400,
+    "with a worker within 5 s": lambda: _scheduler_timeout() == 5,
+    "(5 s to answer as a Dask scheduler, 5 s more for a worker)": lambda: _scheduler_timeout() == 5,
 }
+
+
+def _scheduler_timeout() -> float:
+    from oscadapt.sweeps import execute
+
+    return execute.SCHEDULER_TIMEOUT
 
 
 def sections(text: str) -> list[tuple[str, str]]:
@@ -304,9 +312,9 @@ ASSUMPTIONS: list[tuple[str, str, str, Callable[[dict], float]]] = [
      lambda r: _variant_run("input-relay", "relay-M1", {"solver.divergence_bound": 1e8}).t_stop),
     ("with 1e12 at t = 6.99", "6.99", "input-relay",
      lambda r: _variant_run("input-relay", "relay-M1", {"solver.divergence_bound": 1e12}).t_stop),
-    ("phi ends at -0.28 at rtol 1e-6", "-0.28", "input-deadzone",
+    ("phi ends at -0.19 at rtol 1e-6", "-0.19", "input-deadzone",
      lambda r: _variant_run("input-deadzone", "main", UNBOUNDED_STEP)["phi"][-1]),
-    ("after 68 switches", "68", "input-deadzone",
+    ("after 56 switches", "56", "input-deadzone",
      lambda r: _variant_run("input-deadzone", "main", UNBOUNDED_STEP).diagnostics["events"]),
     ("instead of -0.50", "-0.50", "input-deadzone", lambda r: r["main"]["phi"][-1]),
     ("with atol 1e-14, or max_step 0.05, the 37 switches", "37", "input-deadzone",
