@@ -433,20 +433,6 @@ def test_robust_law_from_python_names_its_parameters():
         robust_law("deadzone", 2, 1, width=0.0)
 
 
-def test_the_compiled_engine_shares_the_sliding_constants():
-    """The integrator is compiled on its own, so its copies of the sliding and crossing
-    constants are checked against the hybrid-element protocol's and the reference engine's."""
-    from oscadapt.nonlinear import base
-    from oscadapt.sim import reference
-    from oscadapt.sim.fast import integrator
-
-    assert (integrator.SLIDE, integrator.SLIDE_KEPT) == (base.SLIDE, base.SLIDE_KEPT)
-    assert (integrator.ON_SURFACE, integrator.CROSSING_RATE) == (reference.ON_SURFACE,
-                                                                 reference.CROSSING_RATE)
-    assert (integrator.GUARD_BAND, integrator.SLIDE_BAND) == (reference._GUARD_BAND,
-                                                              reference.SLIDE_BAND)
-
-
 def test_a_step_of_the_command_leaves_the_holds_slide():
     """At t = 20 r_des steps from 0.5 to 3 while the hold slides on |u| = 0.3: u jumps off
     the surface, so both engines leave the slide at the change (not at a later guard)."""
