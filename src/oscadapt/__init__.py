@@ -13,7 +13,7 @@ from typing import Mapping
 
 import numpy as np
 
-from .errors import (BudgetError, DivergenceWarning, OscadaptError, ParameterError, ScenarioError,
+from .errors import (BudgetError, CacheWarning, DivergenceWarning, OscadaptError, ParameterError, ScenarioError,
                      SimulationError, shown)
 from .scenarios import Claim, Scenario, load_scenario, paper_ids
 from .sim import ClosedLoop, Schedule, Segment, SolverOptions, Trajectory, simulate_reference
@@ -53,23 +53,15 @@ def simulate(scenario: Scenario | str, engine: str = "reference") -> Trajectory:
     return traj
 
 
-def _check_batch(scenario: Scenario, overrides, summary: bool = False,
-                 built: dict | None = None) -> dict[str, list[float]]:
-    """The override arrays of a batch, checked before anything runs.
+def _check_batch(overrides) -> dict[str, list]:
+    """The override arrays of a batch as lists of Python numbers, their form checked before
+    anything runs.
 
     ``overrides`` must map known dotted keys to non-empty arrays of N rows (lists, tuples or
     numpy arrays; numpy scalars are numbers): a row is a real number, or for an array-valued
-    key (a matrix entry such as ``plant.A``) a nested list of them; all of one length N.
-    For each key, its smallest, largest, smallest-magnitude and first non-integral values are
-    validated as full scenarios (the checks of a value are ranges, sometimes without 0, or
-    integrality); unless ``summary``, the memory of the N trajectories' samples is checked
-    against ``solver.max_memory_mb``. The schedules built go into ``built``
-    (:meth:`Scenario.schedule_with`), for the batch to use again.
-
-    Returns
-    -------
-    dict
-        The arrays as lists of Python numbers.
+    key (a matrix entry such as ``plant.A``) a nested list of them; all of one length N and
+    one shape. Every run is then checked as a single run is, by the batch
+    (:meth:`Scenario.check_runs`).
     """
     from .scenarios import schema
 
@@ -87,47 +79,35 @@ def _check_batch(scenario: Scenario, overrides, summary: bool = False,
             for x in (np.ravel(np.asarray(v, dtype=object)) if isinstance(v, list) else (v,)):
                 if isinstance(x, bool) or not isinstance(x, (int, float)):
                     raise ParameterError(f"{key}[{k}]", v, "a real number, or a (nested) list of them")
+                if isinstance(x, int) and float(x) != x:
+                    raise ParameterError(f"{key}[{k}]", x, "a number a float holds exactly "
+                                         "(an integer of magnitude at most 2**53)")
         if n is not None and len(values) != n:
             raise ParameterError(key, f"an array of length {len(values)}",
                                  f"the length {n} of the other override arrays")
         n = len(values)
-        arrays[key] = values
-    worst = 0
-    for key, values in arrays.items():
         try:
-            a = np.asarray(values, dtype=float).reshape(n, -1)
+            np.asarray(values, dtype=float).reshape(n, -1)
         except ValueError:
             raise ParameterError(key, shown(values), "rows of one shape") from None
-        picks = {int(i) for f in (np.argmin, np.argmax) for i in f(a, axis=0)}
-        picks |= {int(i) for i in np.argmin(np.abs(a), axis=0)}
-        picks |= {int(i) for i in np.flatnonzero(np.any(a != np.round(a), axis=1))[:1]}
-        for i in sorted(picks):
-            try:
-                worst = max(worst, scenario.schedule_with({key: values[i]}, built).sample_bytes())
-            except OscadaptError as exc:
-                raise exc.within(f"{key}[{i}] (run {i} of the overrides)") from None
-    limit = scenario.schedule().options.max_memory_mb
-    if not summary and n * worst / 2**20 > limit:
-        raise BudgetError(f"{n} trajectories would take about {n * worst / 2**20:.4g} MiB, more than "
-                          f"solver.max_memory_mb = {limit:g}; use summary=True, fewer runs or "
-                          "fewer samples, or raise solver.max_memory_mb")
+        arrays[key] = values
     return arrays
 
 
 def simulate_many(scenario: Scenario | str, overrides, summary: bool = False):
     """Run N variations of a scenario in parallel with the fast engine.
 
-    ``overrides`` maps dotted keys to arrays of equal length N (checked by
-    :func:`_check_batch` before anything runs); see :func:`oscadapt.sim.fast.simulate_many`.
+    ``overrides`` maps dotted keys to arrays of equal length N (their form checked by
+    :func:`_check_batch`, every run by :meth:`Scenario.check_runs`, before anything runs); see
+    :func:`oscadapt.sim.fast.simulate_many`.
     """
     scenario = _scenario(scenario)
     if not isinstance(summary, bool):
         raise ParameterError("summary", summary, "True or False")
-    built: dict = {}
-    arrays = _check_batch(scenario, overrides, summary, built)
+    arrays = _check_batch(overrides)
     from .sim.fast import simulate_many as _many
 
-    return _many(scenario, arrays, summary=summary, built=built)
+    return _many(scenario, arrays, summary=summary)
 
 
 def sweep(scenario: Scenario | str, *args, **kwargs):
@@ -139,7 +119,7 @@ def sweep(scenario: Scenario | str, *args, **kwargs):
 
 
 __all__ = [
-    "Claim", "ClosedLoop", "DivergenceWarning", "ENGINES", "OscadaptError", "ParameterError",
+    "CacheWarning", "Claim", "ClosedLoop", "DivergenceWarning", "ENGINES", "OscadaptError", "ParameterError",
     "Scenario", "ScenarioError", "Schedule", "Segment", "SimulationError", "SolverOptions",
     "Trajectory", "load_scenario", "paper_ids", "simulate", "simulate_many", "simulate_reference",
     "sweep",

@@ -18,7 +18,7 @@ from typing import Any, Sequence
 
 from . import ENGINES, __version__, load_scenario, simulate
 from .scenarios import all_ids
-from .errors import DivergenceWarning, OscadaptError, ScenarioError, shown
+from .errors import CacheWarning, DivergenceWarning, OscadaptError, ScenarioError, shown
 
 EXIT_OK, EXIT_DIVERGED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 #: The longest message printed for an error.
@@ -256,6 +256,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError:  # not the main thread: keep Python's handler
         previous = None
     hook, sys.unraisablehook = sys.unraisablehook, _Interrupt.unraisable
+    show, warnings.showwarning = warnings.showwarning, _show_warning
     try:
         status = COMMANDS[args.command](args)
         _Interrupt.check()
@@ -271,8 +272,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_INTERRUPTED
     finally:
         sys.unraisablehook = hook
+        warnings.showwarning = show
         if previous is not None:
             signal.signal(signal.SIGINT, previous)
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """``warnings.showwarning``: a :class:`CacheWarning` (the run goes on) as one line of
+    stderr; any other warning as Python shows it."""
+    out = sys.stderr if file is None else file
+    if issubclass(category, CacheWarning):
+        out.write(f"oscadapt: warning: {message}\n")
+    else:
+        out.write(warnings.formatwarning(message, category, filename, lineno, line))
 
 
 def _error(message: str) -> None:

@@ -86,6 +86,11 @@ class DivergenceWarning(UserWarning):
     """A simulation diverged or stopped early; the trajectory up to there is kept."""
 
 
+class CacheWarning(UserWarning):
+    """The compiled-code cache could not be used as it is (a corrupt entry, a folder that
+    cannot be written): the code is compiled again, elsewhere if need be, and the run goes on."""
+
+
 def check_real(name: str, value: Any, *, positive: bool = False, nonnegative: bool = False,
                nonzero: bool = False) -> float:
     """Return ``value`` (a Python or numpy real number) as a finite float, or raise
@@ -112,15 +117,17 @@ def check_real(name: str, value: Any, *, positive: bool = False, nonnegative: bo
 INT_MAX = 2**63 - 1
 
 
-def check_integer(name: str, value: Any, minimum: int = 0) -> int:
-    """Return ``value`` as an int in [``minimum``, :data:`INT_MAX`]: a Python or numpy integer,
-    or a float with an integral value (``1000.0``, as an array of overrides gives it); else
-    :class:`ParameterError`."""
-    allowed = f"an integer in [{minimum}, {INT_MAX}]"
+def check_integer(name: str, value: Any, minimum: int = 0, maximum: int | None = INT_MAX) -> int:
+    """Return ``value`` as an int in [``minimum``, ``maximum``] (no upper bound for ``None``): a
+    Python or numpy integer, or a float with an exactly integral value (``1000.0``, as an array
+    of overrides gives it); else :class:`ParameterError`."""
+    allowed = (f"an integer in [{minimum}, {maximum}]" if maximum is not None
+               else f"an integer >= {minimum}")
     if isinstance(value, np.generic) and isinstance(value, (np.integer, np.floating)):
         value = value.item()
     if isinstance(value, float) and math.isfinite(value) and value.is_integer():
         value = int(value)
-    if isinstance(value, bool) or not isinstance(value, int) or not minimum <= value <= INT_MAX:
+    if (isinstance(value, bool) or not isinstance(value, int) or value < minimum
+            or (maximum is not None and value > maximum)):
         raise ParameterError(name, value, allowed)
     return value

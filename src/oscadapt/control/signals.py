@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ParameterError, check_real
+from ..errors import ParameterError, check_integer, check_real
 from ..parts import Part, param
 from .command import sine_derivative
 
@@ -69,10 +69,8 @@ def band_limited_noise(amplitude, bandwidth, seed, channels: int, components=16)
     bandwidth = check_real("bandwidth", bandwidth, positive=True)
     if bandwidth > MAX_FREQUENCY:
         raise ParameterError("bandwidth", bandwidth, f"a frequency in (0, {MAX_FREQUENCY:g}] rad/s")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ParameterError("seed", seed, "an integer >= 0")
-    if isinstance(components, bool) or not isinstance(components, int) or not 1 <= components <= MAX_SINES:
-        raise ParameterError("components", components, f"an integer from 1 to {MAX_SINES}")
+    seed = check_integer("seed", seed, minimum=0, maximum=None)
+    components = check_integer("components", components, minimum=1, maximum=MAX_SINES)
     rng = np.random.default_rng(seed)
     weights = rng.uniform(0.1, 1.0, (channels, components))
     amps = amplitude * weights / weights.sum(axis=1, keepdims=True)

@@ -296,36 +296,57 @@ def build_command(table: Any, path: str = "command"):
     return construct(COMMANDS[_kind(table, path, COMMANDS)], table, path)
 
 
-def build_loop(data: dict, t: float) -> ClosedLoop | StateSpaceLoop:
-    """The closed loop described by scenario ``data`` in force at time ``t``."""
-    plant = build_plant(data.get("plant"))
-    command = build_command(data.get("command", {"kind": "constant", "value": 0.0}))
+def built(memo: dict | None, fn, *args, tables: tuple | None = None):
+    """``fn(*args)``, kept in ``memo`` (a dict one batch of runs owns) under ``fn`` and the repr
+    of the scenario ``tables`` it is built from (default: ``args``). Each build is a pure
+    function of its tables (its other arguments are built from them alone, such as the
+    controller of a controller table), so runs of a batch whose tables are equal share one
+    build, and a run builds again only what it changes (:meth:`Scenario.check_runs
+    <oscadapt.scenarios.Scenario.check_runs>`). Errors are raised, never kept. Without
+    ``memo``: a plain call."""
+    if memo is None:
+        return fn(*args)
+    key = (fn, repr(args if tables is None else tables))
+    if key not in memo:
+        memo[key] = fn(*args)
+    return memo[key]
+
+
+def build_loop(data: dict, t: float, memo: dict | None = None) -> ClosedLoop | StateSpaceLoop:
+    """The closed loop described by scenario ``data`` in force at time ``t`` (its parts' builds
+    kept in ``memo``, see :func:`built`)."""
+    plant = built(memo, build_plant, data.get("plant"))
+    command = built(memo, build_command, data.get("command", {"kind": "constant", "value": 0.0}))
     ctable = _table(data.get("controller"), "controller")
     if isinstance(plant, (Oscillator, StickSlip)):
         if "model" in data:
             raise ScenarioError("model: the design checks of Theorem 1 apply to state-space plants "
                                 "(plant.kind = \"linear\" or \"canonical\"), not to this plant; remove [model]")
-        controller, t_on = build_controller(ctable, "controller")
+        controller, t_on = built(memo, build_controller, ctable, "controller")
         adapting = t_on is not None and t >= t_on
-        robust = build_robust(ctable, "controller", controller) if t_on is not None else None
-        dist, enters = build_disturbance(data.get("disturbance"))
+        robust = (built(memo, build_robust, ctable, "controller", controller, tables=(ctable,))
+                  if t_on is not None else None)
+        dist, enters = built(memo, build_disturbance, data.get("disturbance"))
         return ClosedLoop(plant=plant, controller=controller, command=command, adapting=adapting,
                           robust=robust, hold_when_saturated=hold_when_saturated(ctable, "controller"),
-                          noise=build_noise(data.get("noise"), 2), disturbance=dist,
+                          noise=built(memo, build_noise, data.get("noise"), 2), disturbance=dist,
                           disturbance_enters=enters)
-    controller, t_on = build_general_controller(ctable, "controller", plant)
-    robust = build_robust(ctable, "controller", controller)
+    ptable = data.get("plant")
+    controller, t_on = built(memo, build_general_controller, ctable, "controller", plant,
+                             tables=(ctable, ptable))
+    robust = built(memo, build_robust, ctable, "controller", controller, tables=(ctable, ptable))
     try:
         loop = StateSpaceLoop(plant, controller, command=command, adapting=t >= t_on, robust=robust)
     except ParameterError as exc:
         raise ScenarioError(f"the controller does not fit the plant: {exc}") from None
-    dist, enters = build_disturbance(data.get("disturbance"))
-    noise = build_noise(data.get("noise"), len(plant.state_names))
+    dist, enters = built(memo, build_disturbance, data.get("disturbance"))
+    noise = built(memo, build_noise, data.get("noise"), len(plant.state_names))
     if dist is not None or noise is not None:
         loop = dataclasses.replace(loop, noise=noise, disturbance=dist, disturbance_enters=enters)
     if "model" in data:
-        loop = dataclasses.replace(loop, lyapunov=check_model(_table(data["model"], "model"), plant,
-                                                               ctable, controller))
+        mtable = _table(data["model"], "model")
+        loop = dataclasses.replace(loop, lyapunov=built(
+            memo, check_model, mtable, plant, ctable, controller, tables=(mtable, ptable, ctable)))
     return loop
 
 

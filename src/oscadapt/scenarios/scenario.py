@@ -7,7 +7,7 @@ import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 from ..errors import OscadaptError, ParameterError, ScenarioError, shown
 from ..sim.schedule import Schedule, Segment, SolverOptions
@@ -16,6 +16,12 @@ from .build import adapt_from, build_loop, construct
 
 #: Scenario files larger than this are refused before they are read.
 MAX_FILE_BYTES = 16 * 2**20
+#: The tables that are built into the closed loop, its options and initial state (the top
+#: level's checks, :func:`.schema.check_document`, look only at their type).
+BUILT_TABLES = ("plant", "command", "controller", "initial", "solver", "model", "noise", "disturbance")
+#: The most builds :meth:`Scenario.check_runs` keeps while it checks a batch (then it starts
+#: afresh: memory stays bounded whatever the number of runs).
+MAX_KEPT_BUILDS = 4096
 
 
 def set_dotted(data: dict, key: str, value: Any) -> None:
@@ -36,6 +42,56 @@ def set_dotted(data: dict, key: str, value: Any) -> None:
         node.pop(parts[-1], None)
     else:
         node[parts[-1]] = copy.deepcopy(value)
+
+
+def applied(data: dict, sets: Sequence[tuple[str, Any]]) -> dict:
+    """``data`` with the dotted keys of ``sets`` set in order (:func:`set_dotted`), on a copy of
+    the tables on the keys' paths only: the other tables are shared with ``data`` (the builds
+    of :mod:`.build` never change a table)."""
+    out = dict(data)
+    for key, value in sets:
+        node = out
+        for part in key.split(".")[:-1] if isinstance(key, str) else ():
+            if not isinstance(node.get(part), dict):
+                break
+            node[part] = dict(node[part])
+            node = node[part]
+        set_dotted(out, key, value)
+    return out
+
+
+def build_schedule(data: dict, memo: dict | None = None) -> Schedule:
+    """The schedule of validated scenario ``data``: the segments between scheduled changes, each
+    with its closed loop (the parts' builds kept in ``memo``, see :func:`.build.built`)."""
+    t_end = float(data["t_end"])
+    events = sorted(data.get("events", []), key=lambda e: e["t"])
+    cuts = {0.0, t_end, *[float(e["t"]) for e in events]}
+    ctrl = data["controller"]
+    t_on = None if ctrl.get("kind") == "linear" else adapt_from(ctrl, "controller")
+    if t_on is not None and 0 < t_on < t_end:
+        cuts.add(t_on)
+    cuts = sorted(cuts)
+    segments, prev = [], None
+    for ta, tb in zip(cuts[:-1], cuts[1:]):
+        sets = [item for ev in events if ev["t"] <= ta for item in ev["set"].items()]
+        if memo is None:
+            seg_data = copy.deepcopy(data)
+            for key, value in sets:
+                set_dotted(seg_data, key, value)
+        else:
+            seg_data = applied(data, sets)
+        try:
+            loop = build_loop(seg_data, ta, memo)
+        except OscadaptError as exc:
+            if ta > 0:
+                raise ScenarioError(f"after the events at t <= {ta:g}: {exc}") from None
+            raise
+        if prev is not None and loop == prev.loop:
+            loop = prev.loop
+        segments.append(prev := Segment(ta, tb, loop))
+    options = construct(SolverOptions, data.get("solver", {}), "solver")
+    return Schedule(tuple(segments), copy.deepcopy(data["initial"]),
+                    output_dt=float(data.get("output_dt", 0.01)), options=options)
 
 
 @dataclass(frozen=True)
@@ -69,11 +125,12 @@ class Scenario:
     """
 
     def __init__(self, data: dict, source: str | None = None, path: Path | None = None,
-                 variant_name: str = "main"):
+                 variant_name: str = "main", check_variants: bool = True):
         self.data = schema.clean(schema.table(data, "the scenario"), "")
         self.source = source
         self.path = path
         self.variant_name = variant_name
+        self.check_variants = check_variants
         self._schedule: tuple[dict, Schedule] | None = None
         self._validate()
 
@@ -117,7 +174,10 @@ class Scenario:
     # -- derivation ---------------------------------------------------------------------------
     def with_overrides(self, overrides: Mapping[str, Any]) -> "Scenario":
         """A copy with dotted keys set (``{"controller.lambda3": 10.0, "t_end": 20}``; a value
-        ``None`` removes the key). The result is validated whole, as a file is."""
+        ``None`` removes the key). The result is validated whole, as a file is, but for its
+        variants: each is checked when it is asked for (:meth:`variant`), so that an override
+        for the main run (``t_end = 5``) is not refused for a variant that is not run (one
+        with an event at t = 20)."""
         if not isinstance(overrides, Mapping):
             raise ScenarioError(f"overrides: expected a mapping of dotted keys to values, got {shown(overrides)}")
         data = copy.deepcopy(self.data)
@@ -126,7 +186,59 @@ class Scenario:
                 raise ScenarioError(f"{shown(key)} is not a known key: its first part must be one of "
                                     + ", ".join(sorted(schema.TOP_KEYS)))
             set_dotted(data, key, None if value is None else schema.clean(value, key))
-        return Scenario(data, source=None, path=self.path, variant_name=self.variant_name)
+        return Scenario(data, source=None, path=self.path, variant_name=self.variant_name,
+                        check_variants=False)
+
+    def check_runs(self, overrides: Mapping[str, Sequence]) -> None:
+        """Check every run of a batch as a single run is checked, before anything runs.
+
+        Run ``i`` is ``self.with_overrides({key: values[i], ...})``: every run passes the whole
+        validation of a scenario (the schema, every closed loop of the schedule, its budgets
+        and the initial state), checks across keys included (Bouc-Wen's beta + gamma > 0, with
+        beta and gamma varied together; ``solver.min_step <= solver.max_step``). Runs with the
+        same values are checked once, and a part whose tables a run leaves as they are is
+        built once per batch (:func:`.build.built`), so a run costs the builds of what it
+        changes.
+
+        Parameters
+        ----------
+        overrides
+            Dotted keys mapped to sequences of N values (Python numbers or nested lists of
+            them), one per run.
+
+        Raises
+        ------
+        OscadaptError
+            The first run that fails, its message prefixed by the run's number and values.
+        """
+        keys = list(overrides)
+        for key in keys:
+            if not isinstance(key, str) or key.split(".")[0] not in schema.TOP_KEYS:
+                raise ScenarioError(f"{shown(key)} is not a known key: its first part must be one of "
+                                    + ", ".join(sorted(schema.TOP_KEYS)))
+        n = len(overrides[keys[0]]) if keys else 0
+        # the top level's checks read no table's contents: only keys outside the tables change them
+        document = any(key.split(".")[0] not in BUILT_TABLES or "." not in key for key in keys)
+        memo: dict = {}
+        seen: set[str] = set()
+        for i in range(n):
+            row = [(key, overrides[key][i]) for key in keys]
+            signature = repr(row)
+            if signature in seen:
+                continue
+            seen.add(signature)
+            if len(memo) > MAX_KEPT_BUILDS:
+                memo.clear()
+            try:
+                data = applied(self.data, [(k, schema.clean(v, k)) for k, v in row])
+                if document:
+                    schema.check_document(data)
+                sched = build_schedule(data, memo)
+                schema.check_initial(data["initial"], sched.segments[0].loop)
+                sched.y0()
+            except OscadaptError as exc:
+                values = ", ".join(f"{k}[{i}] = {shown(v)}" for k, v in row)
+                raise exc.within(f"run {i} of the overrides ({values})") from None
 
     def schedule_with(self, overrides: Mapping[str, Any], built: dict | None = None) -> Schedule:
         """``self.with_overrides(overrides).schedule()``, kept in ``built`` (a dict the caller
@@ -180,32 +292,7 @@ class Scenario:
         return sched
 
     def _build_schedule(self) -> Schedule:
-        t_end = self.t_end
-        events = sorted(self.data.get("events", []), key=lambda e: e["t"])
-        cuts = {0.0, t_end, *[float(e["t"]) for e in events]}
-        t_on = self.adapt_from
-        if t_on is not None and 0 < t_on < t_end:
-            cuts.add(t_on)
-        cuts = sorted(cuts)
-        segments, prev = [], None
-        for ta, tb in zip(cuts[:-1], cuts[1:]):
-            data = copy.deepcopy(self.data)
-            for k, ev in enumerate(events):
-                if ev["t"] <= ta:
-                    for key, value in ev["set"].items():
-                        set_dotted(data, key, value)
-            try:
-                loop = build_loop(data, ta)
-            except OscadaptError as exc:
-                if ta > 0:
-                    raise ScenarioError(f"after the events at t <= {ta:g}: {exc}") from None
-                raise
-            if prev is not None and loop == prev.loop:
-                loop = prev.loop
-            segments.append(prev := Segment(ta, tb, loop))
-        options = construct(SolverOptions, self.data.get("solver", {}), "solver")
-        return Schedule(tuple(segments), copy.deepcopy(self.data["initial"]),
-                        output_dt=float(self.data.get("output_dt", 0.01)), options=options)
+        return build_schedule(self.data)
 
     # -- validation ---------------------------------------------------------------------------
     def _validate(self) -> None:
@@ -215,8 +302,9 @@ class Scenario:
         sched = self.schedule()  # builds every closed loop: validates plant, controller, command
         schema.check_initial(self.data["initial"], sched.segments[0].loop)
         sched.y0()
-        for name in self.variant_names:
-            self.variant(name)
+        if getattr(self, "check_variants", True):
+            for name in self.variant_names:
+                self.variant(name)
 
 
 def _read(path: Path) -> tuple[dict, str]:

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import FLOAT_MAX, ParameterError, ScenarioError, shown
+from ..errors import FLOAT_MAX, ParameterError, ScenarioError, check_integer, shown
 from ..output import check_file_name
 
 TOP_KEYS = {"id", "title", "figure", "description", "t_end", "output_dt", "plant", "command",
@@ -127,9 +127,8 @@ def check_document(d: dict) -> None:
     string(d["title"], "title", one_line=True)
     if "description" in d:
         string(d["description"], "description")
-    if "figure" in d and (isinstance(d["figure"], bool) or not isinstance(d["figure"], int)
-                          or not 0 <= d["figure"] <= 9999):
-        raise ParameterError("figure", d["figure"], "an integer in [0, 9999]")
+    if "figure" in d:
+        check_integer("figure", d["figure"], minimum=0, maximum=9999)
     t_end = number(d["t_end"], "t_end", positive=True)
     dt = number(d.get("output_dt", 0.01), "output_dt", positive=True)
     if dt > t_end:

@@ -4,10 +4,15 @@
 ``simulate_many(scenario, overrides)`` runs N variations of a scenario in parallel
 (:mod:`oscadapt.sim.fast.batch`). Each loop structure's functions are generated from the
 parts' declarations (:mod:`oscadapt.sim.fast.codegen`); the integrator that runs them is
-:mod:`oscadapt.sim.fast.integrator`.
+:mod:`oscadapt.sim.fast.integrator`. numba's cache of both is read by :mod:`.numba_cache`, which
+treats a corrupt entry as a miss.
 """
 
-from .batch import BatchSummary, simulate_many
+from . import numba_cache
+
+numba_cache.install()  # before the integrator is compiled or loaded (on import of .batch)
+
+from .batch import BatchSummary, simulate_many  # noqa: E402
 from .engine import simulate_fast
 
 __all__ = ["BatchSummary", "simulate_fast", "simulate_many"]

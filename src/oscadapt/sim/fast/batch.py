@@ -7,8 +7,10 @@ key's value (or its negative, e.g. ``sign_b``-scaled rows) in both, and is then 
 from the override array. Keys with any other effect (a derived parameter such as the stick-slip
 saturation limit a0 + a1, or a change of segments, sample grid or element kinds) make the batch
 encode every run from its own scenario (slower, same results) or, for structural changes, fail.
-The runs at the ends of each override array (first, last, minimum, maximum) are built as full
-scenarios, which validates their values and checks the direct rows bit for bit.
+Every run is checked first as a single run is (:meth:`Scenario.check_runs
+<oscadapt.scenarios.Scenario.check_runs>`: checks across keys included); the runs at the ends of
+each override array (first, last, minimum, maximum) are built as full scenarios, which checks the
+direct rows bit for bit.
 """
 
 from __future__ import annotations
@@ -18,8 +20,9 @@ from typing import Mapping
 
 import numpy as np
 
-from ...errors import ParameterError, ScenarioError
+from ...errors import BudgetError, ParameterError, ScenarioError
 from ...scenarios import Scenario
+from ..schedule import Schedule
 from ..trajectory import Trajectory
 from . import codes as C
 from .encode import Encoded, encode_schedule
@@ -147,6 +150,7 @@ def batch_parameters(scenario: Scenario, overrides: Mapping[str, object], built:
     """
     arrays = _override_arrays(overrides)
     n = next(iter(arrays.values())).shape[0]
+    scenario.check_runs({k: a.tolist() for k, a in arrays.items()})
     built = {} if built is None else built
     base = _encode_run(scenario, arrays, 0, built)
     flat_rows = [a.reshape(n, -1) for a in arrays.values()]
@@ -211,9 +215,12 @@ def simulate_many(scenario: Scenario, overrides: Mapping[str, object],
     batches keep up to :data:`~oscadapt.sim.fast.engine.EVENTS_PER_RUN` events per run in a first pass and run the runs
     with more again, with room for all of their events.
     """
+    built = {} if built is None else built
     enc, fp, y0, opt = batch_parameters(scenario, overrides, built)
     n = fp.shape[0]
     if not summary:
+        first = {k: np.asarray(v, dtype=float)[0].tolist() for k, v in overrides.items()}
+        check_memory(n, scenario.schedule_with(first, built))
         return _trajectories(scenario.name, enc, fp, y0, opt)
     out, res, evlog, diag = run_encoded(enc, fp, y0, opt, samples=False, parallel=True)
     codes = res[:, C.RES_STATUS].astype(int)
@@ -229,6 +236,23 @@ def simulate_many(scenario: Scenario, overrides: Mapping[str, object],
         t_diverged=np.where(diverged, res[:, C.RES_T_STOP], np.nan),
         status=status, steps=diag[:, C.D_STEPS].copy(), events=diag[:, C.D_EVENTS].copy(),
         settle_time=settle, max_abs_gain=res[:, C.RES_MAX_GAIN].copy())
+
+
+def check_memory(n: int, schedule: Schedule) -> None:
+    """Refuse, before anything runs, ``n`` trajectories of ``schedule``'s sample grid (the
+    same for every run of a batch) whose samples would pass ``solver.max_memory_mb``.
+
+    Raises
+    ------
+    BudgetError
+        Naming the memory, the limit and the key that raises it.
+    """
+    mib = n * schedule.sample_bytes() / 2**20
+    limit = schedule.options.max_memory_mb
+    if mib > limit:
+        raise BudgetError(f"{n} trajectories would take about {mib:.4g} MiB, more than "
+                          f"solver.max_memory_mb = {limit:g}; use summary=True, fewer runs or "
+                          "fewer samples, or raise solver.max_memory_mb")
 
 
 def _trajectories(name: str, enc: Encoded, fp: np.ndarray, y0: np.ndarray,

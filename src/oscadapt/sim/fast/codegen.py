@@ -27,7 +27,9 @@ gives a new file and a fresh compilation, never stale code.
 
 from __future__ import annotations
 
+import atexit
 import ctypes
+import errno
 import functools
 import hashlib
 import importlib.util
@@ -35,7 +37,10 @@ import inspect
 import os
 import platform
 import re
+import shutil
 import sys
+import tempfile
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
@@ -44,7 +49,7 @@ import numba
 import numpy as np
 from numba.experimental.function_type import _get_jit_address, _get_wrapper_address
 
-from ...errors import SimulationError
+from ...errors import CacheWarning, SimulationError
 from ...parts import Part, declared_arity
 from ..closedloop import ClosedLoop
 from ...plants.statespace import CallablePlant
@@ -142,6 +147,20 @@ def cache_dir() -> Path:
     return Path(base) / "oscadapt"
 
 
+#: The folder of this process's modules when the cache folder cannot be used (made on first
+#: need, removed at exit).
+_FALLBACK: list[Path] = []
+
+
+def _fallback_dir() -> Path:
+    """A private temporary folder for this process's compiled modules, removed at exit."""
+    if not _FALLBACK:
+        folder = Path(tempfile.mkdtemp(prefix="oscadapt-cache-"))
+        atexit.register(shutil.rmtree, folder, ignore_errors=True)
+        _FALLBACK.append(folder)
+    return _FALLBACK[0]
+
+
 def _dependency_sources(source: str) -> list[str]:
     """The text of every module the generated source imports parts or helpers from."""
     out = []
@@ -155,20 +174,93 @@ def _dependency_sources(source: str) -> list[str]:
     return out
 
 
-def _load(key: str, text: str) -> ModuleType:
-    folder = cache_dir()
+def _write_module(folder: Path, key: str, text: str) -> Path:
+    """``folder/loop_<key>.py`` holding ``text``: written (atomically, by way of a file of this
+    process's own) unless it holds it already.
+
+    Raises
+    ------
+    OSError, ValueError
+        When the folder cannot be made or written, or the module's name is taken by other
+        than a file (a folder, say: it is left as it is).
+    """
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"loop_{key}.py"
-    if not path.exists() or path.read_text(encoding="utf-8") != text:
-        tmp = folder / f".loop_{key}.{os.getpid()}.tmp"
+    if path.is_file() and not path.is_symlink():
+        try:
+            if path.read_text(encoding="utf-8") == text:
+                return path
+        except (OSError, UnicodeDecodeError):
+            pass  # unreadable or not this text: written again below
+    elif path.exists() or path.is_symlink():
+        raise IsADirectoryError(errno.EISDIR, "the module's name is taken by other than a file",
+                                str(path))
+    tmp = folder / f".loop_{key}.{os.getpid()}.tmp"
+    try:
         tmp.write_text(text, encoding="utf-8")
         os.replace(tmp, path)
+    finally:
+        if tmp.is_file():
+            tmp.unlink()
+    return path
+
+
+def _exec_module(key: str, path: Path) -> ModuleType:
+    """Import the generated module at ``path`` (numba compiles its functions, or loads them
+    from its cache beside it)."""
     name = f"oscadapt_loop_{key}"
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module
-    spec.loader.exec_module(module)
+    try:
+        spec.loader.exec_module(module)
+    except BaseException:
+        sys.modules.pop(name, None)
+        raise
     return module
+
+
+def _load(key: str, text: str) -> ModuleType:
+    """The compiled module of ``text``, from the cache folder (:func:`cache_dir`).
+
+    A cache folder that cannot be used (``OSCADAPT_CACHE_DIR`` naming a file, a path below a
+    file or a folder that cannot be written; the module's file replaced by a folder; a folder
+    numba cannot cache in) gives a one-line :class:`~oscadapt.errors.CacheWarning`, and the
+    module is compiled in a temporary folder of this process instead. numba's cache entries
+    that cannot be read are compiled again (:mod:`.numba_cache`).
+
+    Raises
+    ------
+    SimulationError
+        Naming ``OSCADAPT_CACHE_DIR`` and the folder, when neither the cache folder nor a
+        temporary folder can be used.
+    """
+    folder = cache_dir()
+    where = (f"{str(folder)!r} (OSCADAPT_CACHE_DIR)" if os.environ.get("OSCADAPT_CACHE_DIR")
+             else f"{str(folder)!r} (the default; OSCADAPT_CACHE_DIR chooses another)")
+    try:
+        return _exec_module(key, _write_module(folder, key, text))
+    except (OSError, ValueError, RuntimeError) as exc:
+        if isinstance(exc, RuntimeError) and "cannot cache" not in str(exc):
+            raise  # only numba's "cannot cache function ...: no locator available for file ..."
+        reason = _reason(exc)
+    try:
+        fallback = _fallback_dir()
+        module = _exec_module(key, _write_module(fallback, key, text))
+    except (OSError, ValueError, RuntimeError) as exc:
+        raise SimulationError(f"the compiled-code cache folder {where} "
+                              f"cannot be used ({reason}), nor a temporary folder ({_reason(exc)}); "
+                              "set OSCADAPT_CACHE_DIR to a folder that can be written") from None
+    warnings.warn(f"the compiled-code cache folder {where} cannot be used ({reason}); compiled in the temporary folder {str(fallback)!r} for this "
+                  "process instead", CacheWarning, stacklevel=4)
+    return module
+
+
+def _reason(exc: BaseException) -> str:
+    """An error as one short phrase (an OS error: its text and the file it names)."""
+    if isinstance(exc, OSError) and exc.strerror:
+        return exc.strerror + (f": {exc.filename}" if exc.filename else "")
+    return " ".join(str(exc).split())[:200]
 
 
 # --------------------------------------------------------------------------------------------
