@@ -17,6 +17,7 @@ from .errors import (BudgetError, CacheWarning, DivergenceWarning, OscadaptError
                      SimulationError, shown)
 from .scenarios import Claim, Scenario, load_scenario, paper_ids
 from .sim import ClosedLoop, Schedule, Segment, SolverOptions, Trajectory, simulate_reference
+from .sim.trajectory import note_excursions
 
 ENGINES = ("reference", "fast")
 
@@ -35,7 +36,10 @@ def simulate(scenario: Scenario | str, engine: str = "reference") -> Trajectory:
 
     A run that stops early (``status`` ``"diverged"`` or ``"failed"``) returns the trajectory
     up to there with a message, and emits a :class:`DivergenceWarning`. Bad input raises an
-    :class:`OscadaptError` naming the key, before anything runs.
+    :class:`OscadaptError` naming the key, before anything runs. Its ``diagnostics`` say how
+    many switching excursions were shorter than the mean step (``short_excursions``,
+    :func:`~oscadapt.sim.trajectory.note_excursions`): a result that can move by far more than
+    ``solver.rtol``; compare a run at a tighter tolerance.
     """
     scenario = _scenario(scenario)
     if not isinstance(engine, str) or engine not in ENGINES:
@@ -50,6 +54,7 @@ def simulate(scenario: Scenario | str, engine: str = "reference") -> Trajectory:
     else:
         traj = simulate_reference(schedule, name=scenario.name)
     attach_monitor(schedule, traj)
+    note_excursions(traj)
     return traj
 
 

@@ -129,6 +129,11 @@ def _cmd_run(args) -> int:
 
         print(LyapunovReport(**{k: v for k, v in d["lyapunov"].items() if k != "holds"}).describe())
     print(f"wrote {csv_path} and {png_path}")
+    if d.get("short_excursions"):
+        print(f"oscadapt: note: {d['short_excursions']} switching excursion(s) shorter than the mean "
+              f"step (the shortest {d['shortest_excursion']:.3g} s, ending at t = "
+              f"{d['shortest_excursion_at']:.6g}): the result may depend on solver.rtol; compare a "
+              "run with a tighter solver.rtol", file=sys.stderr)
     if traj.stopped:
         print(f"oscadapt: {traj.message}; the trajectory up to there is in {csv_path}", file=sys.stderr)
         return EXIT_DIVERGED

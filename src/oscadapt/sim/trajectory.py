@@ -131,3 +131,34 @@ class Trajectory:
             fh.write(",".join(cols) + "\n")
             np.savetxt(fh, table, delimiter=",", fmt="%.12g")
         return path
+
+
+def note_excursions(traj: Trajectory) -> None:
+    """Add to ``traj.diagnostics`` how short its switching excursions are, the sign of a result
+    that is sensitive to the solver's tolerance.
+
+    An *excursion* is a slot leaving a mode and coming back to it (an adaptation dead-zone
+    gate opened and closed, say). One shorter than the run's mean step is resolved inside a
+    step, on the dense output, and a shallow one nearly grazes its surface: whether it happens
+    at all, and how long it lasts, then turns on errors of the size of ``solver.rtol``, and
+    the trajectory after it can change by far more than the tolerance.
+    Both engines get the same keys: ``short_excursions`` (how many are shorter than the mean
+    step), and ``shortest_excursion`` and ``shortest_excursion_at`` (its length and end time)
+    when there is one.
+    """
+    steps = max(int(traj.diagnostics.get("steps", 0)), 1)
+    mean_step = (float(traj.t_stop) - float(traj.t[0])) / steps if len(traj.t) else 0.0
+    last: dict[str, tuple[float, int, int]] = {}
+    shortest, at, short = float("inf"), float("nan"), 0
+    for t, slot, before, after in traj.events:
+        prev = last.get(slot)
+        if prev is not None and (prev[1], prev[2]) == (after, before):  # back to the mode it left
+            length = t - prev[0]
+            short += length < mean_step
+            if length < shortest:
+                shortest, at = length, t
+        last[slot] = (t, before, after)
+    traj.diagnostics["short_excursions"] = short
+    if at == at:  # found one
+        traj.diagnostics["shortest_excursion"] = shortest
+        traj.diagnostics["shortest_excursion_at"] = at
