@@ -353,6 +353,19 @@ def build_loop(data: dict, t: float, memo: dict | None = None) -> ClosedLoop | S
 MODEL_KEYS = {"A", "B", "C", "E", "d", "K_s", "R"}
 
 
+def _same_shape(key: str, value, shape: tuple) -> None:
+    """``value`` as an array of ``shape`` (the plant's), else an error naming ``key``."""
+    try:
+        got = np.shape(np.asarray(value, dtype=float))
+    except (TypeError, ValueError):
+        got = None
+    if got != tuple(shape):
+        what = (f"{shape[0]} x {shape[1]} matrix" if len(shape) == 2
+                else f"vector of {shape[0]} numbers")
+        raise ParameterError(key, value, f"a {what}, the shape of the plant's {key.split('.')[-1]}"
+                             + (f" (got {' x '.join(map(str, got))})" if got else ""))
+
+
 def check_model(table: dict, plant, ctable: dict, controller):
     """Run Theorem 1's design checks against the ``[model]`` table (defaults from the plant);
     returns the run's :class:`~oscadapt.control.lyapunov.LyapunovFunction`."""
@@ -368,10 +381,15 @@ def check_model(table: dict, plant, ctable: dict, controller):
         C = E = np.eye(A.shape[0])
     else:
         A = B = C = E = d = None
-    given = {"A": A, "B": B, "C": C, "E": E, "d": d, **{k: v for k, v in table.items() if k != "K_s"}}
+    plant_given = {"A": A, "B": B, "C": C, "E": E, "d": d}
+    given = {**plant_given, **{k: v for k, v in table.items() if k != "K_s"}}
     for key in ("A", "B", "C", "E"):
         if given[key] is None:
             raise ScenarioError(f"model.{key} is missing (this plant kind gives no default)")
+    for key in ("A", "B", "d"):  # the plant fixes the state and input dimensions
+        default = plant_given[key]
+        if key in table and default is not None:
+            _same_shape(f"model.{key}", table[key], np.shape(default))
     R = table.get("R", ctable.get("R"))
     try:
         B = np.asarray(given["B"], dtype=float)
