@@ -125,9 +125,10 @@ def check_integer(name: str, value: Any, minimum: int = 0, maximum: int | None =
                else f"an integer >= {minimum}")
     if isinstance(value, np.generic) and isinstance(value, (np.integer, np.floating)):
         value = value.item()
+    given = value
     if isinstance(value, float) and math.isfinite(value) and value.is_integer():
         value = int(value)
     if (isinstance(value, bool) or not isinstance(value, int) or value < minimum
             or (maximum is not None and value > maximum)):
-        raise ParameterError(name, value, allowed)
+        raise ParameterError(name, given, allowed)
     return value

@@ -20,7 +20,7 @@ from typing import Mapping
 
 import numpy as np
 
-from ...errors import BudgetError, ParameterError, ScenarioError
+from ...errors import BudgetError, OscadaptError, ParameterError, ScenarioError
 from ...scenarios import Scenario
 from ..schedule import Schedule
 from ..trajectory import Trajectory
@@ -122,7 +122,10 @@ def _direct_map(scenario: Scenario, arrays: dict[str, np.ndarray], base: Encoded
         others = a[a != a[0]]
         if others.size == 0:
             continue
-        probe = encode_schedule(scenario.schedule_with({**first, key: float(others[0])}, built))
+        try:  # the first run with only this key changed: not a run of the batch, maybe not valid
+            probe = encode_schedule(scenario.schedule_with({**first, key: float(others[0])}, built))
+        except OscadaptError:
+            return None  # every run was checked: encode each from its own scenario
         if not _same_structure(base, probe):
             raise ScenarioError(f"{key} changes the segments, sample grid or element kinds of the "
                                 "scenario; it cannot vary within a batch")
