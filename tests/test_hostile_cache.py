@@ -104,6 +104,7 @@ def test_corrupt_loop_cache_entries_are_compiled_again(warm, tmp_path, suffix, h
     out = _child(cache)
     assert out["error"] is None and out["r"] == warm[1]
     assert out["warnings"], "a corrupt entry gives a CacheWarning"
+    assert len({m for _, m in out["warnings"]}) == len(out["warnings"])  # once per file
     assert all("cannot be read" in m and "\n" not in m and str(cache) in m for _, m in out["warnings"])
     again = _child(cache)  # the entries were rewritten
     assert again["error"] is None and again["r"] == warm[1] and again["warnings"] == []
@@ -237,8 +238,8 @@ def test_integrator_cache_corruption_is_a_miss(tmp_path):
     cache_file = caching.IndexDataCacheFile(str(tmp_path), "f", ("stamp", 1))
     for data in (b"", b"\x80\x04garbage", os.urandom(100), pickle.dumps(numba_version()) + pickle.dumps(42)):
         index.write_bytes(data)
+        numba_cache._WARNED.clear()
         with pytest.warns(oa.CacheWarning, match=r"f\.nbi cannot be read"):
             assert cache_file.load("key") is None
-    with pytest.warns(oa.CacheWarning):
-        cache_file.save("key", ("data",))  # a save over a corrupt index writes a good one
+    cache_file.save("key", ("data",))  # a save over a corrupt index writes a good one (warned once)
     assert cache_file.load("key") == ("data",)

@@ -20,7 +20,14 @@ from numba.core import caching
 from ...errors import CacheWarning
 
 
+#: The files warned about in this process (numba reads an index twice, to load and to save).
+_WARNED: set[str] = set()
+
+
 def _warn(path: str, exc: BaseException) -> None:
+    if path in _WARNED:
+        return
+    _WARNED.add(path)
     text = " ".join(str(exc).split())[:200]
     warnings.warn(f"numba's compiled-code cache file {path} cannot be read ({type(exc).__name__}: "
                   f"{text}); compiling again and rewriting it", CacheWarning, stacklevel=2)
