@@ -47,7 +47,9 @@ class AdaptiveStateFeedback(Part):
         g = np.asarray(self.gain, dtype=float)
         if g.shape != (m.size, m.size) or not np.all(np.isfinite(g)):
             raise ParameterError("gain", self.gain, f"a finite {m.size} x {m.size} matrix")
-        if not np.allclose(g, g.T) or np.linalg.eigvalsh(g).min() <= 0:
+        # np.allclose(g, g.T) for finite g, without its general-case cost (checked per run
+        # of a batch)
+        if not np.all(np.abs(g - g.T) <= 1e-8 + 1e-5 * np.abs(g.T)) or np.linalg.eigvalsh(g).min() <= 0:
             raise ParameterError("gain", self.gain, "a symmetric positive-definite matrix")
         object.__setattr__(self, "m", tuple(float(v) for v in m))
         object.__setattr__(self, "gain", tuple(tuple(float(v) for v in row) for row in g))
