@@ -122,6 +122,8 @@ class Scenario:
     :meth:`variant`. The data is kept as the nested dict of the TOML file. The schedule built
     when the scenario is validated is kept and returned by :meth:`schedule` while the data is
     unchanged (an edit of ``data`` in place is seen, validated and rebuilt on the next call).
+    ``check_variants`` (a file as loaded) also checks every variant at once; a scenario derived
+    by :meth:`with_overrides` checks each when it is asked for (:meth:`variant`).
     """
 
     def __init__(self, data: dict, source: str | None = None, path: Path | None = None,
