@@ -203,8 +203,9 @@ def simulate_many(scenario: Scenario, overrides: Mapping[str, object],
         4001 a run, about half the batch's time): a sweep that needs only the final states
         runs about twice as fast with ``output_dt`` set to ``t_end``.
     built
-        Schedules of some runs already built by the caller (:meth:`Scenario.schedule_with`;
-        :func:`oscadapt.simulate_many` passes those its checks built).
+        Schedules of some runs already built by the caller (:meth:`Scenario.schedule_with`).
+        Every run is checked first as a single run is (:meth:`Scenario.check_runs`), and the
+        trajectories' memory against ``solver.max_memory_mb`` (:func:`check_memory`).
 
     Returns
     -------
