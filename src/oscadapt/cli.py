@@ -20,7 +20,7 @@ from typing import Any, Sequence
 from . import ENGINES, __version__, load_scenario, simulate
 from .analysis.cli import add_analyze_parser, cmd_analyze
 from .scenarios import all_ids
-from .errors import DivergenceWarning, OscadaptError, ScenarioError, SweepWarning, shown
+from .errors import CacheWarning, DivergenceWarning, OscadaptError, ScenarioError, SweepWarning, shown
 
 EXIT_OK, EXIT_DIVERGED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 #: The longest message printed for an error.
@@ -134,6 +134,11 @@ def _cmd_run(args) -> int:
 
         print(LyapunovReport(**{k: v for k, v in d["lyapunov"].items() if k != "holds"}).describe())
     print(f"wrote {csv_path} and {png_path}")
+    if d.get("short_excursions"):
+        print(f"oscadapt: note: {d['short_excursions']} switching excursion(s) shorter than the mean "
+              f"step (the shortest {d['shortest_excursion']:.3g} s, ending at t = "
+              f"{d['shortest_excursion_at']:.6g}): the result may depend on solver.rtol; compare a "
+              "run with a tighter solver.rtol", file=sys.stderr)
     if traj.stopped:
         print(f"oscadapt: {traj.message}; the trajectory up to there is in {csv_path}", file=sys.stderr)
         return EXIT_DIVERGED
@@ -220,15 +225,6 @@ def _cmd_sweep(args) -> int:
                 max_memory_mb=MAX_MEMORY_MB if args.max_memory_mb is None else args.max_memory_mb)
     with warnings.catch_warnings():
         warnings.simplefilter("always", SweepWarning)  # a recovered fault: one line each
-        shown_as = warnings.showwarning
-
-        def show(message, category, *rest, **kw):
-            if issubclass(category, SweepWarning):
-                _error(str(message), "warning")
-            else:
-                shown_as(message, category, *rest, **kw)
-
-        warnings.showwarning = show
         try:
             ds, done = run_plan(plan, workers=args.workers, scheduler=args.scheduler,
                                 chunk=args.chunk, out=args.out, progress=True)
@@ -283,6 +279,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError:  # not the main thread: keep Python's handler
         previous = None
     hook, sys.unraisablehook = sys.unraisablehook, _Interrupt.unraisable
+    show, warnings.showwarning = warnings.showwarning, _show_warning
     try:
         status = COMMANDS[args.command](args)
         _Interrupt.check()
@@ -298,8 +295,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_INTERRUPTED
     finally:
         sys.unraisablehook = hook
+        warnings.showwarning = show
         if previous is not None:
             signal.signal(signal.SIGINT, previous)
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """``warnings.showwarning``: a :class:`CacheWarning` or :class:`SweepWarning` (a fault
+    recovered from: the command goes on) as one line of stderr; any other warning as Python
+    shows it."""
+    if issubclass(category, (CacheWarning, SweepWarning)):
+        _error(str(message), "warning")
+    else:
+        out = sys.stderr if file is None else file
+        out.write(warnings.formatwarning(message, category, filename, lineno, line))
 
 
 def _error(message: str, kind: str = "error") -> None:
