@@ -14,7 +14,7 @@ from typing import Mapping
 import numpy as np
 
 from .errors import (BudgetError, CacheWarning, DivergenceWarning, OscadaptError, ParameterError, ScenarioError,
-                     SimulationError, shown)
+                     SimulationError, SweepWarning, shown)
 from .scenarios import Claim, Scenario, load_scenario, paper_ids
 from .sim import ClosedLoop, Schedule, Segment, SolverOptions, Trajectory, simulate_reference
 from .sim.trajectory import note_excursions
@@ -128,7 +128,7 @@ from . import analysis  # noqa: E402  (describing functions, limit cycles: oa.an
 __all__ = [
     "CacheWarning", "Claim", "ClosedLoop", "DivergenceWarning", "ENGINES", "OscadaptError", "ParameterError",
     "Scenario", "ScenarioError", "Schedule", "Segment", "SimulationError", "SolverOptions",
-    "Trajectory", "load_scenario", "paper_ids", "simulate", "simulate_many", "simulate_reference",
-    "sweep", "analysis",
+    "SweepWarning", "Trajectory", "load_scenario", "paper_ids", "simulate", "simulate_many",
+    "simulate_reference", "sweep", "analysis",
 ]
 __version__ = "0.1.0"

@@ -185,12 +185,12 @@ class ClosedLoop(HybridLoop):
                                  "\"input\" or a state of the plant: " + ", ".join(self.plant.state_names))
         object.__setattr__(self, "slots", tuple(self.plant.slots) + gates)
 
-    @property
+    @functools.cached_property
     def state_names(self) -> tuple[str, ...]:
         return (tuple(self.plant.state_names) + tuple(self.controller.state_names)
                 + self.element_state_names)
 
-    @property
+    @functools.cached_property
     def element_state_names(self) -> tuple[str, ...]:
         """The slots' internal states, named ``<slot>_<state>``."""
         return tuple(f"{s.name}_{name}" for s in self.slots for name in s.element.state_names())
