@@ -46,6 +46,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from conditions import machine  # benchmarks/conditions.py
+
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 RESULTS = HERE / "README_TIMINGS.md"
@@ -260,15 +262,6 @@ README_KEYS = {
     "suite": "the whole test suite (`--suite`), wall, in minutes",
     "suite_cpu": "the same, CPU time (user + system), in minutes",
 }
-
-
-def machine() -> str:
-    cpu = platform.machine()
-    try:
-        cpu = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}"
 
 
 def versions() -> str:

@@ -26,11 +26,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+from conditions import load, machine  # benchmarks/conditions.py
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -85,13 +86,6 @@ def child(src: Path, rounds: int) -> dict:
     return json.loads(out.strip().splitlines()[-1])
 
 
-def _load() -> str:
-    try:
-        return ", ".join(f"{v:.2f}" for v in os.getloadavg())
-    except OSError:
-        return "n/a"
-
-
 def _commit(tree: Path) -> str:
     try:
         return subprocess.run(["git", "-C", str(tree), "rev-parse", "--short", "HEAD"],
@@ -110,14 +104,14 @@ def main(argv=None) -> int:
     trees = [("this checkout", ROOT)]
     if args.baseline is not None:
         trees.append(("baseline", args.baseline.resolve()))
-    load_before = _load()
+    load_before = load()
     results: dict[str, list[dict]] = {name: [] for name, _ in trees}
     for _ in range(args.repeats):
         for name, tree in trees:
             results[name].append(child(tree / "src", args.rounds))
     lines = ["# The reference engine's cost per field evaluation (benchmarks/reference_engine.py)", "",
-             f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; {platform.processor() or platform.machine()}, "
-             f"{os.cpu_count()} cores; load average before {load_before}, after {_load()}; "
+             f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; {machine()}; "
+             f"load average before {load_before}, after {load()}; "
              f"{args.repeats} children per tree, alternating, {args.rounds} runs each (fastest kept).", "",
              "input-relay (Fig. 14), reference engine: run time / nfev against a plain numpy right-hand "
              "side of the same loop, both measured in the same process.", "",

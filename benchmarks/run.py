@@ -70,6 +70,7 @@ import numpy as np  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
 
 import peers  # noqa: E402
+from conditions import load, machine  # noqa: E402 - benchmarks/conditions.py
 
 SCENARIO = "hardening-spring"
 RELAY = "input-relay"
@@ -130,10 +131,6 @@ def fmt_e(x: float) -> str:
 
 def verdict(ok: bool) -> str:
     return "**met**" if ok else "**NOT met**"
-
-
-def load() -> str:
-    return ", ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
 def quiet_simulate(sc, engine: str):
@@ -684,15 +681,6 @@ def versions() -> dict[str, str]:
     except OSError:
         v["gcc"] = "not found"
     return v
-
-
-def machine() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        cpu = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}"
 
 
 def git_state() -> str:
