@@ -225,3 +225,28 @@ def test_every_tolerance_of_the_hybrid_semantics_is_defined_in_one_module_only()
                 if name.lstrip("_") in names:
                     twice.append(f"{path.relative_to(package)}: {name}")
     assert not twice, twice
+
+
+def test_the_stop_messages_are_written_once():
+    """Both engines word a stopped run with oscadapt.hybrid's functions: no other module of the
+    package spells a stop reason out."""
+    import ast
+    from pathlib import Path
+
+    import oscadapt
+
+    phrases = ("exceeds the divergence bound", "integration failed at", "without time advancing",
+               "switching events by", "steps in a row shorter than", "after solver.max_steps")
+    package = Path(oscadapt.__file__).parent
+    found = []
+    for path in package.rglob("*.py"):
+        if path.name == "hybrid.py" and path.parent == package:
+            continue
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        docstrings = {id(n.body[0].value) for n in ast.walk(tree)
+                      if isinstance(n, (ast.Module, ast.ClassDef, ast.FunctionDef)) and n.body
+                      and isinstance(n.body[0], ast.Expr) and isinstance(n.body[0].value, ast.Constant)}
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docstrings:
+                found += [f"{path.relative_to(package)}: {p!r}" for p in phrases if p in node.value]
+    assert not found, found

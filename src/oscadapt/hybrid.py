@@ -44,3 +44,42 @@ ROOT_AT_START = 1e-13
 SAME_INSTANT = 1e-12
 #: ... and more than this many of them in a row are Zeno switching: the run stops.
 ZENO_SWITCHES = 50
+
+
+# -- the reasons a run stops before t_end, in the words both engines use ------------------------
+def state_text(name: str, value: float) -> str:
+    """A state and its value, as the stop messages name it."""
+    return f"{name} = {value:.4g}"
+
+
+def diverged_message(t: float, state: str, bound: float, initial: bool = False) -> str:
+    """A state beyond ``solver.divergence_bound`` (or not finite), at the start or at ``t``."""
+    return (f"diverged at t = {t:.6g}: {'the initial state ' if initial else ''}{state} exceeds "
+            f"the divergence bound {bound:g}")
+
+
+def failed_message(t: float, why: str, state: str) -> str:
+    """The integrator could not go on (its step fell below the spacing of floating-point numbers)."""
+    return f"integration failed at t = {t:.6g} ({why}); largest state {state}"
+
+
+def zeno_message(t: float, slot: str) -> str:
+    """More than :data:`ZENO_SWITCHES` switches at the same instant."""
+    return f"Zeno switching at t = {t:.9g}: slot {slot!r} switches without time advancing"
+
+
+def max_events_message(t: float, max_events: int) -> str:
+    """More switching events than ``solver.max_events``."""
+    return (f"more than solver.max_events = {max_events} switching events by t = {t:.6g}; "
+            "raise solver.max_events if this is expected")
+
+
+def max_steps_message(t: float, max_steps: int) -> str:
+    """More steps than ``solver.max_steps``."""
+    return (f"stopped at t = {t:.6g} after solver.max_steps = {max_steps} steps; raise "
+            "solver.max_steps if this is expected")
+
+
+def min_step_message(t: float, min_step: float) -> str:
+    """:data:`SHORT_STEPS` steps in a row shorter than ``solver.min_step``."""
+    return f"stopped at t = {t:.6g}: {SHORT_STEPS} steps in a row shorter than solver.min_step = {min_step:g}"

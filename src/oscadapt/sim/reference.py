@@ -22,7 +22,8 @@ from scipy.optimize import brentq
 from ..errors import DivergenceWarning
 from ..hybrid import (
     CROSSING_RATE, FD_STEP, GUARD_BAND, ON_SURFACE, ROOT_AT_START, SAME_INSTANT, SAMPLE_EDGE, SHORT_STEPS,
-    SLIDE_BAND, ZENO_SWITCHES,
+    SLIDE_BAND, ZENO_SWITCHES, diverged_message, failed_message, max_events_message, max_steps_message,
+    min_step_message, state_text, zeno_message,
 )
 from ..nonlinear import SLIDE
 from .closedloop import ClosedLoop
@@ -187,11 +188,9 @@ class _Budget:
         self.steps += 1
         self.short = self.short + 1 if t - t_old < self.min_step else 0
         if self.steps > self.max_steps:
-            return (f"stopped at t = {t:.6g} after solver.max_steps = {self.max_steps} "
-                    "steps; raise solver.max_steps if this is expected")
+            return max_steps_message(t, self.max_steps)
         if self.short >= SHORT_STEPS:
-            return (f"stopped at t = {t:.6g}: {SHORT_STEPS} steps in a row shorter than "
-                    f"solver.min_step = {self.min_step:g}")
+            return min_step_message(t, self.min_step)
         return ""
 
 
@@ -304,8 +303,7 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
 
     try:
         if not np.all(np.isfinite(y)) or np.max(np.abs(y)) > opts.divergence_bound:
-            raise _Stop(t, f"diverged at t = {t:.6g}: the initial state {_worst_state(names, y)} "
-                           f"exceeds the divergence bound {opts.divergence_bound:g}")
+            raise _Stop(t, diverged_message(t, _worst_state(names, y), opts.divergence_bound, initial=True))
         for k, seg in enumerate(schedule.segments):
             if seg.loop is not loop:
                 loop = seg.loop
@@ -335,8 +333,7 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                     first_step = piece.first_step
                 record(piece.sample_t, piece.sample_y, loop, cur_modes, cur_mems)
                 if piece.failed or not np.all(np.isfinite(piece.y)):
-                    raise _Stop(piece.t, f"integration failed at t = {piece.t:.6g} ({piece.failed}); "
-                                         f"largest state {_worst_state(names, piece.y)}")
+                    raise _Stop(piece.t, failed_message(piece.t, piece.failed, _worst_state(names, piece.y)))
                 t, y = piece.t, piece.y
                 if piece.budget:
                     raise _Stop(t, piece.budget, "failed")
@@ -349,8 +346,7 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                 if piece.fired is not None:
                     action = events.actions[piece.fired]
                     if action is None:
-                        raise _Stop(t, f"diverged at t = {t:.6g}: {_worst_state(names, y)} exceeds "
-                                       f"the divergence bound {opts.divergence_bound:g}")
+                        raise _Stop(t, diverged_message(t, _worst_state(names, y), opts.divergence_bound))
                     i, target, guard = action
                     modes, mems = _switch(loop, t, y, cur_modes, cur_mems, i, target, guard, diag)
                     event_log.append((t, loop.slots[i].name, cur_modes[i], modes[i]))
@@ -367,14 +363,12 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                     if t - last_event_t < SAME_INSTANT * max(1.0, abs(t)):
                         same_time_events += 1
                         if same_time_events > ZENO_SWITCHES:
-                            raise _Stop(t, f"Zeno switching at t = {t:.9g}: slot {loop.slots[i].name!r} "
-                                           "switches without time advancing", "failed")
+                            raise _Stop(t, zeno_message(t, loop.slots[i].name), "failed")
                     else:
                         same_time_events = 0
                     last_event_t = t
                     if diag["events"] > opts.max_events:
-                        raise _Stop(t, f"more than solver.max_events = {opts.max_events} switching events "
-                                       f"by t = {t:.6g}; raise solver.max_events if this is expected", "failed")
+                        raise _Stop(t, max_events_message(t, opts.max_events), "failed")
     except _Stop as exc:
         status, message, t_stop = exc.status, exc.message, exc.t
         if not sample_t:  # stopped before the first step: keep the initial sample
@@ -559,4 +553,4 @@ def _worst_state(names, y) -> str:
     y = np.asarray(y, dtype=float)
     bad = np.where(~np.isfinite(y))[0]
     j = int(bad[0]) if bad.size else int(np.argmax(np.abs(y)))
-    return f"{names[j]} = {y[j]:.4g}"
+    return state_text(names[j], y[j])

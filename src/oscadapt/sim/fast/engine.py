@@ -9,6 +9,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numba
 import numpy as np
 
+from ... import hybrid
 from ...errors import DivergenceWarning
 from ..schedule import Schedule
 from ..trajectory import EventLog, Trajectory
@@ -98,24 +99,17 @@ def stop_message(enc: Encoded, res_row: np.ndarray, opt_row: np.ndarray) -> str:
     if status == C.STATUS_OK:
         return ""
     if status == C.STATUS_ZENO:
-        return (f"Zeno switching at t = {t:.9g}: slot {enc.slot_names[worst]!r} switches "
-                "without time advancing")
+        return hybrid.zeno_message(t, enc.slot_names[worst])
     if status == C.STATUS_MAX_EVENTS:
-        return (f"more than solver.max_events = {int(opt_row[C.OPT_MAX_EVENTS])} switching events "
-                f"by t = {t:.6g}; raise solver.max_events if this is expected")
+        return hybrid.max_events_message(t, int(opt_row[C.OPT_MAX_EVENTS]))
     if status == C.STATUS_MAX_STEPS:
-        return (f"stopped at t = {t:.6g} after solver.max_steps = {int(opt_row[C.OPT_MAX_STEPS])} "
-                "steps; raise solver.max_steps if this is expected")
+        return hybrid.max_steps_message(t, int(opt_row[C.OPT_MAX_STEPS]))
     if status == C.STATUS_MIN_STEP:
-        return (f"stopped at t = {t:.6g}: {C.SHORT_STEPS} steps in a row shorter than "
-                f"solver.min_step = {opt_row[C.OPT_MIN_STEP]:g}")
-    state = f"{enc.state_names[worst]} = {res_row[C.RES_WORST_VALUE]:.4g}"
+        return hybrid.min_step_message(t, opt_row[C.OPT_MIN_STEP])
+    state = hybrid.state_text(enc.state_names[worst], res_row[C.RES_WORST_VALUE])
     if status == C.STATUS_DIVERGED:
-        initial = "the initial state " if t == enc.tseg[0] else ""
-        return (f"diverged at t = {t:.6g}: {initial}{state} exceeds the divergence bound "
-                f"{opt_row[C.OPT_BOUND]:g}")
-    return (f"integration failed at t = {t:.6g} (the step size fell below the spacing of "
-            f"floating-point numbers); largest state {state}")
+        return hybrid.diverged_message(t, state, opt_row[C.OPT_BOUND], initial=t == enc.tseg[0])
+    return hybrid.failed_message(t, "the step size fell below the spacing of floating-point numbers", state)
 
 
 def build_trajectory(enc: Encoded, out: np.ndarray, res_row: np.ndarray, evlog: np.ndarray,
