@@ -1,6 +1,7 @@
-"""The tolerances of the hybrid (switching) semantics, written once for both engines.
+"""The tolerances of the hybrid (switching) semantics and the words of its stop reasons, written
+once for both engines.
 
-The reference engine reads them as Python numbers; the compiled integrator
+The reference engine reads the tolerances as Python numbers; the compiled integrator
 (:mod:`oscadapt.sim.fast.integrator`) freezes them into its machine code, so this file is one of
 its ``COMPILED_FROM`` sources: an edit here must be followed by the new digest there, or the
 integrator refuses to import instead of running with the old values. No other module of the

@@ -84,7 +84,7 @@ from ..guard_model import EXCURSION_ITERATIONS
 #: this file changes, not when they do: an edit of one of them must change this file too, so
 #: importing with another digest is an error that says what to write here.
 COMPILED_FROM = ("sim/fast/codes.py", "sim/guard_model.py", "hybrid.py")
-COMPILED_FROM_DIGEST = "ac8735651fca4505"
+COMPILED_FROM_DIGEST = "3554a9ca48fe1bea"
 
 
 def compiled_from_digest() -> str:
