@@ -77,7 +77,8 @@ def test_square_refuses_bad_parameters_naming_them(kwargs, key):
 @pytest.mark.parametrize("times, values, key", [
     ([1.0, 1.0], [0.0, 1.0], "times"), ([2.0, 1.0], [0.0, 1.0], "times"), ([], [], "times"),
     ([1.0, float("nan")], [0.0, 1.0], "times"), ([1.0, 2.0], [0.0], "values"),
-    ([1.0], [float("inf")], "values"), ([1.0], ["a"], "values"),
+    ([1.0], [float("inf")], "values"), ([1.0], ["a"], "values"), ([[1.0, 2.0]], [0.0, 1.0], "times"),
+    ([1.0, 2.0], {"a": 1}, "values"), (list(range(1, MAX_JUMPS + 2)), list(range(MAX_JUMPS + 1)), "times"),
 ])
 def test_steps_refuses_bad_parameters_naming_them(times, values, key):
     with pytest.raises(oa.OscadaptError, match=key):
@@ -88,6 +89,8 @@ def test_a_square_with_too_many_jumps_is_refused_before_it_runs():
     sc = oa.load_scenario("hardening-spring")
     with pytest.raises(oa.BudgetError, match="command.period"):
         sc.with_overrides({"command": dict(SQUARE, period=40.0 / MAX_JUMPS), "events": []}).schedule()
+    with pytest.raises(oa.BudgetError, match=r"command.period = 1e-300 gives about 8e\+301 jumps"):
+        sc.with_overrides({"command": dict(SQUARE, period=1e-300), "events": []}).schedule()
 
 
 def test_the_schedule_is_cut_at_every_jump_with_the_constant_in_force():

@@ -121,8 +121,8 @@ class Square(_Piecewise):
         return offset - amplitude
 
     def jumps(self, t0: float, t1: float) -> np.ndarray:
+        _check_jump_count(2.0 * (t1 - t0) / self.period, "command.period", self.period)
         first, last = math.floor(t0 / self.period), math.ceil(t1 / self.period)
-        _check_jump_count(2 * (last - first), "command.period", self.period)
         n = np.arange(first, last + 1, dtype=float)
         edges = np.concatenate([n * self.period, (n + self.duty) * self.period])
         edges = np.unique(edges)
@@ -144,7 +144,7 @@ class Steps(_Piecewise):
             raise ParameterError("times", self.times, "strictly increasing instants")
         if values.size != times.size:
             raise ParameterError("values", self.values, f"{times.size} numbers, one per instant in times")
-        _check_jump_count(times.size, "command.times", f"{times.size} instants")
+        _check_jump_count(float(times.size), "command.times", f"{times.size} instants")
         object.__setattr__(self, "times", tuple(times.tolist()))
         object.__setattr__(self, "values", tuple(values.tolist()))
 
@@ -167,18 +167,18 @@ class Steps(_Piecewise):
 MAX_JUMPS = 100_000
 
 
-def _check_jump_count(count: int, key: str, value) -> None:
+def _check_jump_count(count: float, key: str, value) -> None:
     if count > MAX_JUMPS:
-        raise BudgetError(f"{key} = {value} gives about {count} jumps of the command in the run, more than "
+        raise BudgetError(f"{key} = {value} gives about {count:.3g} jumps of the command in the run, more than "
                           f"{MAX_JUMPS} (each is a restart of the integration); lengthen it or shorten t_end")
 
 
 def _finite_vector(name: str, value) -> np.ndarray:
     try:
-        arr = np.atleast_1d(np.asarray(value, dtype=float)).ravel()
+        arr = np.atleast_1d(np.asarray(value, dtype=float))
     except (TypeError, ValueError, OverflowError):
         raise ParameterError(name, value, "a list of real numbers") from None
-    if arr.size == 0 or not np.all(np.isfinite(arr)):
+    if arr.ndim != 1 or arr.size == 0 or not np.all(np.isfinite(arr)):
         raise ParameterError(name, value, "a non-empty list of finite numbers")
     return arr
 
