@@ -46,23 +46,22 @@ class HybridLoop:
         return tuple(Slot(name, el, "controller")
                      for name, el in self.robust.gates(tuple(self.controller.state_names)))
 
-    def _robust_values(self, e, c) -> list[float]:
-        """The inputs of the robust law's gates at error ``e`` and gains ``c``."""
-        v = np.zeros(len(self.robust_slots))
-        if v.size:
-            self.robust.call("values", np.asarray(e, dtype=float), np.asarray(c, dtype=float), v)
-        return v.tolist()
+    def _robust_values(self, e, c, v: np.ndarray) -> None:
+        """The inputs of the robust law's gates at error ``e`` and gains ``c`` (float arrays),
+        into ``v``."""
+        if len(self.robust_slots):
+            self.robust.bind("values", 3)(e, c, v)
 
     def _robust_update(self, e, c, dc: np.ndarray, w_gates, vd: np.ndarray) -> None:
-        """The robust law applied to the update ``dc`` (in place), given its gates' outputs;
-        writes the gates' input rates (the update before the law) into ``vd``."""
+        """The robust law applied to the update ``dc`` (in place) at error ``e`` and gains
+        ``c`` (float arrays), given its gates' outputs ``w_gates``; writes the gates' input rates
+        (the update before the law) into ``vd``."""
         if self.robust is None:
             return
-        e, c = np.asarray(e, dtype=float), np.asarray(c, dtype=float)
         nr = len(self.robust_slots)
         if nr and self.robust.declares("rates"):
-            self.robust.call("rates", e, c, dc, vd[:nr])
-        self.robust.call("modify", e, c, dc, np.asarray(w_gates[:nr], dtype=float))
+            self.robust.bind("rates", 4)(e, c, dc, vd[:nr])
+        self.robust.bind("modify", 4)(e, c, dc, w_gates[:nr])
 
     def element_states(self, y) -> list[np.ndarray]:
         """Each slot's internal states (empty arrays for elements without)."""
@@ -295,10 +294,6 @@ class _Wiring:
         self.field = plant.bind("field", 5)
         self.extras = plant.bind("extras", 5)
         self.laws = tuple(sp.bind("law", 1) for sp in plant.subparts())
-        robust = loop.robust
-        self.r_values = robust.bind("values", 3) if self.nr else None
-        self.r_rates = robust.bind("rates", 4) if self.nr and robust.declares("rates") else None
-        self.r_modify = robust.bind("modify", 4) if robust is not None else None
         self.hold = loop.gate_slots[-1].element.bind("signal", 1) if loop.hold_when_saturated else None
         self.elements = tuple(s.element for s in loop.slots)
         self.maps = tuple(el.bind("map", 4) for el in self.elements)
@@ -344,8 +339,7 @@ class _Wiring:
         up = u + float(self.disturbance(t, 0, 0, 1)) if self.matched else u
         v = np.zeros(self.ns)
         self.inputs(y[:self.npl], up, v)
-        if self.r_values is not None:
-            self.r_values(x, c, v[self.nps:self.nps + self.nr])
+        self.loop._robust_values(x, c, v[self.nps:self.nps + self.nr])
         if self.hold is not None:
             v[self.ns - 1] = float(self.hold(u))
         return u, up, v
@@ -370,10 +364,7 @@ class _Wiring:
         if not self.adapting:
             return
         self.adapt(x, c, dc)
-        if self.r_modify is not None:
-            if self.r_rates is not None:
-                self.r_rates(x, c, dc, vd_gates[:self.nr])
-            self.r_modify(x, c, dc, w_gates[:self.nr])
+        self.loop._robust_update(x, c, dc, w_gates, vd_gates)
         if self.hold is not None:
             dc *= w_gates[-1]
 

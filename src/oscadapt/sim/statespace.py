@@ -108,7 +108,9 @@ class StateSpaceLoop(HybridLoop):
         """The gates' inputs at (t, y)."""
         n = self.n_plant
         yy, zz = self._measured(t, y[:n])
-        return self._robust_values(zz, y[n:])
+        v = np.zeros(len(self.slots))
+        self._robust_values(np.asarray(zz, dtype=float), np.asarray(y[n:], dtype=float), v)
+        return v.tolist()
 
     def evaluate(self, t, y, modes=(), mems=()):
         """(dy, the gates' inputs, their input rates) at (t, y) in the discrete state."""
@@ -120,12 +122,14 @@ class StateSpaceLoop(HybridLoop):
         dx = np.array(self.plant.derivative(t, x, u + self._disturbance(t) if matched else u), dtype=float)
         if self.disturbance is not None and not matched:
             dx[self.plant.state_names.index(self.disturbance_enters)] += self._disturbance(t)
-        v = self._robust_values(zz, c)
+        zz = np.asarray(zz, dtype=float)
+        v = np.zeros(len(self.slots))
+        self._robust_values(zz, c, v)
         vd = np.zeros(len(self.slots))
         if self.adapting:
             dc = np.array(self.controller.derivative(yy, zz, c), dtype=float)
             w = [s.element.output(modes[i], v[i], mems[i]) for i, s in enumerate(self.slots)]
-            self._robust_update(zz, c, dc, w, vd)
+            self._robust_update(zz, c, dc, np.array(w), vd)
         else:
             dc = np.zeros(c.size)
         return np.concatenate([dx, dc]), v, vd
