@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import functools
 import json
 import multiprocessing
 import os
@@ -55,7 +54,7 @@ def figure_name(scenario: Scenario) -> str:
 
 @dataclass
 class _Experiment:
-    """One experiment, simulated and checked (in a worker process or here)."""
+    """One experiment, simulated and checked (in worker processes or here)."""
 
     scenario: Scenario
     runs: dict[str, Trajectory]
@@ -64,17 +63,29 @@ class _Experiment:
     png: bytes | None
 
 
-def _experiment(sid: str, engine: str, figures: bool) -> _Experiment:
-    """Simulate one experiment, check its claims and draw its figure (nothing is written:
-    the files are written by the process that owns the output folder)."""
-    from .plot import figure_png
+def _run(sid: str, variant: str, engine: str) -> tuple[Trajectory, float]:
+    """One run of one experiment and its time (a worker's task)."""
+    from . import simulate
 
     scenario = load_scenario(sid)
     t0 = time.perf_counter()
-    runs = run_scenario(scenario, engine)
-    seconds = time.perf_counter() - t0
-    results = check_claims(scenario, runs)
-    return _Experiment(scenario, runs, results, seconds, figure_png(scenario, runs) if figures else None)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DivergenceWarning)
+        traj = simulate(scenario.variant(variant), engine=engine)
+    return traj, time.perf_counter() - t0
+
+
+def _figure(sid: str, runs: dict[str, Trajectory]) -> bytes:
+    """One experiment's figure (a worker's task)."""
+    from .plot import figure_png
+
+    return figure_png(load_scenario(sid), runs)
+
+
+def _finish(scenario: Scenario, runs: dict[str, Trajectory], seconds: float, png) -> _Experiment:
+    """The experiment with its claims checked and its figure (when asked) drawn."""
+    return _Experiment(scenario, runs, check_claims(scenario, runs), seconds,
+                       png.get() if png is not None else None)
 
 
 def _ignore_interrupts() -> None:
@@ -90,25 +101,54 @@ def available_cores() -> int:
         return os.cpu_count() or 1
 
 
+class _Here:
+    """Runs a task at once, in this process (``jobs`` = 1), with a pool's ``apply_async``."""
+
+    class _Done:
+        def __init__(self, value):
+            self._value = value
+
+        def get(self):
+            return self._value
+
+    def apply_async(self, fn, args=()):
+        return self._Done(fn(*args))
+
+
 def _experiments(ids: list[str], engine: str, figures: bool, jobs: int) -> Iterator[_Experiment]:
-    """The experiments in the order of ``ids``. The first runs in this process (with the fast
-    engine it compiles or loads the integrator, which forked workers then share); with
-    ``jobs`` > 1 the others run in that many worker processes, which a Ctrl-C here stops."""
-    yield _experiment(ids[0], engine, figures)
-    rest = ids[1:]
-    if jobs <= 1 or len(rest) <= 1:
-        for sid in rest:
-            yield _experiment(sid, engine, figures)
-        return
-    methods = multiprocessing.get_all_start_methods()
-    context = multiprocessing.get_context("fork" if "fork" in methods else None)
-    pool = context.Pool(min(jobs, len(rest)), initializer=_ignore_interrupts)
+    """The experiments in the order of ``ids``, each run of each a task of its own: with
+    ``jobs`` > 1 they are spread over that many worker processes (one long experiment's
+    variants run side by side), and each figure is drawn by a worker as soon as its runs are
+    in. The first run is made in this process before the workers start (with the fast engine it
+    compiles or loads the integrator, which the forked workers then share); a Ctrl-C here stops
+    the workers."""
+    scenarios = [load_scenario(sid) for sid in ids]
+    tasks = [(sc.id, v) for sc in scenarios for v in ["main", *sc.variant_names]]
+    first = _run(*tasks[0], engine)
+    pool = None
+    if jobs > 1 and len(tasks) > 2:
+        methods = multiprocessing.get_all_start_methods()
+        context = multiprocessing.get_context("fork" if "fork" in methods else None)
+        pool = context.Pool(min(jobs, len(tasks) - 1), initializer=_ignore_interrupts)
+    runner = pool if pool is not None else _Here()
     try:
-        yield from pool.imap(functools.partial(_experiment, engine=engine, figures=figures), rest)
-        pool.close()
+        pending = {tasks[0]: _Here._Done(first)}
+        pending.update({task: runner.apply_async(_run, (*task, engine)) for task in tasks[1:]})
+        ready = None  # the previous experiment, waiting for its figure
+        for sc in scenarios:  # each experiment's runs in; its figure goes to the workers
+            got = {v: pending.pop((sc.id, v)).get() for v in ["main", *sc.variant_names]}
+            runs = {v: traj for v, (traj, _) in got.items()}
+            png = runner.apply_async(_figure, (sc.id, runs)) if figures else None
+            if ready is not None:
+                yield _finish(*ready)
+            ready = (sc, runs, sum(s for _, s in got.values()), png)
+        yield _finish(*ready)
+        if pool is not None:
+            pool.close()
     finally:
-        pool.terminate()
-        pool.join()
+        if pool is not None:
+            pool.terminate()
+            pool.join()
 
 
 def reproduce(out: str | Path, engine: str = "reference", ids: list[str] | None = None,
