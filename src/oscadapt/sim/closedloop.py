@@ -24,6 +24,18 @@ from ..nonlinear import SLIDE, Saturation
 from ..plants.base import Slot
 
 
+def magnitude(y: np.ndarray) -> float:
+    """max |y_i| of a float array (the scale of the hybrid tolerances)."""
+    return float(np.abs(y).max())
+
+
+def rate_along(fn, t: float, y: np.ndarray, f: np.ndarray) -> float:
+    """d/dt of ``fn(t, y)`` along the field ``f`` at (t, y), by central differences with the
+    step :data:`oscadapt.hybrid.FD_STEP` scaled to t, y and f."""
+    scale = max(1.0, abs(t), magnitude(y))
+    eps = FD_STEP * scale / max(magnitude(f), 1.0)
+    return (fn(t + eps, y + eps * f) - fn(t - eps, y - eps * f)) / (2.0 * eps)
+
 
 class HybridLoop:
     """What both closed loops share about their slots (the plant's elements and the robust
@@ -104,11 +116,8 @@ class HybridLoop:
 
     def rate_along_flow(self, fn, t, y, modes, mems) -> float:
         """d/dt of ``fn(t, y)`` along the flow of the discrete state, by central differences."""
-        f = self.derivative(t, y, modes, mems)
-        scale = max(1.0, abs(t), float(np.max(np.abs(y))))
-        eps = FD_STEP * scale / max(float(np.max(np.abs(f))), 1.0)
         y = np.asarray(y, dtype=float)
-        return (fn(t + eps, y + eps * f) - fn(t - eps, y - eps * f)) / (2.0 * eps)
+        return rate_along(fn, t, y, self.derivative(t, y, modes, mems))
 
     def switching_rate(self, i, t, y, modes, mems) -> float:
         """d/dt of slot ``i``'s switching value along the flow."""
@@ -320,13 +329,9 @@ class _Wiring:
     def _measured(self, t, k: int, e0: float, e1: float) -> np.ndarray:
         """The error (k = 0) or its rate (k = 1) as the controller measures it: the true
         ``[e0, e1]`` plus the noise's k-th derivative."""
-        out = np.empty(2)
-        out[0] = e0
-        out[1] = e1
-        if self.noise is not None:
-            out[0] += self.noise(t, k, 0, 2)
-            out[1] += self.noise(t, k, 1, 2)
-        return out
+        if self.noise is None:
+            return np.array((e0, e1))
+        return np.array((e0 + self.noise(t, k, 0, 2), e1 + self.noise(t, k, 1, 2)))
 
     def _error(self, t, y):
         """(r_des, r_des', x as the controller measures it, its controller states c)."""
@@ -339,7 +344,8 @@ class _Wiring:
         up = u + float(self.disturbance(t, 0, 0, 1)) if self.matched else u
         v = np.zeros(self.ns)
         self.inputs(y[:self.npl], up, v)
-        self.loop._robust_values(x, c, v[self.nps:self.nps + self.nr])
+        if self.nr:
+            self.loop._robust_values(x, c, v[self.nps:self.nps + self.nr])
         if self.hold is not None:
             v[self.ns - 1] = float(self.hold(u))
         return u, up, v

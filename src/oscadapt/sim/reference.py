@@ -21,12 +21,12 @@ from scipy.optimize import brentq
 
 from ..errors import DivergenceWarning
 from ..hybrid import (
-    CROSSING_RATE, FD_STEP, GUARD_BAND, ON_SURFACE, ROOT_AT_START, SAME_INSTANT, SAMPLE_EDGE, SHORT_STEPS,
+    CROSSING_RATE, GUARD_BAND, ON_SURFACE, ROOT_AT_START, SAME_INSTANT, SAMPLE_EDGE, SHORT_STEPS,
     SLIDE_BAND, ZENO_SWITCHES, diverged_message, failed_message, max_events_message, max_steps_message,
     min_step_message, state_text, zeno_message,
 )
 from ..nonlinear import SLIDE
-from .closedloop import ClosedLoop
+from .closedloop import ClosedLoop, magnitude, rate_along
 from .guard_model import EXCURSION_ITERATIONS, bump
 from .schedule import Schedule
 from .trajectory import Trajectory
@@ -109,7 +109,7 @@ class _Events:
         """Event ``j``'s value at (t, y) (``inputs``: the slots' (v, vdot) there, if known)."""
         kind = self.kinds[j]
         if kind == 3:
-            return self.bound - float(np.max(np.abs(y)))
+            return self.bound - magnitude(y)
         loop = self.loop
         if kind == 2:
             i, target, _ = self.actions[j]
@@ -194,6 +194,20 @@ class _Budget:
         return ""
 
 
+def _root(g, a: float, b: float, ga: float, gb: float) -> float:
+    """The root of ``g`` in [a, b] by Brent's method (as ``solve_ivp`` locates its events), its
+    values ``ga`` and ``gb`` at the ends known (of opposite signs, or one of them 0): they are
+    not evaluated again."""
+    if ga == 0.0:
+        return a
+    if gb == 0.0:
+        return b
+
+    def known(t):
+        return ga if t == a else (gb if t == b else g(t))
+    return brentq(known, a, b, xtol=_ROOT_TOL, rtol=_ROOT_TOL)
+
+
 def _active(g, g_new, direction) -> np.ndarray:
     """The events whose values changed sign in their direction over a step (as in scipy's
     ``solve_ivp``, a value reaching 0 counts)."""
@@ -247,8 +261,8 @@ def _integrate_piece(fun, t, y, t_bound, opts, events: _Events, budget: _Budget,
         fired, stop = None, end
         active = _active(start.g, end.g, events.direction)
         if active.size:
-            roots = [brentq(lambda tt, j=j: events.value(j, tt, dense(tt)), t_old, t_new,
-                            xtol=_ROOT_TOL, rtol=_ROOT_TOL) for j in active]
+            roots = [_root(lambda tt, j=j: events.value(j, tt, dense(tt)), t_old, t_new,
+                           start.g[j], end.g[j]) for j in active]
             k = int(np.argmin(roots))
             fired, t_root = int(active[k]), float(roots[k])
             y_root = dense(t_root)
@@ -302,7 +316,7 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
         sample_y.extend(ys)
 
     try:
-        if not np.all(np.isfinite(y)) or np.max(np.abs(y)) > opts.divergence_bound:
+        if not np.all(np.isfinite(y)) or magnitude(y) > opts.divergence_bound:
             raise _Stop(t, diverged_message(t, _worst_state(names, y), opts.divergence_bound, initial=True))
         for k, seg in enumerate(schedule.segments):
             if seg.loop is not loop:
@@ -310,7 +324,7 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                 modes, mems = _reconcile(loop, t, y, modes, mems)
             last_segment = k == len(schedule.segments) - 1
             while t < seg.t_end:
-                events = _Events(loop, modes, mems, opts.divergence_bound, max(1.0, float(np.max(np.abs(y)))))
+                events = _Events(loop, modes, mems, opts.divergence_bound, max(1.0, magnitude(y)))
                 cur_modes, cur_mems = list(modes), list(mems)
                 sliding = any(m == SLIDE and s.element.slides for m, s in zip(cur_modes, loop.slots))
                 if sliding:
@@ -387,14 +401,6 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                       diagnostics=diag, events=event_log, name=name)
 
 
-def _guard_rate(fn, t, y, f):
-    """d/dt of ``fn(t, y)`` along the field ``f`` at (t, y), by central differences (the step
-    ends' fields are known: this costs two guard evaluations)."""
-    scale = max(1.0, abs(t), float(np.max(np.abs(y))))
-    eps = FD_STEP * scale / max(float(np.max(np.abs(f))), 1.0)
-    return (fn(t + eps, y + eps * f) - fn(t - eps, y - eps * f)) / (2.0 * eps)
-
-
 def _excursion(g, fn, d, ta, tb, ga, gb, ra, rb, interp, fun):
     """An excursion of a guard (``g(t)`` on the dense output ``interp``, ``fn(t, y)``,
     direction ``d``) across its surface and back within the step [ta, tb], on the same side at
@@ -418,7 +424,7 @@ def _excursion(g, fn, d, ta, tb, ga, gb, ra, rb, interp, fun):
         gq = d * fn(xq, yq)
         if gq >= 0.0:
             return xa, xq, d * ga, d * gq
-        rq = d * _guard_rate(fn, xq, yq, np.asarray(fun(xq, yq), dtype=float))
+        rq = d * rate_along(fn, xq, yq, np.asarray(fun(xq, yq), dtype=float))
         if rq > 0.0:  # still rising: the top is after xq
             xa, ga, ra = xq, gq, rq
         else:
@@ -438,7 +444,7 @@ class _StepEnd:
         if j not in self.rates:
             if self.f is None:
                 self.f = np.asarray(fun(self.t, self.y), dtype=float)
-            self.rates[j] = _guard_rate(fn, self.t, self.y, self.f)
+            self.rates[j] = rate_along(fn, self.t, self.y, self.f)
         return self.rates[j]
 
 
@@ -482,7 +488,7 @@ def _inside_crossing(events: _Events, interp, fun, n_inside: int, a: _StepEnd, b
         if found is None:
             continue
         xa, xb, ga, gb = found
-        tc = xb if gb == 0.0 else (xa if ga == 0.0 else brentq(g, xa, xb, xtol=_ROOT_TOL))
+        tc = _root(g, xa, xb, ga, gb)
         if t_piece < tc < tb and (best is None or tc < best[0]):
             best = (float(tc), j)
     return best
@@ -517,7 +523,7 @@ def _coincident(loop, t, y, modes, mems):
     """(slot, guard) of a guard that another switch at (t, y) put on its surface and that
     crosses it at once (two gains whose updates change sign together), or None. The solver
     would find it only as a root at the restart point, on whichever side rounding put it."""
-    big = max(1.0, float(np.max(np.abs(y))))
+    big = max(1.0, magnitude(y))
     for k, slot in enumerate(loop.slots):
         if slot.element.slides and modes[k] == SLIDE:
             continue
@@ -541,7 +547,7 @@ def _fires_at_once(loop, i, t, y, modes, mems, back_to) -> bool:
         def g(tt, yy, guard=guard):
             return loop.guard_value(i, guard, tt, yy, modes, mems)
         value = g(t, y)
-        big = max(1.0, float(np.max(np.abs(y))))
+        big = max(1.0, magnitude(y))
         if abs(value) > ON_SURFACE * big:
             continue
         if loop.rate_along_flow(g, t, y, modes, mems) * guard.direction > CROSSING_RATE * big:
