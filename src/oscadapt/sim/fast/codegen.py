@@ -20,9 +20,12 @@ of a Python module that
 The file is written under a cache folder (``$OSCADAPT_CACHE_DIR``, else
 ``$XDG_CACHE_HOME/oscadapt`` or ``~/.cache/oscadapt``) with a name that is a hash of
 everything the compiled code depends on: the generated text, the integrator and layout sources,
-the source files of every module that declares a part of the loop, and the numba, numpy and
-Python versions. numba caches the compiled functions beside it. An edited declaration therefore
-gives a new file and a fresh compilation, never stale code.
+the source of every function the loop's compiled code can reach (its parts' declared methods
+and, transitively, the helpers, classes and constants they name, in any module:
+:func:`_reached_sources`), and the numba, numpy and Python versions. numba caches the compiled
+functions beside it. An edited declaration or helper therefore gives a new file and a fresh
+compilation, never stale code, and an edit of a part that a loop does not use leaves that
+loop's compiled code as it is.
 """
 
 from __future__ import annotations
@@ -40,6 +43,7 @@ import re
 import shutil
 import sys
 import tempfile
+import types
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -133,7 +137,7 @@ def _key(source: str) -> str:
     h = hashlib.sha256()
     for text in (source, INTEGRATOR.read_text(encoding="utf-8"), CODES.read_text(encoding="utf-8"),
                  numba.__version__, np.__version__, platform.python_version(),
-                 *_dependency_sources(source)):
+                 *_reached_sources(source)):
         h.update(text.encode("utf-8"))
         h.update(b"\0")
     return h.hexdigest()[:24]
@@ -161,17 +165,98 @@ def _fallback_dir() -> Path:
     return _FALLBACK[0]
 
 
-def _dependency_sources(source: str) -> list[str]:
-    """The text of every module the generated source imports parts or helpers from."""
-    out = []
-    for line in source.splitlines():
-        if line.startswith("from ") and " import " in line and not line.startswith("from numba"):
-            name = line.split()[1]
-            spec = importlib.util.find_spec(name)
-            if spec is not None and spec.origin:
-                out.append(Path(spec.origin).read_text(encoding="utf-8"))
-    out.append(inspect.getsource(sys.modules["oscadapt.parts"]))
+#: Packages whose code the key stands for by their versions (numba, numpy) or not at all
+#: (the standard library): the walk of :func:`_reached_sources` does not enter them.
+_LIBRARIES = frozenset({"numpy", "numba", "llvmlite", "math", "cmath", "builtins", "scipy"})
+
+
+def _in_library(obj) -> bool:
+    module = obj.__name__ if isinstance(obj, ModuleType) else getattr(obj, "__module__", None)
+    return not module or module.split(".")[0] in _LIBRARIES
+
+
+def _code_names(code: types.CodeType) -> list[str]:
+    """The global and attribute names a code object (and the code nested in it) uses."""
+    names = list(code.co_names)
+    for const in code.co_consts:
+        if isinstance(const, types.CodeType):
+            names += _code_names(const)
+    return sorted(set(names))
+
+
+def _function_text(fn: types.FunctionType) -> str:
+    try:
+        text = inspect.getsource(fn)
+    except (OSError, TypeError):  # no source file: the byte code and its constants
+        text = repr((fn.__code__.co_code, fn.__code__.co_consts))
+    return f"{fn.__module__}.{fn.__qualname__}\n{text}"
+
+
+def _entry_points(source: str) -> list:
+    """What the generated ``source`` compiles: each declared method it wraps (``_wrap(_P0.map)``)
+    and each function it imports to call (a user's numba function)."""
+    imported = {}
+    for module, qualname, alias in re.findall(r"^from (\S+) import (\S+) as (\S+)$", source, re.M):
+        if not module.startswith("oscadapt.sim.fast"):
+            obj = importlib.import_module(module)
+            for part in qualname.split("."):
+                obj = getattr(obj, part)
+            imported[alias] = obj
+    wrapped = re.findall(r"= _wrap\((\w+)\.(\w+)\)$", source, re.M)
+    out = [getattr(imported[alias], name) for alias, name in wrapped]
+    out += [obj for alias, obj in imported.items() if not isinstance(obj, type)]
     return out
+
+
+def _reached_sources(source: str) -> list[str]:
+    """The source of every function the compiled code of the generated ``source`` can reach:
+    the declared methods it wraps and the user functions it calls, then, transitively, every
+    function, class and constant their code names (in their globals, their closures, or as an
+    attribute of a module of their own), whatever module it lives in. Library code (numpy,
+    numba, the standard library) is left to the versions in the key.
+
+    So the key changes exactly when code this loop runs changes: an edited helper in another
+    module is compiled afresh, and an edited element that the loop does not use leaves it as it
+    is."""
+    texts: list[str] = []
+    seen: set[int] = set()
+    stack = list(reversed(_entry_points(source)))
+
+    def reach(name: str, obj) -> None:
+        if isinstance(obj, (bool, int, float, complex, str, bytes, tuple)):
+            texts.append(f"{name} = {obj!r}")
+        elif isinstance(obj, np.ndarray):
+            texts.append(f"{name} = {obj.dtype}{obj.shape}:{hashlib.sha256(obj.tobytes()).hexdigest()}")
+        elif _in_library(obj) or id(obj) in seen:
+            return
+        elif isinstance(obj, type):
+            seen.add(id(obj))
+            try:
+                texts.append(f"{obj.__module__}.{obj.__qualname__}\n{inspect.getsource(obj)}")
+            except (OSError, TypeError):
+                texts.append(f"{obj.__module__}.{obj.__qualname__}")
+        elif isinstance(obj, types.FunctionType) or hasattr(obj, "py_func"):
+            stack.append(obj)
+
+    while stack:
+        fn = stack.pop()
+        fn = getattr(fn, "py_func", fn)
+        if not isinstance(fn, types.FunctionType) or id(fn) in seen:
+            continue
+        seen.add(id(fn))
+        texts.append(_function_text(fn))
+        names = _code_names(fn.__code__)
+        free = dict(zip(fn.__code__.co_freevars, (c.cell_contents for c in fn.__closure__ or ())))
+        for name in names + sorted(free):
+            obj = free[name] if name in free else fn.__globals__.get(name)
+            if isinstance(obj, ModuleType):
+                if not _in_library(obj):  # helpers.scale(...): the names it takes from the module
+                    for attr in names:
+                        if hasattr(obj, attr):
+                            reach(f"{obj.__name__}.{attr}", getattr(obj, attr))
+            elif obj is not None:
+                reach(name, obj)
+    return texts
 
 
 def _write_module(folder: Path, key: str, text: str) -> Path:
