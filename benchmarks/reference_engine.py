@@ -8,7 +8,11 @@ in the same process and alternating rounds:
   sampling, restarts) is spread over them;
 * a plain numpy right-hand side of the same closed loop, written out by hand below (linear
   spring and damping, relay with hysteresis on the input, the adaptive law (22)-(24)), timed
-  with ``timeit``.
+  with ``timeit``;
+* scipy's own floor: what a new DOP853, one step, its dense output and Brent's evaluations of
+  it cost on the plain right-hand side, once per restart of the run (the engine restarts at
+  every switch): no engine that drives scipy's integrator through these switches can cost less
+  per evaluation.
 
 Both are CPU times of the process (``time.process_time``): on a shared machine they are less
 disturbed by other processes than wall time.
@@ -39,6 +43,7 @@ ROOT = HERE.parent
 CHILD = r'''
 import json, sys, time, timeit, warnings
 import numpy as np
+from scipy.integrate import DOP853
 import oscadapt as oa
 from oscadapt.sim.reference import simulate_reference
 
@@ -63,8 +68,21 @@ def plain(t, y):
 
 
 y0 = schedule.y0()
+
+
+def scipy_piece():
+    """What scipy alone does for one switch of this run, on the plain right-hand side: a new
+    DOP853 from the switch, its one step, its dense output and the 6 dense-output evaluations of
+    Brent's method (the engine's average per switch)."""
+    solver = DOP853(plain, 0.0, y0, 30.0, rtol=1e-8, atol=1e-10, first_step=4e-3)
+    solver.step()
+    dense = solver.dense_output()
+    for k in range(6):
+        dense(solver.t * (k + 1) / 8)
+
+
 rounds = int(sys.argv[1])
-runs, plains = [], []
+runs, plains, pieces = [], [], []
 for _ in range(rounds):
     t0 = time.process_time()
     traj = simulate_reference(schedule)
@@ -72,9 +90,11 @@ for _ in range(rounds):
     n = 20000
     plains.append(min(timeit.repeat(lambda: plain(0.3, y0), number=n, repeat=5,
                                     timer=time.process_time)) / n)
+    pieces.append(min(timeit.repeat(scipy_piece, number=500, repeat=3, timer=time.process_time)) / 500)
 d = traj.diagnostics
 print(json.dumps({"run_s": min(runs), "nfev": d["nfev"], "steps": d["steps"],
                   "events": d["events"], "plain_s": min(plains), "status": traj.status,
+                  "piece_s": min(pieces), "restarts": d.get("restarts", 0),
                   "r_end": float(traj["r"][-1]), "K1_end": float(traj["K1"][-1])}))
 '''
 
@@ -125,6 +145,13 @@ def main(argv=None) -> int:
         summary[name] = best | {"ratio": ratio}
         lines.append(f"| {name} | {_commit(tree)} | {best['run_s']:.2f} s | {best['nfev']} | {best['steps']} | "
                      f"{best['events']} | {per * 1e6:.1f} us | {best['plain_s'] * 1e6:.2f} us | {ratio:.1f}x |")
+    here = summary["this checkout"]
+    floor = here["piece_s"] * here["restarts"] / here["nfev"]
+    lines += ["", f"scipy's own floor on this run: a new DOP853 at each of its {here['restarts']} restarts, "
+                  f"one step, its dense output and 6 evaluations of it for Brent's method, on the plain "
+                  f"right-hand side, cost {here['piece_s'] * 1e6:.0f} us each: {floor * 1e6:.1f} us per "
+                  f"evaluation, {floor / here['plain_s']:.1f}x the plain right-hand side, before any "
+                  "guard, switch, sample or model of the engine's own."]
     if args.baseline is not None:
         a, b = summary["this checkout"], summary["baseline"]
         lines += ["", f"Run time, this checkout / baseline: {a['run_s'] / b['run_s']:.2f} "
