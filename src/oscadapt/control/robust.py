@@ -104,9 +104,23 @@ class _Leakage(RobustLaw):
     phi0: tuple = param(check="custom", shape="vector", doc="phi's centre")
 
 
+@register_jitable
+def e_rate(e, sigma):
+    """sigma |e|: e-modification's leakage rate."""
+    return sigma * norm(e)
+
+
 @dataclass(frozen=True)
 class SigmaModification(_Leakage):
-    """Leakage towards a centre: c' = g - sigma (c - c0) (Ioannou & Kokotovic 1983)."""
+    """Leakage towards a centre: c' = g - sigma (c - c0) (Ioannou & Kokotovic 1983).
+
+    ``leak_rate`` is the rate of the leakage, sigma (the sampled-data forms of
+    :mod:`oscadapt.digital` integrate the leakage with it).
+    """
+
+    @staticmethod
+    def leak_rate(e, sigma, K0, phi0):
+        return sigma
 
     @staticmethod
     def modify(e, c, dc, w, sigma, K0, phi0):
@@ -115,11 +129,16 @@ class SigmaModification(_Leakage):
 
 @dataclass(frozen=True)
 class EModification(_Leakage):
-    """Leakage scaled by the error: c' = g - sigma |e| (c - c0) (Narendra & Annaswamy 1987)."""
+    """Leakage scaled by the error: c' = g - sigma |e| (c - c0) (Narendra & Annaswamy 1987);
+    ``leak_rate`` is sigma |e|."""
+
+    @staticmethod
+    def leak_rate(e, sigma, K0, phi0):
+        return e_rate(e, sigma)
 
     @staticmethod
     def modify(e, c, dc, w, sigma, K0, phi0):
-        leak(c, dc, sigma * norm(e), K0, phi0)
+        leak(c, dc, e_rate(e, sigma), K0, phi0)
 
 
 @dataclass(frozen=True)
