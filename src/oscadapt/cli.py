@@ -91,6 +91,7 @@ def _build_parser() -> argparse.ArgumentParser:
                      help="worker processes that run the experiments (default: one per available core)")
     _add_sweep_parser(sub)
     add_analyze_parser(sub)
+    _add_export_c_parser(sub)
     return p
 
 
@@ -238,8 +239,35 @@ def _cmd_sweep(args) -> int:
 # -- end of sweep ------------------------------------------------------------------------------
 
 
+# -- export-c (issue 18): the C code of a scenario's sampled-data controller -------------------
+def _add_export_c_parser(sub) -> None:
+    ex = sub.add_parser(
+        "export-c", help="write C99 code of a scenario's sampled-data controller",
+        description="Write DIR/NAME.h, DIR/NAME.c (the discrete controller: one state struct, "
+                    "init, reset, step; no malloc, nothing beyond <math.h>) and DIR/main.c (reads "
+                    "measurements from stdin, writes u). Build: cc -std=c99 DIR/*.c -lm")
+    ex.add_argument("scenario", metavar="ID|FILE")
+    ex.add_argument("--variant", default="main", help="export a named variant of the scenario")
+    ex.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    ex.add_argument("--real", default="double", help="the C type of numbers: double or float")
+    ex.add_argument("--ts", default=None, metavar="TS",
+                    help="the sampling period (default: the scenario's output_dt)")
+    ex.add_argument("--method", default="exact", help="exact, euler or tustin (default exact)")
+
+
+def _cmd_export_c(args) -> int:
+    from .digital.c_export import export_c
+
+    ts = None if args.ts is None else parse_value(args.ts)
+    paths = export_c(load_scenario(args.scenario).variant(args.variant), args.out, real=args.real,
+                     Ts=ts, method=args.method)
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return EXIT_OK
+# -- end of export-c ---------------------------------------------------------------------------
+
+
 COMMANDS = {"list": _cmd_list, "show": _cmd_show, "run": _cmd_run, "reproduce": _cmd_reproduce,
-            "sweep": _cmd_sweep, "analyze": cmd_analyze}
+            "sweep": _cmd_sweep, "analyze": cmd_analyze, "export-c": _cmd_export_c}
 
 
 class _Interrupt:
