@@ -143,8 +143,8 @@ class Form:
         ctrl = self.controller
         if self.family == "state":
             return tuple(f"x{i + 1}" for i in range(ctrl.n))
-        if self.shared:
-            return tuple(f"x{i + 1}" for i in range(ctrl.ny))
+        if self.shared:  # y = z: measured once
+            return tuple(f"y{i + 1}" for i in range(ctrl.ny))
         return tuple(f"y{i + 1}" for i in range(ctrl.ny)) + tuple(f"z{i + 1}" for i in range(ctrl.nz))
 
     @property
