@@ -286,7 +286,8 @@ class _Body:
         body: list[str] = []
         self.emit(self.tree.body, body, 1)
         text = "\n".join(body)
-        lines += [f"    (void){u};" for u in uses if not re.search(rf"\b{u}\b", text)]
+        # a name never read (only assigned, or not used at all) is cast to void: -Wextra -Werror
+        lines += [f"    (void){u};" for u in uses if not re.search(rf"\b{u}\b(?!\s*=[^=])", text)]
         lines += body
         lines.append("}")
         return _Function(cname, ret, writes, "\n".join(lines))
