@@ -124,11 +124,12 @@ def sweep(scenario: Scenario | str, *args, **kwargs):
 
 
 from . import analysis  # noqa: E402  (describing functions, limit cycles: oa.analysis)
+from . import digital  # noqa: E402  (sampled-data controllers and their C code: oa.digital)
 
 __all__ = [
     "CacheWarning", "Claim", "ClosedLoop", "DivergenceWarning", "ENGINES", "OscadaptError", "ParameterError",
     "Scenario", "ScenarioError", "Schedule", "Segment", "SimulationError", "SolverOptions",
     "SweepWarning", "Trajectory", "load_scenario", "paper_ids", "simulate", "simulate_many",
-    "simulate_reference", "sweep", "analysis",
+    "simulate_reference", "sweep", "analysis", "digital",
 ]
 __version__ = "0.1.0"
