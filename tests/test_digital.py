@@ -371,3 +371,32 @@ def test_dataclass_parts_are_not_copied():
     assert d.form.controller is ctrl
     changed = dataclasses.replace(ctrl, lam=7.0)
     assert discretize(changed, 0.01).params["controller.lam"] == 7.0
+
+
+def test_measure_is_what_the_continuous_loop_measures():
+    sc = oa.load_scenario("drift")
+    loop = sc.schedule().segments[0].loop
+    d = discretize(loop, 0.01)
+    y = np.array([0.2, -0.3, 0.0, 0.0, 0.0])
+    x = d.form.measure(loop, 1.5, y)
+    noise = loop.noise.value(1.5)
+    np.testing.assert_allclose(x, [0.2 - 0.5 + noise[0], -0.3 + noise[1]], rtol=1e-15)
+    mimo = oa.load_scenario(EXAMPLES / "mimo-theorem1.toml").schedule().segments[0].loop
+    dm = discretize(mimo, 0.01)
+    xs = np.array([1.0, -1.0, 0.5, 0, 0, 0, 0, 0, 0])
+    np.testing.assert_allclose(dm.form.measure(mimo, 0.0, xs), [1.0, -1.0])
+
+
+def test_a_step_allocates_nothing():
+    import tracemalloc
+
+    d = discretize("hardening-spring", 0.01)
+    x = np.array([0.3, -0.2])
+    d.step(x)
+    tracemalloc.start()
+    before = tracemalloc.get_traced_memory()[0]
+    for _ in range(10_000):
+        d.step(x)
+    after, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    assert after - before < 1024 and peak - before < 4096, (before, after, peak)

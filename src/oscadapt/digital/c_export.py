@@ -162,7 +162,7 @@ class _Body:
                 and node.value.attr == "shape")
 
     def callee(self, node):
-        """(python function, C name) of a call of a translatable function, or None."""
+        """The Python function a call names (from the caller's globals), or None."""
         f = node.func
         if isinstance(f, ast.Name) and f.id in self.resolve and callable(self.resolve[f.id]):
             return self.resolve[f.id]

@@ -231,6 +231,18 @@ class Form:
     def n_work(self) -> int:
         return max(hi for _, hi in self.work_layout.values())
 
+    def measure(self, loop, t: float, y) -> np.ndarray:
+        """The measurement this form's ``step`` takes at (t, y) of a closed loop: what the
+        loop's continuous law measures there (the error with its noise for the oscillator
+        family, [y, z] or y for Theorem 1's); the engines call it at each sample instant."""
+        from ..sim.closedloop import ClosedLoop
+
+        y = np.asarray(y, dtype=float)
+        if isinstance(loop, ClosedLoop):
+            return loop._wiring._error(t, y)[2]
+        yv, zv = loop._measured(t, y[:loop.n_plant])
+        return np.asarray(yv, dtype=float) if self.shared else np.concatenate([yv, zv])
+
     # -- the step map --------------------------------------------------------------------------
     @functools.cached_property
     def _generated(self) -> tuple[str, dict]:
@@ -260,11 +272,6 @@ class Form:
         """``step`` compiled by numba (compiled once per structure and process)."""
         return _compiled(self.source, tuple(sorted(
             (name, _identity(fn)) for name, fn in self.functions.items())), self)
-
-    @property
-    def structure(self) -> tuple:
-        """What the step's code depends on besides parameter values."""
-        return (self.source,)
 
 
 def _fields(part: Part):
