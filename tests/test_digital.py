@@ -335,6 +335,10 @@ def test_kinds_without_a_discrete_form_and_other_refusals():
     d = discretize(_n2(), 0.01)
     with pytest.raises(ParameterError, match=r"^meas = .* expected 2 numbers: x1, x2"):
         d.step(np.zeros(3))
+    with pytest.raises(ParameterError, match=r"^adapt_from = 1.0 is not allowed: expected none for a scenario"):
+        discretize("hardening-spring", 0.01, adapt_from=1.0)
+    with pytest.raises(ParameterError, match=r"^adapt_from = -1"):
+        discretize(_n2(), 0.01, adapt_from=-1.0)
     with pytest.raises(ParameterError, match=r"^initial.K9"):
         discretize(_n2(), 0.01, initial={"K9": 1.0})
     assert issubclass(ParameterError, OscadaptError)
@@ -371,6 +375,19 @@ def test_dataclass_parts_are_not_copied():
     assert d.form.controller is ctrl
     changed = dataclasses.replace(ctrl, lam=7.0)
     assert discretize(changed, 0.01).params["controller.lam"] == 7.0
+
+
+def test_a_loop_before_adapt_from_with_the_scenario_s_adapt_from():
+    sc = oa.load_scenario("hardening-spring").with_overrides({"controller.adapt_from": 0.25})
+    first = sc.schedule().segments[0].loop
+    assert not first.adapting
+    assert discretize(first, 0.1).params["adapt_from"] == math.inf
+    via_loop = discretize(first, 0.1, adapt_from=sc.adapt_from, compiled=False)
+    via_scenario = discretize(sc, 0.1, compiled=False)
+    x = np.array([0.3, 0.2])
+    for _ in range(5):
+        assert via_loop.step(x) == via_scenario.step(x)
+    assert np.array_equal(via_loop.state, via_scenario.state) and via_loop.state[2] != 0.0
 
 
 def test_measure_is_what_the_continuous_loop_measures():

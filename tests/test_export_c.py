@@ -107,6 +107,22 @@ def test_other_methods_and_the_adc_agree_too(tmp_path, method):
     np.testing.assert_allclose(u_c, u_py, rtol=1e-12, atol=1e-12 * np.max(np.abs(u_py)))
 
 
+def _every_scenario():
+    from oscadapt.scenarios import all_ids
+
+    return [(sid, v) for sid in all_ids() for v in ["main", *oa.load_scenario(sid).variant_names]]
+
+
+@needs_cc
+@pytest.mark.parametrize("sid, variant", _every_scenario(), ids=lambda x: str(x))
+def test_every_packaged_scenario_exports_and_builds(tmp_path, sid, variant):
+    export_c(_scenario(sid, variant), tmp_path)
+    exe = _build(tmp_path)
+    ctrl = discretize(_scenario(sid, variant), 0.01, compiled=False)
+    meas = _measurements(ctrl.form.nm)[:50]
+    np.testing.assert_allclose(_run_harness(exe, meas), _python_run(ctrl, meas), rtol=1e-12, atol=1e-12)
+
+
 # -- the C controller inside the plant's simulation ---------------------------------------------
 class _CController:
     """The exported controller as a shared library, stepped through ctypes."""

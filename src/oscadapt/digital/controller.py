@@ -183,14 +183,16 @@ class DiscreteController:
                 f"method={self.method!r}, states={dict(zip(self.state_names, self._c.tolist()))})")
 
 
-def _from_loop(loop) -> dict:
+def _from_loop(loop, adapt_from: float | None = None) -> dict:
     """The form's pieces of a closed loop (:class:`~oscadapt.sim.ClosedLoop` or
-    :class:`~oscadapt.sim.statespace.StateSpaceLoop`)."""
+    :class:`~oscadapt.sim.statespace.StateSpaceLoop`); adaptation from ``adapt_from``, else
+    from 0 when the loop adapts and never when it does not."""
     from ..plants.statespace import CanonicalPlant, LinearPlant
     from ..sim.closedloop import ClosedLoop
 
-    out = {"controller": loop.controller, "robust": loop.robust,
-           "adapt_from": 0.0 if loop.adapting else math.inf}
+    if adapt_from is None:
+        adapt_from = 0.0 if loop.adapting else math.inf
+    out = {"controller": loop.controller, "robust": loop.robust, "adapt_from": adapt_from}
     if isinstance(loop, ClosedLoop):
         out["hold_limit"] = loop.gate_slots[-1].element.limit if loop.hold_when_saturated else None
     else:
@@ -222,7 +224,8 @@ def _from_scenario(scenario) -> tuple[dict, float]:
 
 def discretize(controller, Ts: float, method: str = "exact", delay: float = 0.0,
                quantization: Mapping | None = None, *, robust: Part | None = None,
-               adapt_from: float = 0.0, initial=None, compiled: bool = True) -> DiscreteController:
+               adapt_from: float | None = None, initial=None,
+               compiled: bool = True) -> DiscreteController:
     """The sampled-data form of a controller, a closed loop or a scenario.
 
     Parameters
@@ -244,10 +247,15 @@ def discretize(controller, Ts: float, method: str = "exact", delay: float = 0.0,
     quantization
         None, or ``{"bits": b, "range": R}``: an ADC of b bits (1 to 31) on every measured
         channel, spanning [-R, R] (R a number, or one per channel).
-    robust, adapt_from, initial
-        For a bare controller: its robust law (:mod:`oscadapt.control.robust`), the time
-        adaptation starts, and the initial states (by name, as a mapping, or a vector in the
-        order of ``state_names``; zeros by default).
+    robust, initial
+        For a bare controller: its robust law (:mod:`oscadapt.control.robust`) and the initial
+        states (by name, as a mapping, or a vector in the order of ``state_names``; zeros by
+        default).
+    adapt_from
+        The time adaptation starts, a finite number >= 0: for a bare controller (default 0)
+        and for a loop (default 0 if the loop adapts, never if not: an engine that steps the
+        loops of a schedule passes the scenario's ``adapt_from``, so that the sample interval
+        holding it adapts over its part after it). A scenario has its own.
     compiled
         Step with the numba-compiled map (True) or the same map as plain Python.
 
@@ -265,13 +273,16 @@ def discretize(controller, Ts: float, method: str = "exact", delay: float = 0.0,
     t_end = None
     if isinstance(controller, (str, os.PathLike)):
         controller = load_scenario(controller)
+    t_on = None if adapt_from is None else check_real("adapt_from", adapt_from, nonnegative=True)
     if isinstance(controller, Scenario):
+        if t_on is not None:
+            raise ParameterError("adapt_from", adapt_from, "none for a scenario: it has its own "
+                                 "controller.adapt_from")
         pieces, t_end = _from_scenario(controller)
     elif isinstance(controller, (ClosedLoop, StateSpaceLoop)):
-        pieces = _from_loop(controller)
+        pieces = _from_loop(controller, t_on)
     elif isinstance(controller, Part):
-        t_on = check_real("adapt_from", adapt_from, nonnegative=True)
-        pieces = {"controller": controller, "robust": robust, "adapt_from": t_on}
+        pieces = {"controller": controller, "robust": robust, "adapt_from": t_on or 0.0}
     else:
         raise ParameterError("controller", type(controller).__name__,
                              "a controller, a closed loop, a Scenario, a scenario id or a TOML path")
