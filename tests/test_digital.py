@@ -186,6 +186,8 @@ def test_projection_exact_stops_at_the_bound_and_euler_overshoots():
     exact = _one_step(discretize(ctrl, Ts, robust=law, compiled=False), c0, meas)[0]
     np.testing.assert_allclose(exact, expect, atol=EXACT_TOL)
     assert np.all(np.abs(exact) <= bounds + 1e-15)
+    tustin = _one_step(discretize(ctrl, Ts, "tustin", robust=law, compiled=False), c0, meas)[0]
+    assert np.array_equal(tustin, exact)
     euler = _one_step(discretize(ctrl, Ts, "euler", robust=law, compiled=False), c0, meas)[0]
     np.testing.assert_allclose(euler, c0 + Ts * dc, rtol=1e-15)
     assert np.any(np.abs(euler) > bounds)
