@@ -194,7 +194,7 @@ def _from_loop(loop, adapt_from: float | None = None) -> dict:
         adapt_from = 0.0 if loop.adapting else math.inf
     out = {"controller": loop.controller, "robust": loop.robust, "adapt_from": adapt_from}
     if isinstance(loop, ClosedLoop):
-        out["hold_limit"] = loop.gate_slots[-1].element.limit if loop.hold_when_saturated else None
+        out["hold_limit"] = loop.hold_limit
     else:
         plant = loop.plant
         out["shared"] = isinstance(plant, CanonicalPlant) or (

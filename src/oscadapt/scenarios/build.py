@@ -223,8 +223,47 @@ def hold_when_saturated(table: dict, path: str) -> bool:
 
 
 def _check_keys(table: dict, path: str, required: set, optional: set) -> None:
-    """Unknown and missing keys of a controller table (``kind`` and ``adapt_from`` always allowed)."""
-    _known(table, path, required | optional | {"kind", "adapt_from"}, required)
+    """Unknown and missing keys of a controller table (``kind``, ``adapt_from`` and the sampling
+    keys always allowed)."""
+    _known(table, path, required | optional | {"kind", "adapt_from", *SAMPLING_KEYS}, required)
+
+
+#: The keys of a controller table that sample it (``sample_period`` makes it a sampled-data
+#: controller, docs/sampled.md).
+SAMPLING_KEYS = ("sample_period", "delay", "quantization", "sample_method")
+
+
+def build_sampling(table: dict, path: str, t_end: Any, t_on: float | None):
+    """The controller's :class:`~oscadapt.sim.sampling.Sampling`, or None when it is not sampled.
+
+    ``sample_period`` (Ts, at most t_end), ``delay`` (in [0, Ts], default 0), ``quantization``
+    (``{ bits, range }``, an ADC on the measured error) and ``sample_method`` (``"exact"``,
+    ``"euler"`` or ``"tustin"``, default exact), each error naming its key."""
+    from ..digital.controller import check_delay, check_method, check_period, check_quantization
+    from ..sim.sampling import Sampling
+
+    if "sample_period" not in table:
+        for key in SAMPLING_KEYS[1:]:
+            if key in table:
+                raise ScenarioError(f"{path}.{key} needs {path}.sample_period (it is a setting of a "
+                                    "sampled controller)")
+        return None
+
+    def named(key, fn, *args):
+        try:
+            return fn(*args)
+        except ParameterError as exc:
+            raise ParameterError(f"{path}.{key}" + exc.name.partition("quantization")[2],
+                                 exc.value, exc.allowed) from None
+
+    horizon = t_end if isinstance(t_end, (int, float)) and not isinstance(t_end, bool) else None
+    Ts = named("sample_period", check_period, table["sample_period"], horizon)
+    delay = named("delay", check_delay, table.get("delay", 0.0), Ts)
+    method = named("sample_method", check_method, table.get("sample_method", "exact"))
+    adc = named("quantization", check_quantization, table.get("quantization"), 2)
+    quantization = None if adc is None else (adc[0], tuple(adc[1].tolist()))
+    return Sampling(period=Ts, delay=delay, method=method, quantization=quantization,
+                    adapt_from=float("inf") if t_on is None else t_on)
 
 
 def adapt_from(table: dict, path: str) -> float:
@@ -240,7 +279,8 @@ def build_controller(table: Any, path: str = "controller"):
     table = _table(table, path)
     kind = _kind(table, path, CONTROLLER_KINDS)
     if kind == "linear":
-        return construct(LinearStateFeedback, table, path), None
+        return construct(LinearStateFeedback, {k: v for k, v in table.items() if k not in SAMPLING_KEYS},
+                         path), None
     if isinstance(table.get("sign_b"), str):
         return build_nussbaum_controller(table, path)
     _check_keys(table, path, {"p", "lambda1", "lambda2", "lambda3"},
@@ -327,11 +367,16 @@ def build_loop(data: dict, t: float, memo: dict | None = None) -> ClosedLoop | S
         robust = (built(memo, build_robust, ctable, "controller", controller, tables=(ctable,))
                   if t_on is not None else None)
         dist, enters = built(memo, build_disturbance, data.get("disturbance"))
+        sampling = built(memo, build_sampling, ctable, "controller", data.get("t_end"), t_on)
         return ClosedLoop(plant=plant, controller=controller, command=command, adapting=adapting,
                           robust=robust, hold_when_saturated=hold_when_saturated(ctable, "controller"),
                           noise=built(memo, build_noise, data.get("noise"), 2), disturbance=dist,
-                          disturbance_enters=enters)
+                          disturbance_enters=enters, sampling=sampling)
     ptable = data.get("plant")
+    if "sample_period" in ctable:
+        raise ScenarioError("controller.sample_period: sampled controllers run on the oscillator "
+                            "plants (plant.kind = \"oscillator\", \"stick_slip\") for now; "
+                            "oscadapt.digital.discretize steps this controller on its own")
     controller, t_on = built(memo, build_general_controller, ctable, "controller", plant,
                              tables=(ctable, ptable))
     robust = built(memo, build_robust, ctable, "controller", controller, tables=(ctable, ptable))

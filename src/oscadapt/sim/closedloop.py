@@ -156,6 +156,9 @@ class ClosedLoop(HybridLoop):
     ``noise`` (a two-channel :class:`~oscadapt.control.signals.SineSum`) is added to the error
     the controller measures; ``disturbance`` (one channel) to the plant's input
     (``disturbance_enters = "input"``) or to the derivative of the plant state it names.
+    With ``sampling`` (a :class:`~oscadapt.sim.sampling.Sampling`) the controller is its
+    discrete form (:mod:`oscadapt.digital`), robust law and hold included, stepped at the
+    sample instants (:meth:`at_event`); between them u and the controller states are constant.
     """
 
     plant: object
@@ -167,12 +170,14 @@ class ClosedLoop(HybridLoop):
     noise: object = None
     disturbance: object = None
     disturbance_enters: str = "input"
+    sampling: object = None
 
     def __post_init__(self):
         if self.controller.n != 2:
             raise ParameterError("controller", f"order {self.controller.n}",
                                  "a controller for the 2 error states [x1, x2] of this plant")
-        gates = self._robust_gates()
+        # a sampled controller's robust law and hold are in its step map: no gates
+        gates = self._robust_gates() if self.sampling is None else ()
         object.__setattr__(self, "robust_slots", gates)
         if self.hold_when_saturated:
             sat = next((s.element for s in self.plant.slots
@@ -181,9 +186,13 @@ class ClosedLoop(HybridLoop):
                 raise ParameterError("controller.hold_when_saturated", True,
                                      "a plant whose input map is a saturation "
                                      "(plant.input = { kind = \"saturation\", limit = ... })")
-            gates += (Slot("hold", HoldGate(sat.limit), "u"),)
-            object.__setattr__(self, "plant", dataclasses.replace(
-                self.plant, input_map=GatedSaturation(sat.limit)))
+            object.__setattr__(self, "hold_limit", float(sat.limit))
+            if self.sampling is None:
+                gates += (Slot("hold", HoldGate(sat.limit), "u"),)
+                object.__setattr__(self, "plant", dataclasses.replace(
+                    self.plant, input_map=GatedSaturation(sat.limit)))
+        else:
+            object.__setattr__(self, "hold_limit", None)
         object.__setattr__(self, "gate_slots", gates)
         if self.noise is not None and self.noise.channels != 2:
             raise ParameterError("noise", f"{self.noise.channels} channel(s)", "2, one per error state")
@@ -196,7 +205,16 @@ class ClosedLoop(HybridLoop):
     @functools.cached_property
     def state_names(self) -> tuple[str, ...]:
         return (tuple(self.plant.state_names) + tuple(self.controller.state_names)
-                + self.element_state_names)
+                + self.element_state_names + self.sample_state_names)
+
+    @functools.cached_property
+    def sample_state_names(self) -> tuple[str, ...]:
+        """What a sampled controller keeps between instants (none without sampling): the held
+        input, the states it advanced to for the next instant, and a delayed u on its way."""
+        if self.sampling is None:
+            return ()
+        return (("u_held",) + tuple(f"{name}_next" for name in self.controller.state_names)
+                + (("u_next",) if self.sampling.delay > 0.0 else ()))
 
     @functools.cached_property
     def element_state_names(self) -> tuple[str, ...]:
@@ -216,17 +234,59 @@ class ClosedLoop(HybridLoop):
 
     @property
     def initial_keys(self) -> tuple[str, ...]:
-        """The keys an ``[initial]`` table may have: the state names."""
-        return self.state_names
+        """The keys an ``[initial]`` table may have: the state names (not a sampled
+        controller's own, which start from the controller's states)."""
+        return self.state_names[:len(self.state_names) - len(self.sample_state_names)]
 
     def initial_vector(self, initial: dict) -> np.ndarray:
-        """y(0) from initial values by state name (absent ones are 0)."""
-        return np.array([float(initial.get(name, 0.0)) for name in self.state_names])
+        """y(0) from initial values by state name (absent ones are 0; a sampled controller's
+        next states are its states, its held u is 0 until the first u arrives)."""
+        given = dict(initial)
+        for name in self.controller.state_names if self.sampling is not None else ():
+            given[f"{name}_next"] = given.get(name, 0.0)
+        return np.array([float(given.get(name, 0.0)) if name not in ("u_held", "u_next") else 0.0
+                         for name in self.state_names])
+
+    @functools.cached_property
+    def discrete(self):
+        """The sampled controller (:func:`oscadapt.digital.discretize` of this loop), or None."""
+        if self.sampling is None:
+            return None
+        from ..digital import discretize
+
+        s = self.sampling
+        return discretize(self, s.period, s.method, s.delay, s.quantization_table(),
+                          adapt_from=s.adapt_from, compiled=False)
+
+    def at_event(self, t: float, y: np.ndarray, events: tuple[str, ...]) -> np.ndarray:
+        """The state just after the time ``events`` at t (``y`` is not changed): at a sample
+        instant the controller takes the states it advanced to at the last one, measures,
+        computes u (held, or sent on its way with a delay) and advances its states for the next
+        instant; at the arrival of a delayed u it is held."""
+        from .sampling import APPLY, SAMPLE
+
+        y = np.array(y, dtype=float)
+        npl, nc = self.n_plant, len(self.controller.state_names)
+        iu = len(self.state_names) - len(self.sample_state_names)
+        c, nxt = y[npl:npl + nc], y[iu + 1:iu + 1 + nc]
+        for event in events:
+            if event == APPLY:
+                y[iu] = y[iu + 1 + nc]
+            elif event == SAMPLE:
+                c[:] = nxt
+                ctrl = self.discrete
+                meas = ctrl.form.measure(self, t, y)
+                nxt[:] = c
+                u = np.zeros(ctrl.form.nu)
+                ctrl.form.python(nxt, meas, t, ctrl.vector, np.zeros(max(ctrl.form.n_work, 1)), u)
+                y[iu + 1 + nc if self.sampling.delay > 0.0 else iu] = u[0]
+        return y
 
     # -- evaluation --------------------------------------------------------------------------
     def __getstate__(self) -> dict:
-        """The fields, without the bound wiring (closures do not pickle; rebuilt on first use)."""
-        return {k: v for k, v in self.__dict__.items() if k != "_wiring"}
+        """The fields, without the bound wiring and the discrete controller (closures do not
+        pickle; rebuilt on first use)."""
+        return {k: v for k, v in self.__dict__.items() if k not in ("_wiring", "discrete")}
 
     @functools.cached_property
     def _wiring(self) -> "_Wiring":
@@ -297,7 +357,9 @@ class _Wiring:
         self.feedback = ctrl.bind("feedback", 2)
         self.feedback_rate = ctrl.bind("feedback_rate", 4)
         self.adapt = ctrl.bind("adapt", 3) if self.nc else None
-        self.adapting = loop.adapting and self.nc > 0
+        # a sampled controller: u held in y, the states constant between instants
+        self.iu = (len(loop.state_names) - len(loop.sample_state_names)) if loop.sampling is not None else -1
+        self.adapting = loop.adapting and self.nc > 0 and self.iu < 0
         self.inputs = plant.bind("inputs", 3)
         self.input_rates = plant.bind("input_rates", 5)
         self.field = plant.bind("field", 5)
@@ -340,7 +402,7 @@ class _Wiring:
 
     def _values(self, t, y, x, c):
         """(u, the plant's input, the slots' inputs v)."""
-        u = float(self.feedback(x, c))
+        u = float(self.feedback(x, c)) if self.iu < 0 else float(y[self.iu])
         up = u + float(self.disturbance(t, 0, 0, 1)) if self.matched else u
         v = np.zeros(self.ns)
         self.inputs(y[:self.npl], up, v)
@@ -395,7 +457,7 @@ class _Wiring:
             self.adapt_into(x, c, dc, w[self.nps:], vd[self.nps:])
         if rates or self.state_rates:
             xdot = self._measured(t, 1, dyp[0] - r1, dyp[1] - float(self.level(t, 2)))
-            udot = float(self.feedback_rate(x, xdot, c, dc))
+            udot = float(self.feedback_rate(x, xdot, c, dc)) if self.iu < 0 else 0.0
             if self.matched:
                 udot = udot + float(self.disturbance(t, 1, 0, 1))
             self.input_rates(yp, dyp, up, udot, vd[:self.nps])

@@ -28,6 +28,7 @@ from ..hybrid import (
 from ..nonlinear import SLIDE
 from .closedloop import ClosedLoop, magnitude, rate_along
 from .guard_model import EXCURSION_ITERATIONS, bump
+from .sampling import SAMPLE
 from .schedule import Schedule
 from .trajectory import Trajectory
 
@@ -296,6 +297,10 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
     y = schedule.y0()
     t = schedule.segments[0].t_start
     loop = schedule.segments[0].loop
+    samples = 0
+    if schedule.segments[0].events:  # a sampled controller's first instant, before any mode
+        y = loop.at_event(t, y, schedule.segments[0].events)
+        samples += schedule.segments[0].events.count(SAMPLE)
     modes, mems = _initial_discrete(loop, t, y)
 
     sample_t, sample_y, sample_rows = [], [], []
@@ -321,6 +326,10 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
         for k, seg in enumerate(schedule.segments):
             if seg.loop is not loop:
                 loop = seg.loop
+                modes, mems = _reconcile(loop, t, y, modes, mems)
+            if seg.events and k > 0:  # a sample instant: u and the controller's states jump
+                y = loop.at_event(t, y, seg.events)
+                samples += seg.events.count(SAMPLE)
                 modes, mems = _reconcile(loop, t, y, modes, mems)
             last_segment = k == len(schedule.segments) - 1
             while t < seg.t_end:
@@ -390,6 +399,8 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
             record([t0], [y0], loop0, modes0, mems0)
         warnings.warn(f"{name + ': ' if name else ''}{message}", DivergenceWarning, stacklevel=2)
 
+    if any(seg.events for seg in schedule.segments):
+        diag["samples"] = samples  # the sampled controller's instants
     t_arr = np.asarray(sample_t, dtype=float)
     data = {}
     y_arr = np.asarray(sample_y, dtype=float).reshape(len(sample_t), len(names))

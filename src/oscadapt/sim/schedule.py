@@ -16,6 +16,7 @@ import numpy as np
 
 from ..errors import BudgetError, ParameterError, check_integer, check_real
 from .closedloop import ClosedLoop
+from .sampling import cut_at_samples
 
 #: Bytes an engine keeps per logged switching event (time, slot, mode before, mode after).
 EVENT_BYTES = 32
@@ -112,11 +113,13 @@ class SolverOptions:
 
 @dataclass(frozen=True)
 class Segment:
-    """The closed loop in force on [t_start, t_end]."""
+    """The closed loop in force on [t_start, t_end], and the time events at its start (the
+    sampled controller's, :mod:`oscadapt.sim.sampling`), in the order they act."""
 
     t_start: float
     t_end: float
     loop: ClosedLoop
+    events: tuple[str, ...] = ()
 
 
 def cut_at_jumps(segments: tuple[Segment, ...]) -> tuple[Segment, ...]:
@@ -131,12 +134,12 @@ def cut_at_jumps(segments: tuple[Segment, ...]) -> tuple[Segment, ...]:
         for a, b in zip(cuts[:-1], cuts[1:]):
             smooth = command.between(a, b)
             if smooth is command:
-                out.append(Segment(a, b, seg.loop))
+                out.append(Segment(a, b, seg.loop, seg.events if a == seg.t_start else ()))
                 continue
             loop = seg.loop.with_command(smooth)
             if out and out[-1].loop == loop:
                 loop = out[-1].loop
-            out.append(Segment(a, b, loop))
+            out.append(Segment(a, b, loop, seg.events if a == seg.t_start else ()))
     return tuple(out)
 
 
@@ -155,7 +158,8 @@ class Schedule:
     def __post_init__(self):
         # read-only: a scenario hands out its one schedule again and again
         object.__setattr__(self, "initial", MappingProxyType(dict(self.initial)))
-        object.__setattr__(self, "segments", cut_at_jumps(tuple(self.segments)))
+        object.__setattr__(self, "segments", cut_at_samples(cut_at_jumps(tuple(self.segments)),
+                                                            self.options.max_steps))
         self.check_budget()
 
     def __getstate__(self) -> dict:

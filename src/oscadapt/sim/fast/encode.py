@@ -73,6 +73,9 @@ def encode_schedule(schedule: Schedule) -> Encoded:
 
 def _encode(schedule: Schedule) -> Encoded:
     segs = schedule.segments
+    if getattr(segs[0].loop, "sampling", None) is not None:
+        raise SimulationError("a sampled controller (controller.sample_period) runs on the reference "
+                              "engine for now; use engine='reference'")
     code = generate(segs[0].loop)
     ip = np.zeros((len(segs), C.N_IP), dtype=np.int64)
     fp = np.zeros((len(segs), code.n_params))

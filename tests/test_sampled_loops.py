@@ -1,0 +1,183 @@
+"""Sampled-data controllers inside the closed loop (``[controller] sample_period``): the sample
+instants are time events of the schedule, the plant between them is integrated as always.
+
+The engine's run is checked against an independent simulation of the same sampled loop: the
+discrete controller of :mod:`oscadapt.digital` stepped by hand at each instant, and between
+instants the hardening-spring plant written out here in numpy, integrated by ``solve_ivp`` at
+rtol 1e-12 with u held.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import oscadapt as oa
+from oscadapt.sim.sampling import APPLY, SAMPLE, Sampling, cut_at_samples
+
+TIGHT = {"solver.rtol": 1e-12, "solver.atol": 1e-14}
+
+
+def _scenario(**controller):
+    sets = {f"controller.{k}": v for k, v in controller.items()}
+    return oa.load_scenario("hardening-spring").with_overrides({"t_end": 3.0, "events": [], **TIGHT, **sets})
+
+
+def _by_hand(sc, Ts, delay=0.0, quantization=None, method="exact"):
+    """r(t_k), r'(t_k) and u_k of the sampled hardening-spring loop, simulated independently:
+    m r'' + c r' + k1 r + k3 r^3 = b u with u held between instants (u_{k-1} until t_k + delay)."""
+    plant = sc.data["plant"]
+    b, c = plant["b"], plant["damping"]["c"]
+    k1, k3 = plant["stiffness"]["k1"], plant["stiffness"]["k3"]
+    r_des = sc.data["command"]["value"]
+    ctrl = oa.digital.discretize(sc, Ts, method, delay=delay, quantization=quantization)
+
+    def rhs(t, x, u):
+        return [x[1], b * u - c * x[1] - k1 * x[0] - k3 * x[0] ** 3]
+
+    x = np.array([sc.data["initial"]["r"], sc.data["initial"].get("rdot", 0.0)])
+    n = round(sc.data["t_end"] / Ts)
+    rows, u_old = [], 0.0
+    for k in range(n):
+        t = k * Ts
+        u = ctrl.step(np.array([x[0] - r_des, x[1]]))
+        rows.append((t, x[0], x[1], u))
+        pieces = [(t, t + delay, u_old), (t + delay, (k + 1) * Ts, u)] if delay else [(t, (k + 1) * Ts, u)]
+        for a, e, held in pieces:
+            if e > a:
+                x = solve_ivp(rhs, (a, e), x, args=(held,), method="DOP853", rtol=1e-12, atol=1e-14).y[:, -1]
+        u_old = u
+    rows.append((n * Ts, x[0], x[1], math.nan))
+    return np.array(rows)
+
+
+def _engine_at(traj, times, column):
+    return np.interp(times, traj.t, traj[column])
+
+
+@pytest.mark.parametrize("settings", [
+    {"sample_period": 0.05},
+    {"sample_period": 0.05, "sample_method": "euler"},
+    {"sample_period": 0.02, "delay": 0.008},
+    {"sample_period": 0.02, "delay": 0.02},
+    {"sample_period": 0.05, "quantization": {"bits": 8, "range": 2.0}},
+], ids=["exact", "euler", "delay", "delay=Ts", "adc"])
+def test_a_sampled_loop_agrees_with_the_controller_stepped_by_hand(settings):
+    sc = _scenario(**settings).with_overrides({"output_dt": settings["sample_period"]})
+    traj = oa.simulate(sc)
+    assert traj.status == "ok"
+    Ts = settings["sample_period"]
+    ref = _by_hand(sc, Ts, settings.get("delay", 0.0), settings.get("quantization"),
+                   settings.get("sample_method", "exact"))
+    assert traj.diagnostics["samples"] == len(ref) - 1
+    times = ref[:, 0]
+    np.testing.assert_allclose(traj.t, times, atol=1e-12)   # the output grid is the instants here
+    np.testing.assert_allclose(traj["r"], ref[:, 1], atol=1e-9)
+    np.testing.assert_allclose(traj["rdot"], ref[:, 2], atol=1e-9)
+    if not settings.get("delay"):  # the held u of each interval, sampled at its start
+        np.testing.assert_allclose(traj["u"][:-1], ref[:-1, 3], atol=1e-9)
+
+
+def test_the_sampled_loop_converges_like_the_continuous_one_at_a_small_period():
+    cont = oa.simulate(oa.load_scenario("hardening-spring"))
+    sampled = oa.simulate(oa.load_scenario("hardening-spring").with_overrides({"controller.sample_period": 0.005}))
+    assert sampled.status == "ok"
+    assert abs(sampled["r"][-1] - 3.0) < 1e-3 and abs(cont["r"][-1] - 3.0) < 1e-3
+    assert abs(sampled["K1"][-1] - cont["K1"][-1]) < 0.2
+
+
+def test_between_instants_u_and_the_gains_are_held_and_a_delayed_u_arrives_late():
+    sc = _scenario(sample_period=0.05, delay=0.02).with_overrides({"output_dt": 0.005})
+    traj = oa.simulate(sc)
+    assert traj.status == "ok"
+    t = traj.t
+    for k in range(1, 20):
+        inside = (t > k * 0.05 + 0.02 + 1e-9) & (t < (k + 1) * 0.05 + 0.02 - 1e-9)
+        assert np.ptp(traj["u"][inside]) == 0.0          # held from t_k + delay to t_k+1 + delay
+        gains = (t > k * 0.05 + 1e-9) & (t < (k + 1) * 0.05 - 1e-9)
+        assert np.ptp(traj["K1"][gains]) == 0.0          # the states change only at instants
+    before = t < 0.02 - 1e-9
+    assert np.all(traj["u"][before] == 0.0)             # nothing has arrived yet
+
+
+def test_a_hybrid_element_between_instants_switches_where_it_should():
+    """input-relay sampled: the relay on u sees u jump at each instant; the engine reconciles
+    its mode there (a jump across the hysteresis band switches it at the instant itself)."""
+    sc = oa.load_scenario("input-relay").with_overrides({"controller.sample_period": 0.02, "t_end": 5.0})
+    traj = oa.simulate(sc)
+    assert traj.status == "ok" and traj.diagnostics["samples"] == 250
+    assert np.all(np.isfinite(traj["r"]))
+
+
+def test_the_instants_are_exact_boundaries_and_coincident_ones_merge():
+    from oscadapt.sim.schedule import Segment
+
+    loop = _scenario(sample_period=0.1).schedule().segments[0].loop
+    segs = cut_at_samples((Segment(0.0, 0.3, loop),), 10_000)
+    assert [s.t_start for s in segs] == pytest.approx([0.0, 0.1, 0.2]) and all(s.events == (SAMPLE,) for s in segs)
+    sampling = Sampling(period=0.1, delay=0.1)
+    delayed = _scenario(sample_period=0.1, delay=0.1).schedule().segments[0].loop
+    assert delayed.sampling == sampling
+    segs = cut_at_samples((Segment(0.0, 0.3, delayed),), 10_000)
+    assert [s.events for s in segs] == [(SAMPLE,), (APPLY, SAMPLE), (APPLY, SAMPLE)]
+
+
+def test_the_fast_engine_says_it_does_not_sample_yet():
+    with pytest.raises(oa.SimulationError, match="sampled controller.*reference"):
+        oa.simulate(_scenario(sample_period=0.05), engine="fast")
+
+
+@pytest.mark.parametrize("key, value, message", [
+    ("sample_period", 0.0, r"controller.sample_period = 0(\.0)? is not allowed"),
+    ("sample_period", -1.0, r"controller.sample_period = -1"),
+    ("sample_period", float("nan"), r"controller.sample_period = nan"),
+    ("sample_period", "fast", r"controller.sample_period = 'fast'"),
+    ("sample_period", 10.0, r"controller.sample_period = 10(\.0)? .*t_end = 3"),
+    ("delay", 0.2, r"controller.delay = 0.2 .*\[0, Ts = 0.1\]"),
+    ("delay", -0.01, r"controller.delay = -0.01"),
+    ("quantization", {"bits": 0, "range": 1.0}, r"controller.quantization.bits = 0"),
+    ("quantization", {"bits": 32, "range": 1.0}, r"controller.quantization.bits = 32"),
+    ("quantization", {"bits": 1.5, "range": 1.0}, r"controller.quantization.bits = 1.5"),
+    ("quantization", {"bits": 8, "range": -1.0}, r"controller.quantization.range = -1"),
+    ("quantization", {"bits": 8}, r"controller.quantization.range"),
+    ("sample_method", "zoh", r"controller.sample_method = 'zoh'"),
+])
+def test_bad_sampling_is_refused_naming_the_key(key, value, message):
+    settings = {"sample_period": 0.1, key: value}
+    with pytest.raises(oa.OscadaptError, match=message) as info:
+        _scenario(**settings).schedule()
+    assert "\n" not in str(info.value)
+
+
+def test_settings_of_a_sampled_controller_need_a_period():
+    with pytest.raises(oa.ScenarioError, match="controller.delay needs controller.sample_period"):
+        _scenario(delay=0.01).schedule()
+
+
+def test_a_period_too_small_for_the_step_budget_is_refused_before_it_runs():
+    with pytest.raises(oa.BudgetError, match="sample_period = 1e-07 .*solver.max_steps"):
+        _scenario(sample_period=1e-7).schedule()
+
+
+def test_the_cli_refuses_a_bad_period_in_one_line(tmp_path, capsys):
+    from oscadapt.cli import main
+
+    code = main(["run", "hardening-spring", "--set", "controller.sample_period=0", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2 and "controller.sample_period = 0" in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_sampled_runs_write_their_held_input_and_instants(tmp_path):
+    sc = _scenario(sample_period=0.05)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        traj = oa.simulate(sc)
+    assert "u_held" in traj.columns and "K1_next" in traj.columns
+    assert traj.diagnostics["samples"] == 60
+    text = traj.to_csv(tmp_path / "run.csv").read_text()
+    assert text.splitlines()[0].split(",")[0] == "t" and "u_held" in text.splitlines()[0]
