@@ -25,11 +25,13 @@ not at all.
 from __future__ import annotations
 
 import io
+import math
 import re
 from pathlib import Path
 
 import matplotlib
 import numpy as np
+from cycler import cycler
 from matplotlib.figure import Figure
 
 from .output import atomic_file
@@ -39,9 +41,22 @@ __all__ = ["DRAW", "LAYOUTS", "SINGLE_RUN_LAYOUTS", "plot_figure", "plot_run"]
 
 TIME = "t [s]"
 FIGSIZE, DPI = (10.0, 7.0), 110
+#: Line styles in the order the curves of a panel (or the runs of an overlay) take them, so that
+#: curves differ by style as well as by colour (a figure printed in grey, a reader who cannot
+#: tell the colours apart).
+LINESTYLES = ("-", "--", "-.", ":", (0, (5, 1, 1, 1, 1, 1)), (0, (1, 1)))
+#: Colours that stay apart for the common colour-vision deficiencies (Okabe & Ito 2008).
+COLOURS = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9")
 STYLE = {"font.size": 9, "axes.titlesize": 9, "legend.fontsize": 8, "axes.labelsize": 9,
-         "xtick.labelsize": 8, "ytick.labelsize": 8, "lines.linewidth": 1.3}
+         "xtick.labelsize": 8, "ytick.labelsize": 8, "lines.linewidth": 1.3,
+         "axes.prop_cycle": cycler(color=COLOURS) + cycler(linestyle=LINESTYLES)}
+#: The fixed layout (inches): margins, and the gaps between panels that hold a panel's title,
+#: its x label and tick labels. Cheaper than matplotlib's constrained layout, which measured
+#: every text of a figure for about half of its drawing time.
+MARGIN = {"left": 0.7, "right": 0.25, "right_twin": 0.75, "top": 0.5, "bottom": 0.5, "legend_row": 0.2}
+GAP_H, GAP_W, GAP_W_TWIN = 0.62, 0.7, 1.05
 SOLID, DASHED = {"ls": "-"}, {"ls": "--"}
+DIVERGED = {"color": "k", "ls": (0, (4, 2)), "lw": 1.0}  # where a run stopped
 THIN = {"ls": "-", "lw": 0.9, "color": "0.45", "zorder": 1.5}  # under the other curves
 LABELS = {"K1": "$K_1$", "K2": "$K_2$", "phi": r"$\phi$", "u": "$u$", "f_u": "$f(u)$", "r": "$r$",
           "rdot": r"$\dot r$", "r_des": r"$r_{des}$", "zeta": r"$\zeta$"}
@@ -69,7 +84,8 @@ def _panel(ax, letter, title, lines, ylabel, *, adapt_from=None, twin=None, note
     for axis, group, label in ((ax, lines, ylabel), *([(ax.twinx(), *twin)] if twin else [])):
         for traj, key, name, style in group:
             if key in traj:
-                handles += axis.plot(traj.t, traj[key], label=name, **style)
+                # a curve the y label names alone needs no legend entry
+                handles += axis.plot(traj.t, traj[key], label=f"_{name}" if name == label else name, **style)
                 runs[id(traj)] = traj
         axis.set_ylabel(label)
         if axis is not ax and group:  # the right-hand axis in its curves' colour
@@ -81,17 +97,16 @@ def _panel(ax, letter, title, lines, ylabel, *, adapt_from=None, twin=None, note
     ax.set_xlabel(TIME)
     ax.set_title(f"({letter}) {title}", loc="left")
     _adapt_line(ax, adapt_from, runs.values())
+    if len(handles) == 1:  # a lone curve is named by the panel's y label, not in the legend
+        handles[0].set_label(f"_{handles[0].get_label().lstrip('_')}")
     for traj in runs.values():
         if traj.diverged:
-            handles.append(ax.axvline(traj.t_stop, color="C3", ls="--", lw=1,
-                                      label=f"diverged, t = {traj.t_stop:.3g}"))
+            handles.append(ax.axvline(traj.t_stop, **DIVERGED, label=f"diverged, t = {traj.t_stop:.3g}"))
     if not handles:
         ax.text(0.5, 0.5, "not in this run", transform=ax.transAxes, ha="center", color="0.4")
     if note:
         ax.text(0.02, 0.96, note, transform=ax.transAxes, va="top", fontsize=8,
-                bbox={"boxstyle": "round", "fc": "w", "ec": "C3", "alpha": 0.9})
-    if len(handles) > 1:
-        ax.legend(handles=handles, loc="center left" if note else "best", framealpha=0.8)
+                bbox={"boxstyle": "round", "fc": "w", "ec": "k", "alpha": 0.9})
 
 
 def _adapt_line(ax, adapt_from, runs):
@@ -129,7 +144,7 @@ def _phase(ax, letter, traj, adapt_from):
         ax.plot(r[:cut + 1], rdot[:cut + 1], color="C0", ls="--", lw=1.0,
                 label=f"adaptation held ($t < {a:g}$)")
     if cut < len(t):
-        ax.plot(r[cut:], rdot[cut:], color="C3", ls="-",
+        ax.plot(r[cut:], rdot[cut:], color="C1", ls="-",
                 label=(f"adapting ($t \\geq {a:g}$)" if cut > 0 else
                        "adapting" if adapt_from is not None else "trajectory"))
     if "r_des" in traj and len(t) and np.ptp(traj["r_des"]) > 0:
@@ -141,7 +156,6 @@ def _phase(ax, letter, traj, adapt_from):
     ax.set_ylabel(r"$\dot r$")
     ax.set_title(f"({letter}) phase plot", loc="left")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.legend(loc="upper left", framealpha=0.8)
 
 
 def _grid(fig, rows, cols):
@@ -249,8 +263,8 @@ def _draw_overlay(fig, sc, runs):
     titles = {"r": "position (thin: r_des)", "K1": "$K_1$", "K2": "$K_2$", "phi": r"$\phi$",
               "u": "control", "d": "disturbance", "k": "Nussbaum gain $k$"}
     for ax, letter, key in zip(axes, "abcdef", keys):
-        lines = [_line(runs[n], key, label.get(n, n), SOLID, f"C{j}") for j, n in enumerate(names)
-                 if key in runs[n]]
+        lines = [_line(runs[n], key, label.get(n, n), {"ls": LINESTYLES[j % len(LINESTYLES)]}, f"C{j}")
+                 for j, n in enumerate(names) if key in runs[n]]
         if key == "r":
             lines.append(_line(m, "r_des", "$r_{des}$", THIN))
         _panel(ax, letter, titles[key], lines, LABELS.get(key, key))
@@ -288,12 +302,51 @@ def figure_png(scenario, runs: dict) -> bytes:
     if figure is not None and not title.lower().startswith("fig"):
         title = f"Fig. {figure}: {title}"
     with matplotlib.rc_context(STYLE):
-        fig = Figure(figsize=FIGSIZE, dpi=DPI, layout="constrained")
+        fig = Figure(figsize=FIGSIZE, dpi=DPI)
         DRAW[layout](fig, scenario, runs)
-        fig.suptitle(title, fontsize=11)
+        _finish(fig, title)
         buffer = io.BytesIO()
         fig.savefig(buffer, format="png", dpi=DPI)
     return buffer.getvalue()
+
+
+def _legend_entries(fig) -> tuple[list, list[str]]:
+    """The labelled curves and markers of every panel, one per label (the first drawn)."""
+    handles, labels = [], []
+    for ax in fig.axes:
+        for h in [*ax.get_lines(), *ax.collections]:
+            label = h.get_label()
+            if label and not label.startswith("_") and label not in labels:
+                handles.append(h)
+                labels.append(label)
+    return handles, labels
+
+
+def _finish(fig, title: str) -> None:
+    """The title, one legend for the whole figure below the panels (never over the data), and
+    the fixed layout of :data:`MARGIN`: the panels fill what the title, the legend and the
+    gaps leave."""
+    width, height = fig.get_size_inches()
+    handles, labels = _legend_entries(fig)
+    ncols = min(len(labels), 5) or 1
+    rows = math.ceil(len(labels) / ncols)
+    if labels:
+        fig.legend(handles, labels, loc="lower center", ncols=ncols, frameon=False,
+                   bbox_to_anchor=(0.5, 0.0), borderaxespad=0.3, handlelength=3.0)
+    grids = [ax.get_subplotspec().get_gridspec() for ax in fig.axes if ax.get_subplotspec()]
+    nrows = max(g.nrows for g in grids)
+    ncols_panels = max(g.ncols for g in grids)
+    twin = any(ax.yaxis.get_label_position() == "right" for ax in fig.axes)  # a twinx panel
+    bottom = (MARGIN["bottom"] + rows * MARGIN["legend_row"]) / height
+    top = 1.0 - MARGIN["top"] / height
+    left = MARGIN["left"] / width
+    right = 1.0 - (MARGIN["right_twin"] if twin else MARGIN["right"]) / width
+    gap_w = GAP_W_TWIN if twin else GAP_W
+    panel_h = (height * (top - bottom) - (nrows - 1) * GAP_H) / nrows
+    panel_w = (width * (right - left) - (ncols_panels - 1) * gap_w) / ncols_panels
+    fig.subplots_adjust(left=left, right=right, bottom=bottom, top=top,
+                        hspace=GAP_H / panel_h, wspace=gap_w / panel_w)
+    fig.suptitle(title, fontsize=11, y=1.0 - 0.12 / height, va="top")
 
 
 def write_png(data: bytes, path) -> Path:
