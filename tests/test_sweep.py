@@ -140,10 +140,10 @@ def test_dataset_labels_and_matches_simulate_many(hardening, grid_ds):
     lam, p = np.meshgrid(ds["controller.lambda3"], ds["controller.p"], indexing="ij")
     s = oa.simulate_many(hardening, {"controller.lambda3": lam.ravel(), "controller.p": p.ravel()},
                          summary=True)
-    assert np.array_equal(ds.err.values.ravel(), s.err_final)
+    assert np.array_equal(ds.err_final.values.ravel(), s.err_final)
     assert np.array_equal(ds.settle_time.values.ravel(), s.settle_time, equal_nan=True)
     assert np.array_equal(ds.max_abs_gain.values.ravel(), s.max_abs_gain)
-    assert np.array_equal(ds.converged.values, ds.err.values < 0.01)
+    assert np.array_equal(ds.converged.values, ds.err_final.values < 0.01)
     assert ds.converged.any() and not ds.converged.all()
     settled = ds.settle_time.values[ds.converged.values]
     assert np.all((settled > 20) & (settled < 40))  # the command steps at t = 20
@@ -161,7 +161,7 @@ def test_settle_time_against_a_trajectory(hardening):
     traj = oa.simulate(sc, engine="fast")
     err = np.maximum(np.abs(traj["x1"]), np.abs(traj["x2"]))
     assert float(ds.settle_time[0]) == traj.t[np.flatnonzero(err > 0.01)[-1]]
-    assert float(ds.err[0]) == err[traj.t >= 0.9 * traj.t[-1] - 1e-12].max()
+    assert float(ds.err_final[0]) == err[traj.t >= 0.9 * traj.t[-1] - 1e-12].max()
 
 
 def test_diverged_runs_are_data():
@@ -170,8 +170,8 @@ def test_diverged_runs_are_data():
     assert ds.status.values.tolist() == ["diverged", "ok"]
     with pytest.warns(oa.DivergenceWarning):
         single = oa.simulate(oa.load_scenario("input-relay").variant("relay-M1"), engine="fast")
-    assert float(ds.diverged_at[0]) == single.t_stop < 10 and np.isnan(ds.diverged_at[1])
-    assert np.isnan(ds.settle_time[0]) and np.isinf(ds.err[0])
+    assert float(ds.t_diverged[0]) == single.t_stop < 10 and np.isnan(ds.t_diverged[1])
+    assert np.isnan(ds.settle_time[0]) and np.isinf(ds.err_final[0])
 
 
 def test_any_chunk_size_gives_the_same_dataset(hardening, grid_ds):
@@ -336,7 +336,7 @@ def _synthetic(dims: dict[str, int], log: str | None = None) -> xr.Dataset:
     coords = {d: (d, np.geomspace(1, 100, n) if d == log else np.linspace(0, 1, n),
                   {"axis": f"--grid {d}=1:100:{n}" + (":log" if d == log else "")})
               for d, n in dims.items()}
-    data = {"converged": err < 0.01, "err": err, "settle_time": rng.uniform(0, 30, shape),
+    data = {"converged": err < 0.01, "err_final": err, "settle_time": rng.uniform(0, 30, shape),
             "max_abs_u": rng.lognormal(0, 1, shape), "max_abs_gain": rng.lognormal(0, 1, shape),
             "diverged": err > 1}
     return xr.Dataset({k: (tuple(dims), v) for k, v in data.items()}, coords=coords)

@@ -246,15 +246,15 @@ def _corrupt(path: Path, how: str, foreign: Path) -> None:
             for k, v in data.items():
                 member = io.BytesIO()
                 np.save(member, v)
-                archive.writestr(f"{k}.npy", head.getvalue() + b"\0" * 16 if k == "err"
+                archive.writestr(f"{k}.npy", head.getvalue() + b"\0" * 16 if k == "err_final"
                                  else member.getvalue())
     else:
         if how == "short":
-            data["err"] = data["err"][:1]
+            data["err_final"] = data["err_final"][:1]
         elif how == "missing":
             del data["status"]
         elif how == "object":
-            data["err"] = np.array([object(), object()], dtype=object)
+            data["err_final"] = np.array([object(), object()], dtype=object)
         elif how == "dtype":
             data["steps"] = data["steps"].astype(np.float32)
         elif how == "renamed":
@@ -262,7 +262,7 @@ def _corrupt(path: Path, how: str, foreign: Path) -> None:
         elif how == "extra":
             data["more"] = np.zeros(2)
         elif how == "compressed-huge":
-            data["err"] = np.zeros(10_000_000)
+            data["err_final"] = np.zeros(10_000_000)
         with open(path, "wb") as fh:
             (np.savez_compressed if how == "compressed-huge" else np.savez)(fh, **data)
 
@@ -406,7 +406,7 @@ def _dataset(dims: dict[str, int], coords: dict[str, np.ndarray], converged: boo
     rng = np.random.default_rng(0)
     err = rng.lognormal(-4, 2, shape) if value is None else np.full(shape, value)
     conv = err < 0.01 if converged is None else np.full(shape, converged)
-    data = {"converged": conv, "err": err, "settle_time": np.full(shape, value or 3.0),
+    data = {"converged": conv, "err_final": err, "settle_time": np.full(shape, value or 3.0),
             "max_abs_u": err, "max_abs_gain": err, "diverged": ~conv}
     c = {d: (d, coords.get(d, np.linspace(0, 1, n)), {"axis": f"--values {d}"})
          for d, n in dims.items() if d != "sample"}

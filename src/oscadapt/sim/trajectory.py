@@ -132,6 +132,47 @@ class Trajectory:
             np.savetxt(fh, table, delimiter=",", fmt="%.12g")
         return path
 
+    def to_pandas(self):
+        """The samples as a :class:`pandas.DataFrame` indexed by ``t``, one column per signal
+        (the CSV's columns and order); ``attrs`` carries the name, status, message and t_stop."""
+        import pandas as pd
+
+        cols = self.columns[1:]
+        frame = pd.DataFrame({c: self[c] for c in cols}, index=pd.Index(self.t, name="t"), columns=cols)
+        frame.attrs.update(self._ending())
+        return frame
+
+    def to_xarray(self):
+        """The run as an :class:`xarray.Dataset`: a variable per signal along the coordinate
+        ``t`` and the event log along ``event`` (``event_t``, ``event_slot``, ``event_from``,
+        ``event_to``), each with ``units`` and ``long_name`` (:mod:`oscadapt.names`); the
+        name, status, message, t_stop and the diagnostics (JSON) as attributes. Written to
+        NetCDF and read back, it gives the same values."""
+        import json
+
+        import xarray as xr
+
+        from ..names import quantity
+
+        events = np.asarray(self.events._log if isinstance(self.events, EventLog)
+                            else [(t, 0, a, b) for t, _, a, b in self.events], dtype=float).reshape(-1, 4)
+        slots = [slot for _, slot, _, _ in self.events]
+        event_vars = {
+            "event_t": (("event",), events[:, 0], {"units": "s", "long_name": "time of a switching event"}),
+            "event_slot": (("event",), np.array(slots, dtype=str if slots else "<U1"),
+                           {"units": "1", "long_name": "the switching slot"}),
+            "event_from": (("event",), events[:, 2].astype(np.int64), {"units": "1", "long_name": "mode before"}),
+            "event_to": (("event",), events[:, 3].astype(np.int64), {"units": "1", "long_name": "mode after"}),
+        }
+        signals = {c: (("t",), np.asarray(self[c]), quantity(c).attrs) for c in self.columns[1:]}
+        attrs = {**self._ending(), "diagnostics": json.dumps(self.diagnostics, default=float)}
+        return xr.Dataset({**signals, **event_vars}, coords={"t": ("t", self.t, quantity("t").attrs)},
+                          attrs=attrs)
+
+    def _ending(self) -> dict[str, object]:
+        return {"name": self.name, "status": self.status, "message": self.message,
+                "t_stop": float(self.t_stop)}
+
 
 def note_excursions(traj: Trajectory) -> None:
     """Add to ``traj.diagnostics`` how short its switching excursions are, the sign of a result

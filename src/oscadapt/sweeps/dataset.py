@@ -9,29 +9,20 @@ from typing import TYPE_CHECKING, Mapping
 import numpy as np
 import xarray as xr
 
+from ..names import CONVERGED_BELOW, PER_RUN, per_run_dataset
 from ..scenarios import Scenario
 
 if TYPE_CHECKING:
     from .spec import Plan
 
-#: A run has *converged* when err (max over the final 10% of the performance variables) is below.
-CONVERGED_BELOW = 0.01
 #: Packages whose versions are recorded in the dataset's attributes.
 PACKAGES = ("oscadapt", "numpy", "numba", "scipy", "xarray", "h5netcdf", "dask", "distributed")
-#: The per-run variables: dtype and description.
+#: The per-run variables: dtype and long name (from :data:`oscadapt.names.PER_RUN`, the one table
+#: of names and units).
 VARIABLES: dict[str, tuple[str, str]] = {
-    "converged": ("bool", f"max |performance variable| over the final 10% of the run < {CONVERGED_BELOW}"),
-    "err": ("float64", "max |performance variable| over the final 10% of the run (inf if it stopped early)"),
-    "settle_time": ("float64", f"last sample time at which the error exceeded {CONVERGED_BELOW} "
-                               "(0 if it never did; NaN if never settled or stopped early)"),
-    "max_abs_u": ("float64", "max |u| over the samples"),
-    "max_abs_gain": ("float64", "max over the samples of max |K_i| (phi excluded)"),
-    "diverged": ("bool", "the run left the divergence bound or turned non-finite"),
-    "diverged_at": ("float64", "time the diverged run stopped (NaN for the others)"),
-    "status": ("<U16", "ok, diverged, failed, zeno or max_events"),
-    "steps": ("int64", "accepted integration steps"),
-    "events": ("int64", "switching events"),
-}
+    k: (PER_RUN[k][0], PER_RUN[k][2]) for k in (
+        "converged", "err_final", "settle_time", "max_abs_u", "max_abs_gain", "diverged", "t_diverged",
+        "status", "steps", "events")}
 
 
 def dataset_bytes(runs: int, sample_axes: int) -> int:
@@ -46,10 +37,8 @@ def run_chunk(scenario: Scenario, overrides: Mapping[str, np.ndarray]) -> dict[s
     from .. import simulate_many
 
     s = simulate_many(scenario, overrides, summary=True)
-    columns = {"converged": s.err_final < CONVERGED_BELOW, "err": s.err_final,
-               "settle_time": s.settle_time, "max_abs_u": s.max_abs_u,
-               "max_abs_gain": s.max_abs_gain, "diverged": s.diverged, "diverged_at": s.t_diverged,
-               "status": s.status, "steps": s.steps, "events": s.events}
+    columns = {"converged": s.err_final < CONVERGED_BELOW,
+               **{k: getattr(s, k) for k in VARIABLES if k != "converged"}}
     return {k: np.asarray(v, dtype=VARIABLES[k][0]) for k, v in columns.items()}
 
 
@@ -77,8 +66,6 @@ def to_dataset(plan: Plan, results: Mapping[str, np.ndarray]) -> xr.Dataset:
         coords["sample"] = ("sample", np.arange(plan.n))
         for a in plan.sample_axes:
             coords[a.key] = ("sample", plan.draws[a.key], {"axis": a.argument})
-    data = {k: (dims, np.asarray(results[k]).reshape(shape), {"description": VARIABLES[k][1]})
-            for k in VARIABLES}
     definition = plan.definition()
     attrs = {"title": f"oscadapt sweep of {plan.scenario.name}",
              "scenario": plan.scenario.name,
@@ -87,4 +74,4 @@ def to_dataset(plan: Plan, results: Mapping[str, np.ndarray]) -> xr.Dataset:
              "engine": "fast (oscadapt.simulate_many)",
              "versions": _versions(),
              "converged_below": CONVERGED_BELOW}
-    return xr.Dataset(data, coords=coords, attrs=attrs)
+    return per_run_dataset({k: results[k] for k in VARIABLES}, dims, shape, coords, attrs)

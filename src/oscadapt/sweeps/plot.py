@@ -27,7 +27,7 @@ FIGSIZE, DPI = (10.0, 7.0), 110
 #: Coordinates beyond this magnitude are drawn at evenly spaced positions (a span of them, and
 #: matplotlib's margins around them, would overflow).
 HUGE = 1e300
-HISTOGRAMS = (("settle_time", "settle time [s]", False), ("err", "err (final 10%)", True),
+HISTOGRAMS = (("settle_time", "settle time [s]", False), ("err_final", "err_final (final 10%)", True),
               ("max_abs_u", "max |u|", True), ("max_abs_gain", "max |K|", True))
 
 

@@ -76,6 +76,15 @@ class BatchSummary:
     def __len__(self) -> int:
         return self.final_abs_x1.size
 
+    def to_xarray(self):
+        """The metrics as an :class:`xarray.Dataset` along ``run``, named and with ``units``
+        and ``long_name`` as in :data:`oscadapt.names.PER_RUN` (``converged`` added)."""
+        from ...names import CONVERGED_BELOW, per_run_dataset
+
+        columns = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        columns["converged"] = self.err_final < CONVERGED_BELOW
+        return per_run_dataset(columns, ("run",), (len(self),), {"run": np.arange(len(self))})
+
 
 def _override_arrays(overrides: Mapping[str, object]) -> dict[str, np.ndarray]:
     if not overrides:
