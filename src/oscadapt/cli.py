@@ -89,6 +89,17 @@ def _build_parser() -> argparse.ArgumentParser:
                           "noise, disturbances, actuator limits)")
     rep.add_argument("--jobs", type=int, default=None, metavar="N",
                      help="worker processes that run the experiments (default: one per available core)")
+    rep.add_argument("--report", action="store_true", help="also write the HTML report DIR/index.html")
+    page = sub.add_parser("report", help="write the HTML report of experiments: DIR/index.html",
+                          description="Simulate experiments (default: the paper's) and write one "
+                                      "self-contained page, DIR/index.html: interactive figures, "
+                                      "claims, diagnostics, event logs.")
+    page.add_argument("scenarios", nargs="*", metavar="ID|FILE")
+    page.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    page.add_argument("--all", action="store_true", help="the paper's experiments and those beyond it")
+    page.add_argument("--engine", default="reference", help=f"one of {', '.join(ENGINES)}")
+    page.add_argument("--jobs", type=int, default=None, metavar="N",
+                      help="worker processes that run the experiments (default: one per available core)")
     _add_sweep_parser(sub)
     add_analyze_parser(sub)
     return p
@@ -156,14 +167,39 @@ def _cmd_reproduce(args) -> int:
         print(line, file=sys.stderr, flush=True)
         _Interrupt.check()
 
-    rep = reproduce(args.out, engine=args.engine, ids=ids, progress=progress, jobs=args.jobs)
+    rep = reproduce(args.out, engine=args.engine, ids=ids, progress=progress, jobs=args.jobs,
+                    report=args.report, command=_command(args))
     bad = [r for r in rep.results if not r.as_expected]
     print(f"{len(rep.results) - len(bad)} of {len(rep.results)} claims have the expected verdict "
-          f"({time.perf_counter() - t0:.1f} s); figures, CSVs and claims.md in {args.out}")
+          f"({time.perf_counter() - t0:.1f} s); figures, CSVs and claims.md"
+          f"{' and index.html' if args.report else ''} in {args.out}")
     for r in bad:
         print(f"NOT as expected: {r.scenario} {r.claim.id}: measured {r.measured:.4g}, "
               f"check {r.claim.measure} {r.claim.op} {r.claim.threshold:g}", file=sys.stderr)
     return EXIT_OK if not bad else EXIT_DIVERGED
+
+
+def _command(args) -> str:
+    """The command line that is running, for the report to show."""
+    from .report import command_line
+
+    return command_line(args.argv)
+
+
+def _cmd_report(args) -> int:
+    from .report import report
+
+    if args.engine not in ENGINES:
+        raise ScenarioError(f"--engine {args.engine!r} is not allowed: expected one of {', '.join(ENGINES)}")
+    ids = args.scenarios or (all_ids() if args.all else None)
+
+    def progress(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+        _Interrupt.check()
+
+    path = report(args.out, ids, engine=args.engine, jobs=args.jobs, command=_command(args), progress=progress)
+    print(f"wrote {path}")
+    return EXIT_OK
 
 
 # -- sweep (issue 9): the ``sweep`` subcommand; everything else lives in oscadapt.sweeps ------
@@ -206,6 +242,7 @@ def _add_sweep_parser(sub) -> None:
     sw.add_argument("--max-memory-mb", type=int, default=None, metavar="MIB",
                     help="budget of the dataset's memory (default 4096)")
     sw.add_argument("--out", required=True, metavar="DIR", help="output folder (resumable)")
+    sw.add_argument("--report", action="store_true", help="also write the HTML report DIR/index.html")
 
 
 def _cmd_sweep(args) -> int:
@@ -223,6 +260,10 @@ def _cmd_sweep(args) -> int:
     plan = Plan(scenario, axes, n=args.samples, seed=args.seed,
                 max_runs=MAX_RUNS if args.max_runs is None else args.max_runs,
                 max_memory_mb=MAX_MEMORY_MB if args.max_memory_mb is None else args.max_memory_mb)
+    if args.report:
+        from .report import check_page
+
+        check_page(args.out)  # a page oscadapt did not write is refused before anything runs
     with warnings.catch_warnings():
         warnings.simplefilter("always", SweepWarning)  # a recovered fault: one line each
         try:
@@ -231,15 +272,21 @@ def _cmd_sweep(args) -> int:
         except ClusterLost as exc:  # not bad input: the same command again resumes
             _error(str(exc))
             return EXIT_DIVERGED
+    files = list(done.files)
+    if args.report:
+        from .output import prepare_output_dir
+        from .report import SweepSection, write_report
+
+        files.append(write_report(prepare_output_dir(args.out), [], [SweepSection.of(ds)], _command(args)))
     print(f"sweep {scenario.name}: {done.runs} runs ({done.resumed} resumed) in {done.seconds:.1f} s: "
           f"{int(ds.converged.sum())} converged, {int(ds.diverged.sum())} diverged; wrote "
-          + " and ".join(str(p) for p in done.files), file=sys.stderr)
+          + " and ".join(str(p) for p in files), file=sys.stderr)
     return EXIT_OK
 # -- end of sweep ------------------------------------------------------------------------------
 
 
 COMMANDS = {"list": _cmd_list, "show": _cmd_show, "run": _cmd_run, "reproduce": _cmd_reproduce,
-            "sweep": _cmd_sweep, "analyze": cmd_analyze}
+            "report": _cmd_report, "sweep": _cmd_sweep, "analyze": cmd_analyze}
 
 
 class _Interrupt:
@@ -273,6 +320,7 @@ class _Interrupt:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``oscadapt`` console script; returns the exit status."""
     args = _build_parser().parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)
     _Interrupt.seen = False
     try:
         previous = signal.signal(signal.SIGINT, _Interrupt.handler)

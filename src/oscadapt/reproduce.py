@@ -113,15 +113,21 @@ def _experiments(ids: list[str], engine: str, figures: bool, jobs: int) -> Itera
 
 def reproduce(out: str | Path, engine: str = "reference", ids: list[str] | None = None,
               progress: Callable[[str], None] | None = None, figures: bool = True,
-              jobs: int | None = None) -> Reproduction:
-    """Simulate every paper experiment (or ``ids``), write CSVs, PNGs and claims.{md,json}.
+              jobs: int | None = None, report: bool = False, command: str = "") -> Reproduction:
+    """Simulate every paper experiment (or ``ids``), write CSVs, PNGs and claims.{md,json}, and
+    with ``report`` the HTML report ``index.html`` (:mod:`oscadapt.report`; ``command`` is
+    the command line it shows).
 
     The experiments run in ``jobs`` worker processes (default: one per available core); only
     this process writes into ``out``, each file whole or not at all.
     """
     from .plot import write_png
+    from .report import Section, check_page, write_report
 
+    if report:
+        check_page(out)  # a page oscadapt did not write is refused before anything runs
     out_dir = prepare_output_dir(out)
+    sections = []
     ids = ids or paper_ids()
     jobs = available_cores() if jobs is None else check_integer("jobs", jobs, minimum=1)
     rep = Reproduction()
@@ -133,6 +139,9 @@ def reproduce(out: str | Path, engine: str = "reference", ids: list[str] | None 
             rep.files.append(traj.to_csv(out_dir.file(csv_name(scenario, name))))
         if done.png is not None:
             rep.files.append(write_png(done.png, out_dir.file(figure_name(scenario))))
+        if report:
+            sections.append(Section.of(scenario, runs, results, done.seconds,
+                                       figure_name(scenario) if done.png is not None else None))
         if progress:
             bad = sum(not r.as_expected for r in results)
             verdict = "all claims as expected" if not bad else f"{bad} claim(s) NOT as expected"
@@ -141,6 +150,8 @@ def reproduce(out: str | Path, engine: str = "reference", ids: list[str] | None 
     rep.files.append(write_text_atomic(out_dir.file("claims.md"), claims_markdown(rep.results)))
     rep.files.append(write_text_atomic(out_dir.file("claims.json"),
                                        json.dumps([r.to_dict() for r in rep.results], indent=2) + "\n"))
+    if report:
+        rep.files.append(write_report(out_dir, sections, command=command))
     return rep
 
 
