@@ -1,5 +1,6 @@
 """CPU time of drawing the figures of ``oscadapt reproduce --all``: this tree's plot.py against
-the plot.py of a git revision (default: main), in one process on the same runs.
+the plot.py of a git revision (default: main), in one process on the same runs; then the CPU
+time of building the HTML report of the same runs (``--report``) and the page's size.
 
     PYTHONPATH=src python benchmarks/figure_time.py [--base REV] [--repeat N]
 
@@ -21,6 +22,8 @@ from pathlib import Path
 from conditions import load, machine
 
 import oscadapt
+from oscadapt.claims import check_claims
+from oscadapt.report import Section, _plotly_js, render
 from oscadapt.reproduce import run_scenario
 from oscadapt.scenarios import all_ids, load_scenario
 
@@ -48,6 +51,7 @@ def main() -> None:
     base = _baseline(args.base)
     print(f"# machine: {machine()}; load {load()}; oscadapt {oscadapt.__version__}")
     totals = {"base": 0.0, "this": 0.0}
+    sections, section_cpu = [], 0.0
     for sid in all_ids():
         scenario = load_scenario(sid)
         runs = run_scenario(scenario, "fast")
@@ -59,9 +63,17 @@ def main() -> None:
                 best[name] = min(best[name], time.process_time() - t0)
         for name in totals:
             totals[name] += best[name]
+        t0 = time.process_time()
+        sections.append(Section.of(scenario, runs, check_claims(scenario, runs), 0.0))
+        section_cpu += time.process_time() - t0
         print(f"{sid:<26s} {args.base}: {best['base']:.3f} s CPU   this tree: {best['this']:.3f} s CPU")
     print(f"total ({len(all_ids())} figures, best of {args.repeat}): {args.base}: {totals['base']:.2f} s CPU; "
           f"this tree: {totals['this']:.2f} s CPU")
+    t0 = time.process_time()
+    page = render(sections, command="benchmarks/figure_time.py")
+    render_cpu = time.process_time() - t0
+    print(f"report of the {len(sections)} experiments: sections {section_cpu:.2f} s CPU, page {render_cpu:.2f} s "
+          f"CPU; {len(page.encode()) / 1e6:.1f} MB, of which plotly.js {len(_plotly_js().encode()) / 1e6:.1f} MB")
 
 
 if __name__ == "__main__":

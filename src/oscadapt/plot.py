@@ -86,7 +86,7 @@ def _panel(ax, letter, title, lines, ylabel, *, adapt_from=None, twin=None, note
             if key in traj:
                 # a curve the y label names alone needs no legend entry
                 handles += axis.plot(traj.t, traj[key], label=f"_{name}" if name == label else name, **style)
-                runs[id(traj)] = traj
+                runs.setdefault(id(traj), (traj, handles[-1].get_color()))
         axis.set_ylabel(label)
         if axis is not ax and group:  # the right-hand axis in its curves' colour
             axis.tick_params(axis="y", colors=group[0][3].get("color", "k"))
@@ -96,12 +96,14 @@ def _panel(ax, letter, title, lines, ylabel, *, adapt_from=None, twin=None, note
         ax.patch.set_visible(False)
     ax.set_xlabel(TIME)
     ax.set_title(f"({letter}) {title}", loc="left")
-    _adapt_line(ax, adapt_from, runs.values())
+    _adapt_line(ax, adapt_from, [traj for traj, _ in runs.values()])
     if len(handles) == 1:  # a lone curve is named by the panel's y label, not in the legend
         handles[0].set_label(f"_{handles[0].get_label().lstrip('_')}")
-    for traj in runs.values():
+    several = len(runs) > 1
+    for traj, colour in runs.values():  # in the colour of the run that diverged, where there are several
         if traj.diverged:
-            handles.append(ax.axvline(traj.t_stop, **DIVERGED, label=f"diverged, t = {traj.t_stop:.3g}"))
+            handles.append(ax.axvline(traj.t_stop, **{**DIVERGED, **({"color": colour} if several else {})},
+                                      label=f"diverged, t = {traj.t_stop:.3g}"))
     if not handles:
         ax.text(0.5, 0.5, "not in this run", transform=ax.transAxes, ha="center", color="0.4")
     if note:
