@@ -92,3 +92,28 @@ def test_names_table():
     with pytest.warns(DeprecationWarning):
         assert names.renamed("err") == "err_final"
     assert names.renamed("settle_time") == "settle_time"
+
+
+def test_chunks_written_under_the_old_names_resume(tmp_path):
+    """A sweep folder whose chunk files name err_final and t_diverged by their old names
+    (err, diverged_at) resumes from them: nothing is recomputed, and the dataset is the same."""
+    import zipfile
+
+    from oscadapt.sweeps import Plan, parse_axis, run_plan
+
+    sc = oa.load_scenario("deadzone-stiffness")
+    plan = Plan(sc, [parse_axis("values", "controller.lambda3=1,3,10")])
+    first, _ = run_plan(plan, chunk=2, out=tmp_path)
+    for path in (tmp_path / "chunks").glob("runs-*.npz"):
+        with zipfile.ZipFile(path) as archive:
+            members = {i.filename: archive.read(i) for i in archive.infolist()}
+        with zipfile.ZipFile(path, "w") as archive:
+            for name, data in members.items():
+                stem = name.removesuffix(".npy")
+                old = {new: old for old, new in names.DEPRECATED.items()}.get(stem)
+                archive.writestr(f"{old}.npy" if old else name, data)
+        assert "err.npy" in zipfile.ZipFile(path).namelist()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", oa.SweepWarning)
+        again, done = run_plan(plan, chunk=2, out=tmp_path)
+    assert done.resumed == 3 and again.identical(first)

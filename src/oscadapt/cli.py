@@ -1,4 +1,5 @@
-"""The ``oscadapt`` command line: list, show, run and reproduce the paper's experiments.
+"""The ``oscadapt`` command line: list, show, run and reproduce the paper's experiments, and
+write their HTML report.
 
 Exit status: 0 ok; 1 a run diverged or failed (its CSV is kept, and stderr says where it
 stopped), a claim of ``reproduce`` is not as expected, or the scheduler of a ``sweep`` was lost

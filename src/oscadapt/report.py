@@ -39,6 +39,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from .names import quantity
+from .plot import COLOURS
 
 #: The page's file name in its folder.
 PAGE = "index.html"
@@ -55,9 +56,8 @@ PANELS = (("position", r"r|r_des"), ("outputs, states", r"y\d+|x\d+"), ("gains",
           (r"offset phi", r"phi\d*"), ("control", r"u\d*"), ("actuator output f(u)", r"f_u"),
           ("bar position zeta", r"zeta"), ("disturbance", r"d"), ("Nussbaum gain k", r"k"),
           ("Lyapunov function V (Theorem 1)", r"V"))
-#: Colours (Okabe & Ito, as the PNG figures: :data:`oscadapt.plot.COLOURS`) by run and dashes by
-#: signal, so that curves differ by more than colour.
-COLOURS = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9")
+#: Dashes by signal (colours by run, those of the PNG figures), so that curves differ by more
+#: than colour.
 DASHES = ("solid", "dash", "dashdot", "dot", "longdashdot", "longdash")
 #: The page's Content-Security-Policy: inline scripts and styles, images from data: URLs or
 #: beside the page, and no request of any kind.

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from importlib import metadata
 from typing import TYPE_CHECKING, Mapping
 
 import numpy as np
@@ -48,13 +47,9 @@ def empty_results(n: int) -> dict[str, np.ndarray]:
 
 
 def _versions() -> str:
-    found = {}
-    for name in PACKAGES:
-        try:
-            found[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            found[name] = "not installed"
-    return json.dumps(found)
+    from ..report import package_versions
+
+    return json.dumps(package_versions(PACKAGES))
 
 
 def to_dataset(plan: Plan, results: Mapping[str, np.ndarray]) -> xr.Dataset:

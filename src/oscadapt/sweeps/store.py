@@ -34,6 +34,7 @@ import xarray as xr
 from ..errors import OscadaptError, OutputError, SweepWarning
 from ..output import (OutputDir, atomic_file, atomic_path, check_output_dir, is_regular_file,
                       prepare_output_dir, refuse_link, write_text_atomic)
+from ..names import DEPRECATED
 from .dataset import VARIABLES, empty_results
 
 DEFINITION = "sweep.json"
@@ -115,6 +116,12 @@ def _npy_header(member) -> tuple:
     if version == (2, 0):
         return np.lib.format.read_array_header_2_0(member)
     raise ValueError(f"npy format {version} is not one np.savez writes")
+
+
+def _renamed_member(name: str) -> str:
+    """A chunk file's member ``OLD.npy`` of a renamed variable as ``NEW.npy``."""
+    stem = name.removesuffix(".npy")
+    return f"{DEPRECATED[stem]}.npy" if name.endswith(".npy") and stem in DEPRECATED else name
 
 
 class Store:
@@ -219,7 +226,12 @@ class Store:
         try:
             fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
             with os.fdopen(fd, "rb") as fh, zipfile.ZipFile(fh) as archive:
-                members = {i.filename: i.file_size for i in archive.infolist()}
+                # a chunk written before a variable was renamed (names.DEPRECATED) is read by
+                # the new name
+                stored = {_renamed_member(i.filename): i.filename for i in archive.infolist()}
+                if len(stored) != len(archive.infolist()):
+                    return "it holds a variable under its old and its new name"
+                members = {name: archive.getinfo(stored[name]).file_size for name in stored}
                 if set(members) != {f"{k}.npy" for k in expected}:
                     missing = sorted(set(expected) - {m.removesuffix(".npy") for m in members})
                     return ("it lacks " + ", ".join(missing) if missing
@@ -229,7 +241,7 @@ class Store:
                     # sizes and headers first: nothing is allocated for what a header claims
                     if members[f"{k}.npy"] > dtype.itemsize * int(np.prod(shape)) + _NPY_HEADER:
                         return f"its {k} is larger than {n} runs"
-                    with archive.open(f"{k}.npy") as member:
+                    with archive.open(stored[f"{k}.npy"]) as member:
                         header = _npy_header(member)
                         if header != (shape, False, dtype):
                             return f"its {k} is not {dtype.name} of shape {shape}"
