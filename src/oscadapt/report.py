@@ -104,6 +104,8 @@ def _numbers(values) -> list:
 
 
 def _json_value(x: Any) -> Any:
+    """``x`` (a number, or a dict of them) as JSON takes it: numpy scalars as Python's, and
+    infinities and NaN as the strings "inf", "-inf", "nan" (as claims.json writes them)."""
     if isinstance(x, float) and not math.isfinite(x):
         return str(x)
     if isinstance(x, (np.floating, np.integer, np.bool_)):
