@@ -105,12 +105,19 @@ def test_between_instants_u_and_the_gains_are_held_and_a_delayed_u_arrives_late(
 
 
 def test_a_hybrid_element_between_instants_switches_where_it_should():
-    """input-relay sampled: the relay on u sees u jump at each instant; the engine reconciles
-    its mode there (a jump across the hysteresis band switches it at the instant itself)."""
-    sc = oa.load_scenario("input-relay").with_overrides({"controller.sample_period": 0.02, "t_end": 5.0})
+    """backlash-stiffness sampled: the backlash on r (an element with memory) switches between
+    instants, located as in the continuous loop; both engines agree (below)."""
+    sc = oa.load_scenario("backlash-stiffness").with_overrides({"controller.sample_period": 0.01, "t_end": 20.0})
     traj = oa.simulate(sc)
-    assert traj.status == "ok" and traj.diagnostics["samples"] == 250
-    assert np.all(np.isfinite(traj["r"]))
+    assert traj.status == "ok" and traj.diagnostics["samples"] == 2000 and traj.diagnostics["events"] > 0
+    switch_times = np.array([e[0] for e in traj.events])
+    assert np.all(np.abs(switch_times / 0.01 - np.round(switch_times / 0.01)) > 1e-9)  # inside intervals
+
+
+def test_an_element_with_memory_driven_by_the_held_u_is_refused():
+    """A relay with hysteresis on u would miss a jump of the held u across its band."""
+    with pytest.raises(oa.ParameterError, match="controller.sample_period .*input element.*HysteresisRelay"):
+        oa.load_scenario("input-relay").with_overrides({"controller.sample_period": 0.01}).schedule()
 
 
 def test_the_instants_are_exact_boundaries_and_coincident_ones_merge():
@@ -126,9 +133,28 @@ def test_the_instants_are_exact_boundaries_and_coincident_ones_merge():
     assert [s.events for s in segs] == [(SAMPLE,), (APPLY, SAMPLE), (APPLY, SAMPLE)]
 
 
-def test_the_fast_engine_says_it_does_not_sample_yet():
-    with pytest.raises(oa.SimulationError, match="sampled controller.*reference"):
-        oa.simulate(_scenario(sample_period=0.05), engine="fast")
+@pytest.mark.parametrize("sid, settings", [
+    ("hardening-spring", {"sample_period": 0.05}),
+    ("hardening-spring", {"sample_period": 0.02, "delay": 0.008, "quantization": {"bits": 10, "range": 2.0}}),
+    ("hardening-spring", {"sample_period": 0.05, "sample_method": "tustin"}),
+    ("backlash-stiffness", {"sample_period": 0.02}),
+    ("input-deadzone", {"sample_period": 0.02}),
+    ("saturation", {"sample_period": 0.02}),
+    ("drift", {"sample_period": 0.02}),
+    ("unknown-sign", {"sample_period": 0.01}),
+], ids=["exact", "delay-adc", "tustin", "backlash", "deadzone", "hold", "sigma", "nussbaum"])
+def test_both_engines_agree_on_sampled_loops(sid, settings):
+    sc = oa.load_scenario(sid).with_overrides({"t_end": 4.0, "events": [], **TIGHT,
+                                                **{f"controller.{k}": v for k, v in settings.items()}})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", oa.DivergenceWarning)
+        ref, fast = oa.simulate(sc), oa.simulate(sc, engine="fast")
+    assert fast.status == ref.status and fast.columns == ref.columns
+    assert fast.diagnostics["samples"] == ref.diagnostics["samples"] > 0
+    assert fast.diagnostics["events"] == ref.diagnostics["events"]
+    for col in ref.columns[1:]:
+        np.testing.assert_allclose(fast[col], ref[col], atol=1e-9 * max(1.0, np.abs(ref[col]).max()),
+                                   err_msg=col)
 
 
 @pytest.mark.parametrize("key, value, message", [

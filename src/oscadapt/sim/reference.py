@@ -298,9 +298,10 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
     t = schedule.segments[0].t_start
     loop = schedule.segments[0].loop
     samples = 0
-    if schedule.segments[0].events:  # a sampled controller's first instant, before any mode
-        y = loop.at_event(t, y, schedule.segments[0].events)
-        samples += schedule.segments[0].events.count(SAMPLE)
+    first_events = schedule.segments[0].events
+    if first_events and np.all(np.isfinite(y)) and magnitude(y) <= opts.divergence_bound:
+        y = loop.at_event(t, y, first_events)  # a sampled controller's first instant, before any mode
+        samples += first_events.count(SAMPLE)
     modes, mems = _initial_discrete(loop, t, y)
 
     sample_t, sample_y, sample_rows = [], [], []
@@ -330,6 +331,8 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
             if seg.events and k > 0:  # a sample instant: u and the controller's states jump
                 y = loop.at_event(t, y, seg.events)
                 samples += seg.events.count(SAMPLE)
+                if not np.all(np.isfinite(y)) or magnitude(y) > opts.divergence_bound:
+                    raise _Stop(t, diverged_message(t, _worst_state(names, y), opts.divergence_bound))
                 modes, mems = _reconcile(loop, t, y, modes, mems)
             last_segment = k == len(schedule.segments) - 1
             while t < seg.t_end:

@@ -13,7 +13,10 @@ from ...hybrid import SHORT_STEPS  # noqa: F401 - steps in a row shorter than so
 # -- integer flags per segment (columns of ``ip``) -------------------------------------------
 IP_ADAPTING = 0     # 1 while the controller adapts
 IP_RECONCILE = 1    # 1 when the closed loop differs from the previous segment's
-N_IP = 2
+IP_EVENTS = 2       # a sampled controller's time events at the segment's start: EV_APPLY | EV_SAMPLE
+N_IP = 3
+EV_APPLY = 1        # a delayed u arrives
+EV_SAMPLE = 2       # a sample instant
 
 # -- per-run solver options (columns of ``opt``) ---------------------------------------------
 OPT_RTOL = 0
@@ -105,4 +108,6 @@ R_Z = 9             # the performance variable z (state-space loops)
 R_MS = 10           # memories with the sliding slots' equivalent values
 R_MO = 11           # a slot's memories before a switch
 R_ROW = 12          # one output row
-N_ROWS = 13
+R_DW = 13           # a sampled controller's step-map work
+R_DU = 14           # its u
+N_ROWS = 15

@@ -14,7 +14,11 @@ import numpy as np
 from ...errors import SimulationError
 from ..schedule import Schedule
 from . import codes as C
+from ..sampling import APPLY, SAMPLE
 from .codegen import LoopCode, generate, packed_parameters
+
+#: The integrator's bit for each time event of a segment's start (:data:`.codes.IP_EVENTS`).
+_EVENT_BITS = {APPLY: C.EV_APPLY, SAMPLE: C.EV_SAMPLE}
 
 
 @dataclass(frozen=True)
@@ -26,7 +30,7 @@ class Encoded:
     code : LoopCode
         The loop structure's generated module.
     ip : ndarray of int64, shape (nseg, N_IP)
-        Flags per segment (adapting, reconcile).
+        Flags per segment (adapting, reconcile, the time events at its start).
     fp : ndarray of float64, shape (nseg, NP)
         Parameters per segment.
     tseg : ndarray, shape (nseg + 1,)
@@ -73,9 +77,6 @@ def encode_schedule(schedule: Schedule) -> Encoded:
 
 def _encode(schedule: Schedule) -> Encoded:
     segs = schedule.segments
-    if getattr(segs[0].loop, "sampling", None) is not None:
-        raise SimulationError("a sampled controller (controller.sample_period) runs on the reference "
-                              "engine for now; use engine='reference'")
     code = generate(segs[0].loop)
     ip = np.zeros((len(segs), C.N_IP), dtype=np.int64)
     fp = np.zeros((len(segs), code.n_params))
@@ -88,6 +89,7 @@ def _encode(schedule: Schedule) -> Encoded:
         fp[k] = packed_parameters(seg.loop)
         ip[k, C.IP_ADAPTING] = int(bool(seg.loop.adapting))
         ip[k, C.IP_RECONCILE] = int(prev is not None and seg.loop is not prev)
+        ip[k, C.IP_EVENTS] = sum(_EVENT_BITS[event] for event in seg.events)
         prev = seg.loop
     tseg = np.array([segs[0].t_start] + [s.t_end for s in segs], dtype=float)
     opts = schedule.options

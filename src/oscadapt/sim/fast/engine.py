@@ -129,6 +129,9 @@ def build_trajectory(enc: Encoded, out: np.ndarray, res_row: np.ndarray, evlog: 
     data = {col: out[j, :ns] if own else out[j, :ns].copy() for j, col in enumerate(enc.columns)}
     events = EventLog(evlog[:min(int(diag_row[C.D_EVENTS]), evlog.shape[0])].copy(), enc.slot_names)
     diagnostics = {key: int(v) for key, v in zip(C.DIAG_KEYS, diag_row)}
+    sampled = (enc.ip[:, C.IP_EVENTS] & C.EV_SAMPLE) != 0
+    if sampled.any():  # the sampled controller's instants reached
+        diagnostics["samples"] = int(np.count_nonzero(sampled & (enc.tseg[:-1] <= res_row[C.RES_T_STOP])))
     traj = Trajectory(t=enc.ts[:ns].copy(), data=data, status=TRAJECTORY_STATUS[status],
                       message=message, t_stop=float(res_row[C.RES_T_STOP]),
                       diagnostics=diagnostics, events=events, name=name)

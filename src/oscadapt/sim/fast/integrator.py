@@ -61,7 +61,7 @@ from scipy.integrate._ivp import dop853_coefficients as _dop853
 
 from .codes import (
     D_EVENTS, D_GRAZINGS, D_NFEV, D_NJEV, D_NLU, D_REJECTED, D_RESTARTS, D_SLIDING, D_STEPS,
-    IP_ADAPTING, IP_RECONCILE, META_GAIN_HI, META_GAIN_LO, META_MAX_EV, META_NCOL, META_NMEM,
+    IP_ADAPTING, IP_EVENTS, IP_RECONCILE, META_GAIN_HI, META_GAIN_LO, META_MAX_EV, META_NCOL, META_NMEM,
     META_NSLOT, META_WIDTH, METHOD_DOP853, METHOD_RODAS4, N_ROWS, OPT_ATOL, OPT_BOUND, OPT_MAX_EVENTS, OPT_MAX_STEP,
     OPT_METHOD, OPT_RTOL, R_MO, R_MS, R_ROW, R_V, R_VD, RES_ERR_FINAL, RES_ERR_LAST,
     RES_FINAL_X1, RES_FINAL_X2, RES_LAST_ABOVE, RES_MAX_GAIN, RES_MAX_U, RES_N_SAMPLES,
@@ -84,7 +84,7 @@ from ..guard_model import EXCURSION_ITERATIONS
 #: this file changes, not when they do: an edit of one of them must change this file too, so
 #: importing with another digest is an error that says what to write here.
 COMPILED_FROM = ("sim/fast/codes.py", "sim/guard_model.py", "hybrid.py")
-COMPILED_FROM_DIGEST = "3554a9ca48fe1bea"
+COMPILED_FROM_DIGEST = "ce6fc381bcca539d"
 
 
 def compiled_from_digest() -> str:
@@ -121,8 +121,9 @@ SIG_SWITCH = types.Tuple((_i8, _i8, _b1))(_i8, _i8, _i8, _fp)
 SIG_SURFACE = _f8(_i8, _i8, _i8, _fp, _fp, _f8, _f8, _fp)
 SIG_LATCH = types.void(_i8, _i8, _i8, _fp, _fp, _f8, _f8, _fp)
 SIG_START = _i8(_i8, _f8, _f8, _fp, _fp)
+SIG_SAMPLE = types.void(_f8, _i8, _fp, _fp, _fp)
 SIGNATURES = (SIG_EVAL, SIG_VALUES, SIG_INPUTS, SIG_RECORD, SIG_SWITCH, SIG_SURFACE, SIG_LATCH,
-              SIG_START)
+              SIG_START, SIG_SAMPLE)
 
 
 @intrinsic
@@ -203,7 +204,7 @@ def _function_at(sig):
 
 
 (_eval_at, _values_at, _inputs_at, _record_at, _switch_at, _surface_at, _latch_at,
- _start_at) = (_function_at(sig) for sig in SIGNATURES)
+ _start_at, _sample_at) = (_function_at(sig) for sig in SIGNATURES)
 #: Python's C API functions the single-run entry calls to let Ctrl-C through.
 _check_signals_at = _function_at(types.int32())
 _clear_error_at = _function_at(types.void())
@@ -215,7 +216,8 @@ def _functions(addresses):
     a = addresses
     return (_eval_at(a[0, 0], a[0, 1]), _values_at(a[1, 0], a[1, 1]), _inputs_at(a[2, 0], a[2, 1]),
             _record_at(a[3, 0], a[3, 1]), _switch_at(a[4, 0], a[4, 1]),
-            _surface_at(a[5, 0], a[5, 1]), _latch_at(a[6, 0], a[6, 1]), _start_at(a[7, 0], a[7, 1]))
+            _surface_at(a[5, 0], a[5, 1]), _latch_at(a[6, 0], a[6, 1]), _start_at(a[7, 0], a[7, 1]),
+            _sample_at(a[8, 0], a[8, 1]))
 
 #: The loop functions called with arrays (inlined: each passes its arrays' data pointers).
 _inline = njit(cache=True, _nrt=False, error_model="numpy", inline="always")
@@ -259,6 +261,11 @@ def _latch(fns, i, j, mode, mems, y, v, vd, p):
 @_inline
 def _start(fns, i, v, vd, mems, p):
     return fns[7](i, v, vd, _ptr(mems), _ptr(p))
+
+
+@_inline
+def _sample(fns, t, ev, y, p, s):
+    fns[8](t, ev, _ptr(y), _ptr(p), _ptr(s))
 
 
 #: The helpers allocate nothing, so they are compiled without numba's reference counting: with it,
@@ -1278,6 +1285,17 @@ def _record(r, ks, tb, include_end, t0, h, y0, Q, dop, modes, mems, ctx, sliding
 # one run, and many in parallel
 # --------------------------------------------------------------------------------------------
 @_hot
+def _finite_and_size(y):
+    """(every entry finite, max |y_i|)."""
+    finite = True
+    big = 0.0
+    for k in range(y.shape[0]):
+        finite = finite and math.isfinite(y[k])
+        big = max(big, abs(y[k]))
+    return finite, big
+
+
+@_hot
 def _stop(r, res, status, t, y):
     """Record a stop with the offending state (the first non-finite one, else the largest)."""
     worst = 0
@@ -1360,6 +1378,9 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
 
     t = tseg[0]
     status = STATUS_OK
+    if ip[0, IP_EVENTS] and finite0 and big0 <= bound:  # a sampled controller's first instant
+        _sample(ctx[0], t, ip[0, IP_EVENTS], y, fp[r, 0], ctx[2])
+        finite0, big0 = _finite_and_size(y)
     _initial_discrete(t, y, modes, mems, ctx, fp[r, 0], ip[0, IP_ADAPTING], wk)
     if not finite0 or big0 > bound:
         status = STATUS_DIVERGED
@@ -1380,6 +1401,14 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
         p = fp[r, seg]
         ad = ip[seg, IP_ADAPTING]
         if seg > 0 and ip[seg, IP_RECONCILE]:
+            _reconcile(t, y, modes, mems, ctx, p, ad, wk)
+        if seg > 0 and ip[seg, IP_EVENTS]:  # a sample instant: u and the controller's states jump
+            _sample(ctx[0], t, ip[seg, IP_EVENTS], y, p, ctx[2])
+            finite, big = _finite_and_size(y)
+            if not finite or big > bound:
+                status = STATUS_DIVERGED
+                _stop(r, res, status, t, y)
+                break
             _reconcile(t, y, modes, mems, ctx, p, ad, wk)
         tb = tseg[seg + 1]
         last = seg == nseg - 1
@@ -1681,7 +1710,7 @@ def run_serial(addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag
         Counters (written).
     """
     fns = _functions(addresses)
-    signals = (True, _check_signals_at(addresses[8, 0], 0), _clear_error_at(addresses[9, 0], 0))
+    signals = (True, _check_signals_at(addresses[9, 0], 0), _clear_error_at(addresses[10, 0], 0))
     for r in range(fp.shape[0]):
         _run_with_work(r, fns, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, signals)
 
@@ -1696,6 +1725,6 @@ def run_released(addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, di
     most compiled functions with :func:`run_serial` (a ``prange`` entry recompiled the whole
     integrator: 34 s; this one 14 s, on the first batch of an installation)."""
     fns = _functions(addresses)
-    signals = (False, _check_signals_at(addresses[8, 0], 0), _clear_error_at(addresses[9, 0], 0))
+    signals = (False, _check_signals_at(addresses[9, 0], 0), _clear_error_at(addresses[10, 0], 0))
     for r in range(fp.shape[0]):
         _run_with_work(r, fns, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, signals)
