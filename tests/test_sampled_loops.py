@@ -114,10 +114,51 @@ def test_a_hybrid_element_between_instants_switches_where_it_should():
     assert np.all(np.abs(switch_times / 0.01 - np.round(switch_times / 0.01)) > 1e-9)  # inside intervals
 
 
-def test_an_element_with_memory_driven_by_the_held_u_is_refused():
-    """A relay with hysteresis on u would miss a jump of the held u across its band."""
-    with pytest.raises(oa.ParameterError, match="controller.sample_period .*input element.*HysteresisRelay"):
-        oa.load_scenario("input-relay").with_overrides({"controller.sample_period": 0.01}).schedule()
+def test_a_relay_with_hysteresis_on_the_held_u_switches_at_the_instants():
+    """input-relay sampled: between instants u is constant, so the relay's output is too; at
+    each instant the relay takes the new u (switching when it jumps past its band). Simulated
+    independently: the discrete controller stepped by hand, the relay's state updated from u at
+    each instant, the linear plant r'' + c r' + k r = b w integrated by solve_ivp between."""
+    from oscadapt.nonlinear import HysteresisRelay
+
+    sc = oa.load_scenario("input-relay").with_overrides({"t_end": 3.0, "output_dt": 0.01, **TIGHT,
+                                                         "controller.sample_period": 0.01})
+    traj = oa.simulate(sc)
+    assert traj.status == "ok"
+    plant = sc.data["plant"]
+    b, c, k = plant["b"], plant["damping"]["c"], plant["stiffness"]["k"]
+    M, delta = plant["input"]["M"], plant["input"]["delta"]
+    ctrl = oa.digital.discretize(sc, 0.01)
+    x = np.array([sc.data["initial"]["r"], sc.data["initial"]["rdot"]])
+    rows, w = [], None
+    for n in range(300):
+        u = ctrl.step(x.copy())
+        if w is None:
+            w = M * HysteresisRelay(M=M, delta=delta).initial_state(u, 0.0)[0]
+        w = M if u > delta else (-M if u < -delta else w)
+        rows.append((x[0], x[1], u, w))
+        x = solve_ivp(lambda t, z: [z[1], b * w - c * z[1] - k * z[0]], (n * 0.01, (n + 1) * 0.01), x,
+                      method="DOP853", rtol=1e-12, atol=1e-14).y[:, -1]
+    ref = np.array(rows)
+    np.testing.assert_allclose(traj["r"][:300], ref[:, 0], atol=1e-9)
+    np.testing.assert_allclose(traj["u"][:300], ref[:, 2], atol=1e-8 * np.abs(ref[:, 2]).max())
+    np.testing.assert_array_equal(traj["f_u"][:300], ref[:, 3])
+    times = np.array([e[0] for e in traj.events])
+    assert times.size >= 5 and np.allclose(times / 0.01, np.round(times / 0.01), atol=1e-9)  # at instants
+
+
+@pytest.mark.parametrize("engine", ["reference", "fast"])
+def test_a_command_jump_across_a_relays_band_switches_it_at_the_jump(engine):
+    """input-relay following a square wave: each jump of r_des makes u jump; a relay with
+    hysteresis must switch at the jump when u leaves its band, so at every sample its output
+    agrees with u wherever |u| > delta."""
+    sc = oa.load_scenario("input-relay").with_overrides({
+        "t_end": 6.0, "output_dt": 0.002,
+        "command": {"kind": "square", "amplitude": 0.5, "period": 2.0, "duty": 0.5, "offset": 0.0}})
+    traj = oa.simulate(sc, engine=engine)
+    M, delta = 2.0, 0.1
+    u, w = traj["u"], traj["f_u"]
+    assert np.all(w[u > delta + 1e-9] == M) and np.all(w[u < -delta - 1e-9] == -M)
 
 
 def test_the_instants_are_exact_boundaries_and_coincident_ones_merge():
@@ -139,10 +180,13 @@ def test_the_instants_are_exact_boundaries_and_coincident_ones_merge():
     ("hardening-spring", {"sample_period": 0.05, "sample_method": "tustin"}),
     ("backlash-stiffness", {"sample_period": 0.02}),
     ("input-deadzone", {"sample_period": 0.02}),
+    ("input-relay", {"sample_period": 0.01}),
+    ("input-backlash", {"sample_period": 0.005}),
     ("saturation", {"sample_period": 0.02}),
     ("drift", {"sample_period": 0.02}),
     ("unknown-sign", {"sample_period": 0.01}),
-], ids=["exact", "delay-adc", "tustin", "backlash", "deadzone", "hold", "sigma", "nussbaum"])
+], ids=["exact", "delay-adc", "tustin", "backlash", "deadzone", "relay", "input-backlash", "hold",
+         "sigma", "nussbaum"])
 def test_both_engines_agree_on_sampled_loops(sid, settings):
     sc = oa.load_scenario(sid).with_overrides({"t_end": 4.0, "events": [], **TIGHT,
                                                 **{f"controller.{k}": v for k, v in settings.items()}})

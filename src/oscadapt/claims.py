@@ -155,14 +155,25 @@ def check_claims(scenario: Scenario, runs: dict[str, Trajectory]) -> list[ClaimR
     ScenarioError
         Naming the claim and why, when its measure cannot be taken on its run.
     """
-    results = []
-    for claim in scenario.claims:
-        traj = runs[claim.run]
-        run_scenario = scenario.variant(claim.run)
-        why = unmeasurable(claim, traj, run_scenario)
-        if why:
-            raise ScenarioError(f"claims.{claim.id}: {why}")
+    return [check_claim(scenario.id, claim, runs[claim.run], scenario.variant(claim.run))
+            for claim in scenario.claims]
+
+
+def check_claim(scenario_id: str, claim: Claim, traj: Trajectory, run_scenario: Scenario) -> ClaimResult:
+    """One claim measured on its run ``traj`` (simulated from ``run_scenario``).
+
+    Raises
+    ------
+    ScenarioError
+        Naming the claim and why, when its measure cannot be taken on the run.
+    """
+    why = unmeasurable(claim, traj, run_scenario)
+    if why:
+        raise ScenarioError(f"claims.{claim.id}: {why}")
+    try:
         value = measure(claim, traj, run_scenario)
-        holds = bool(_OPS[claim.op](value, claim.threshold))
-        results.append(ClaimResult(scenario.id, claim, value, holds))
-    return results
+    except ValueError:
+        if traj.status == "ok":
+            raise
+        value = math.nan  # the run stopped before the claim's window: the claim cannot hold
+    return ClaimResult(scenario_id, claim, value, bool(_OPS[claim.op](value, claim.threshold)))

@@ -104,7 +104,15 @@ def _build_parser() -> argparse.ArgumentParser:
     _add_sweep_parser(sub)
     add_analyze_parser(sub)
     _add_export_c_parser(sub)
+    _add_max_ts_parser(sub)
     return p
+
+
+def _engine(name: str) -> str:
+    """``--engine``'s value, checked: one of ENGINES."""
+    if name not in ENGINES:
+        raise ScenarioError(f"--engine {name!r} is not allowed: expected one of {', '.join(ENGINES)}")
+    return name
 
 
 def _cmd_list(args) -> int:
@@ -125,8 +133,7 @@ def _cmd_run(args) -> int:
     scenario = load_scenario(args.scenario).variant(args.variant)
     if args.sets:
         scenario = scenario.with_overrides(parse_sets(args.sets))
-    if args.engine not in ENGINES:
-        raise ScenarioError(f"--engine {args.engine!r} is not allowed: expected one of {', '.join(ENGINES)}")
+    _engine(args.engine)
     out = prepare_output_dir(args.out)
     t0 = time.perf_counter()
     with warnings.catch_warnings():
@@ -161,8 +168,7 @@ def _cmd_run(args) -> int:
 def _cmd_reproduce(args) -> int:
     from .reproduce import reproduce
 
-    if args.engine not in ENGINES:
-        raise ScenarioError(f"--engine {args.engine!r} is not allowed: expected one of {', '.join(ENGINES)}")
+    _engine(args.engine)
     t0 = time.perf_counter()
     ids = all_ids() if args.all else None
     def progress(line: str) -> None:
@@ -191,8 +197,7 @@ def _command(args) -> str:
 def _cmd_report(args) -> int:
     from .report import report
 
-    if args.engine not in ENGINES:
-        raise ScenarioError(f"--engine {args.engine!r} is not allowed: expected one of {', '.join(ENGINES)}")
+    _engine(args.engine)
     ids = args.scenarios or (all_ids() if args.all else None)
 
     def progress(line: str) -> None:
@@ -204,7 +209,7 @@ def _cmd_report(args) -> int:
     return EXIT_OK
 
 
-# -- sweep (issue 9): the ``sweep`` subcommand; everything else lives in oscadapt.sweeps ------
+# -- sweep: the ``sweep`` subcommand; everything else lives in oscadapt.sweeps ------
 class _AxisAction(argparse.Action):
     """Collect ``--grid``, ``--values`` and ``--sample`` in the order given: the dataset's
     dimensions follow it."""
@@ -287,7 +292,7 @@ def _cmd_sweep(args) -> int:
 # -- end of sweep ------------------------------------------------------------------------------
 
 
-# -- export-c (issue 18): the C code of a scenario's sampled-data controller -------------------
+# -- export-c: the C code of a scenario's sampled-data controller -------------------------------
 def _add_export_c_parser(sub) -> None:
     ex = sub.add_parser(
         "export-c", help="write C99 code of a scenario's sampled-data controller",
@@ -314,8 +319,30 @@ def _cmd_export_c(args) -> int:
 # -- end of export-c ---------------------------------------------------------------------------
 
 
+def _add_max_ts_parser(sub) -> None:
+    mt = sub.add_parser(
+        "max-ts", help="the largest sampling period at which a scenario's claims still hold",
+        description="Simulate the scenario's loop sampled (controller.sample_period = Ts), doubling "
+                    "Ts until a claim of the run loses its expected verdict, then bisecting: print "
+                    "the largest Ts that keeps them and the claim that fails beyond it "
+                    "(docs/sampled.md).")
+    mt.add_argument("scenario", metavar="ID|FILE")
+    mt.add_argument("--variant", default="main", help="the run whose claims are kept (default main)")
+    mt.add_argument("--method", default="exact", help="exact, euler or tustin (default exact)")
+    mt.add_argument("--engine", default="fast", help="reference or fast (default fast)")
+
+
+def _cmd_max_ts(args) -> int:
+    from .digital.limits import sampling_limit
+
+    engine = _engine(args.engine)
+    print(sampling_limit(load_scenario(args.scenario), args.variant, args.method, engine).summary())
+    return EXIT_OK
+
+
 COMMANDS = {"list": _cmd_list, "show": _cmd_show, "run": _cmd_run, "reproduce": _cmd_reproduce,
-            "report": _cmd_report, "sweep": _cmd_sweep, "analyze": cmd_analyze, "export-c": _cmd_export_c}
+            "report": _cmd_report, "sweep": _cmd_sweep, "analyze": cmd_analyze, "export-c": _cmd_export_c,
+            "max-ts": _cmd_max_ts}
 
 
 class _Interrupt:

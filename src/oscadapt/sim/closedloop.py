@@ -178,12 +178,7 @@ class ClosedLoop(HybridLoop):
                                  "a controller for the 2 error states [x1, x2] of this plant")
         # a sampled controller's robust law and hold are in its step map: no gates
         gates = self._robust_gates() if self.sampling is None else ()
-        for slot in self.plant.slots if self.sampling is not None else ():
-            if slot.source == "u" and slot.element.has_memory:
-                raise ParameterError("controller.sample_period", self.sampling.period,
-                                     f"a plant whose {slot.name} element, driven by u, has no memory: "
-                                     f"{type(slot.element).__name__} keeps a state that a jump of the "
-                                     "held u would step over (not supported yet)")
+
         object.__setattr__(self, "robust_slots", gates)
         if self.hold_when_saturated:
             sat = next((s.element for s in self.plant.slots

@@ -325,7 +325,8 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
         if not np.all(np.isfinite(y)) or magnitude(y) > opts.divergence_bound:
             raise _Stop(t, diverged_message(t, _worst_state(names, y), opts.divergence_bound, initial=True))
         for k, seg in enumerate(schedule.segments):
-            if seg.loop is not loop:
+            changed = seg.loop is not loop
+            if changed:
                 loop = seg.loop
                 modes, mems = _reconcile(loop, t, y, modes, mems)
             if seg.events and k > 0:  # a sample instant: u and the controller's states jump
@@ -334,6 +335,8 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                 if not np.all(np.isfinite(y)) or magnitude(y) > opts.divergence_bound:
                     raise _Stop(t, diverged_message(t, _worst_state(names, y), opts.divergence_bound))
                 modes, mems = _reconcile(loop, t, y, modes, mems)
+            if changed or (seg.events and k > 0):
+                modes, mems = _catch_up(loop, t, y, modes, mems, diag, event_log)
             last_segment = k == len(schedule.segments) - 1
             while t < seg.t_end:
                 events = _Events(loop, modes, mems, opts.divergence_bound, max(1.0, magnitude(y)))
@@ -531,6 +534,40 @@ def _switch(loop, t, y, modes, mems, i, target, guard, diag):
         return new_modes, new_mems
     diag["grazings"] = diag.get("grazings", 0) + 1
     return list(modes), list(mems)
+
+
+def _jumped(loop, t, y, modes, mems):
+    """(slot, guard) of a guard of an element with memory that a jump of its input at a time
+    event (a command's jump, a sampled controller's u) carried across its surface, or None.
+    Memoryless elements take their mode from the input at the event (:func:`_reconcile`); an
+    element with memory would otherwise keep a mode its input has left, and the guard, already
+    past, would never fire."""
+    big = max(1.0, magnitude(y))
+    for k, slot in enumerate(loop.slots):
+        el = slot.element
+        if not el.has_memory or (el.slides and modes[k] == SLIDE):
+            continue
+        for guard in el.guards(modes[k]):
+            if guard.on_rate:
+                continue
+            if guard.direction * loop.guard_value(k, guard, t, y, modes, mems) > ON_SURFACE * big:
+                return k, guard
+    return None
+
+
+def _catch_up(loop, t, y, modes, mems, diag, event_log):
+    """The discrete state after firing, at a time event, every guard a jump carried past
+    (:func:`_jumped`), each logged."""
+    for _ in range(2 * len(loop.slots) + 1):
+        found = _jumped(loop, t, y, modes, mems)
+        if found is None:
+            break
+        k, guard = found
+        before = modes[k]
+        modes, mems = _switch(loop, t, y, modes, mems, k, guard.target, guard, diag)
+        event_log.append((t, loop.slots[k].name, before, modes[k]))
+        diag["events"] += 1
+    return modes, mems
 
 
 def _coincident(loop, t, y, modes, mems):

@@ -580,6 +580,48 @@ def _log_event(evlog, r, nev, cap, t, i, old, new):
 
 
 @_hot
+def _jumped(t, y, modes, mems, ctx, p, ad, wk):
+    """(slot, guard, target) of a guard of an element with memory that a jump of its input at a
+    time event (a command's jump, a sampled controller's u) carried across its surface, or
+    (-1, 0, 0) (as reference._jumped). Memoryless elements take their mode from the input at
+    the event (:func:`_reconcile`); an element with memory would otherwise keep a mode its
+    input has left, and the guard, already past, would never fire."""
+    fns, slot, s = ctx
+    big = 1.0
+    for k in range(y.shape[0]):
+        big = max(big, abs(y[k]))
+    for i in range(slot[0, META_NSLOT]):
+        if not slot[1 + i, SL_MEMORY] or (slot[1 + i, SL_SLIDES] and modes[i] == SLIDE):
+            continue
+        for j in range(slot[1 + i, SL_NGUARDS]):
+            direction, target, on_rate = _switch_of(fns, i, j, modes[i], p)
+            if direction == 0 or on_rate:
+                continue
+            value = _guard_value(i, j, modes[i], on_rate, t, y, modes, mems, ctx, p, ad, wk[3])
+            if value * direction > ON_SURFACE * big:
+                return i, j, target
+    return -1, 0, 0
+
+
+@_hot
+def _catch_up(r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap):
+    """Fire, at a time event, every guard a jump carried past (:func:`_jumped`), logging each;
+    returns (events logged so far, sliding entries, grazings)."""
+    entries = 0
+    grazings = 0
+    for _ in range(2 * ctx[1][0, META_NSLOT] + 1):
+        i, j, target = _jumped(t, y, modes, mems, ctx, p, ad, wk)
+        if i < 0:
+            break
+        old = modes[i]
+        entered, grazed = _switch(i, j, target, True, t, y, modes, mems, ctx, p, ad, wk)
+        entries += entered
+        grazings += grazed
+        nev = _log_event(evlog, r, nev, cap, t, i, old, modes[i])
+    return nev, entries, grazings
+
+
+@_hot
 def _coincident(t, y, modes, mems, ctx, p, ad, wk):
     """(slot, guard, target) of a guard that another switch at (t, y) put on its surface and
     that crosses it at once (two gains whose updates change sign together), or (-1, 0, 0)
@@ -1410,6 +1452,10 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                 _stop(r, res, status, t, y)
                 break
             _reconcile(t, y, modes, mems, ctx, p, ad, wk)
+        if seg > 0 and (ip[seg, IP_RECONCILE] or ip[seg, IP_EVENTS]):
+            nev, entered, grazed = _catch_up(r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap)
+            entries += entered
+            grazings += grazed
         tb = tseg[seg + 1]
         last = seg == nseg - 1
         restart = True
