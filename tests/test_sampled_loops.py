@@ -251,3 +251,34 @@ def test_sampled_runs_write_their_held_input_and_instants(tmp_path):
     assert traj.diagnostics["samples"] == 60
     text = traj.to_csv(tmp_path / "run.csv").read_text()
     assert text.splitlines()[0].split(",")[0] == "t" and "u_held" in text.splitlines()[0]
+
+
+def test_a_batch_over_the_sampling_period_runs_each_period_as_its_own_schedule():
+    """Each period is another layout of segments: the batch runs them group by group and
+    gives the results in the order asked, equal to single runs."""
+    periods = [0.08, 0.01, 0.04, 0.01]
+    sc = _scenario()
+    summary = oa.simulate_many(sc, {"controller.sample_period": periods, "controller.lambda3": [50.0] * 4},
+                               summary=True)
+    trajs = oa.simulate_many(sc, {"controller.sample_period": periods})
+    for i, Ts in enumerate(periods):
+        single = oa.simulate(sc.with_overrides({"controller.sample_period": Ts}), engine="fast")
+        assert trajs[i].diagnostics["samples"] == single.diagnostics["samples"]
+        assert single.status != "ok" or single.diagnostics["samples"] == round(3.0 / Ts)
+        np.testing.assert_array_equal(trajs[i]["r"], single["r"])
+        assert summary.status[i] == single.status
+        assert summary.steps[i] == single.diagnostics["steps"]
+
+
+def test_a_sweep_over_the_sampling_period(tmp_path, capsys):
+    from oscadapt.cli import main
+
+    code = main(["sweep", "hardening-spring", "--grid", "controller.sample_period=0.02:0.08:4",
+                 "--out", str(tmp_path / "sw")])
+    assert code == 0, capsys.readouterr().err
+    import xarray as xr
+
+    with xr.open_dataset(tmp_path / "sw" / "sweep.nc") as ds:
+        assert ds.sizes["controller.sample_period"] == 4
+        status = dict(zip(ds["controller.sample_period"].values.round(3).tolist(), ds["status"].values.tolist()))
+    assert status[0.02] == "ok" and status[0.08] == "diverged"   # the limit is near 0.068

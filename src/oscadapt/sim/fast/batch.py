@@ -15,6 +15,7 @@ direct rows bit for bit.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Mapping
 
@@ -229,6 +230,9 @@ def simulate_many(scenario: Scenario, overrides: Mapping[str, object],
     with more again, with room for all of their events.
     """
     built = {} if built is None else built
+    groups = _sampling_groups(overrides)
+    if groups is not None:
+        return _in_groups(scenario, overrides, summary, built, groups)
     enc, fp, y0, opt = batch_parameters(scenario, overrides, built)
     n = fp.shape[0]
     if not summary:
@@ -249,6 +253,50 @@ def simulate_many(scenario: Scenario, overrides: Mapping[str, object],
         t_diverged=np.where(diverged, res[:, C.RES_T_STOP], np.nan),
         status=status, steps=diag[:, C.D_STEPS].copy(), events=diag[:, C.D_EVENTS].copy(),
         settle_time=settle, max_abs_gain=res[:, C.RES_MAX_GAIN].copy())
+
+
+#: The keys whose value sets a sampled controller's instants, hence the segments of a run.
+SAMPLING_LAYOUT = ("controller.sample_period", "controller.delay")
+
+
+def _sampling_groups(overrides: Mapping[str, object]) -> list[np.ndarray] | None:
+    """The runs of a batch grouped by their sampling instants (each group one segment layout),
+    when the overrides vary them; else None."""
+    keys = [k for k in SAMPLING_LAYOUT if k in overrides]
+    if not keys:
+        return None
+    arrays = _override_arrays(overrides)
+    rows = np.stack([arrays[k].reshape(arrays[k].shape[0], -1)[:, 0] for k in keys], axis=1)
+    _, inverse = np.unique(rows, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    if inverse.max() == 0:
+        return None
+    return [np.flatnonzero(inverse == g) for g in range(inverse.max() + 1)]
+
+
+def _in_groups(scenario: Scenario, overrides: Mapping[str, object], summary: bool, built: dict,
+               groups: list[np.ndarray]):
+    """:func:`simulate_many` of each group of runs that share their sampling instants, put back
+    in the order of the overrides."""
+    arrays = _override_arrays(overrides)
+    n = next(iter(arrays.values())).shape[0]
+    parts = [(idx, simulate_many(scenario, {k: a[idx] for k, a in arrays.items()}, summary, built))
+             for idx in groups]
+    if not summary:
+        out: list = [None] * n
+        for idx, trajs in parts:
+            for i, traj in zip(idx.tolist(), trajs):
+                out[i] = traj
+        return out
+    fields = {}
+    for f in dataclasses.fields(BatchSummary):
+        first = getattr(parts[0][1], f.name)
+        text = first.dtype.kind == "U"  # statuses: the groups' string widths differ
+        merged = np.empty(n, dtype=object if text else first.dtype)
+        for idx, part in parts:
+            merged[idx] = getattr(part, f.name)
+        fields[f.name] = merged.astype(str) if text else merged
+    return BatchSummary(**fields)
 
 
 def check_memory(n: int, schedule: Schedule) -> None:
