@@ -55,7 +55,7 @@ def table() -> str:
     for sid in all_ids():
         exact, euler = _limit(sid, "exact"), _limit(sid, "euler")
         if isinstance(exact, str):
-            why = "a state-space plant: step its controller with `discretize`"
+            why = "a state-space plant: not sampled"
         elif exact.failing is None:
             why = "every claim holds up to t_end / 10"
         else:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,6 +21,7 @@ import oscadapt as oa
 from oscadapt.sim.sampling import APPLY, SAMPLE, Sampling, cut_at_samples
 
 TIGHT = {"solver.rtol": 1e-12, "solver.atol": 1e-14}
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
 
 def _scenario(**controller):
@@ -185,8 +187,12 @@ def test_the_instants_are_exact_boundaries_and_coincident_ones_merge():
     ("saturation", {"sample_period": 0.02}),
     ("drift", {"sample_period": 0.02}),
     ("unknown-sign", {"sample_period": 0.01}),
+    (str(EXAMPLES / "mimo-theorem1.toml"), {"sample_period": 0.01}),
+    (str(EXAMPLES / "mimo-theorem1.toml"), {"sample_period": 0.01, "delay": 0.003}),
+    (str(EXAMPLES / "third-order-canonical.toml"), {"sample_period": 0.01, "sample_method": "tustin"}),
+    ("unknown-sign-third-order", {"sample_period": 0.01}),
 ], ids=["exact", "delay-adc", "tustin", "backlash", "deadzone", "relay", "input-backlash", "hold",
-         "sigma", "nussbaum"])
+         "sigma", "nussbaum", "theorem1-mimo", "theorem1-delay", "corollary2", "nussbaum-third-order"])
 def test_both_engines_agree_on_sampled_loops(sid, settings):
     sc = oa.load_scenario(sid).with_overrides({"t_end": 4.0, "events": [], **TIGHT,
                                                 **{f"controller.{k}": v for k, v in settings.items()}})
@@ -282,3 +288,28 @@ def test_a_sweep_over_the_sampling_period(tmp_path, capsys):
         assert ds.sizes["controller.sample_period"] == 4
         status = dict(zip(ds["controller.sample_period"].values.round(3).tolist(), ds["status"].values.tolist()))
     assert status[0.02] == "ok" and status[0.08] == "diverged"   # the limit is near 0.068
+
+
+def test_a_sampled_theorem1_loop_agrees_with_its_controller_stepped_by_hand():
+    """The two-input plant of examples/mimo-theorem1.toml, sampled: the discrete controller of
+    oscadapt.digital stepped by hand at each instant on the measured [y, z], the plant
+    x' = A x + B u + d integrated by solve_ivp between instants (rtol 1e-12)."""
+    sc = oa.load_scenario(str(EXAMPLES / "mimo-theorem1.toml")).with_overrides(
+        {"t_end": 2.0, "events": [], **TIGHT, "controller.sample_period": 0.02, "output_dt": 0.02})
+    traj = oa.simulate(sc)
+    loop = sc.schedule().segments[0].loop
+    plant = loop.plant
+    A, B, C, E = (np.asarray(getattr(plant, k), dtype=float) for k in ("A", "B", "C", "E"))
+    d = np.zeros(A.shape[0]) if plant.d is None else np.asarray(plant.d, dtype=float)
+    ctrl = oa.digital.discretize(sc, 0.02)
+    x = np.asarray(sc.schedule().y0()[:A.shape[0]], dtype=float)
+    rows = []
+    for k in range(100):
+        meas = np.concatenate([C @ x, E @ x]) if not ctrl.form.shared else C @ x
+        u = np.array(ctrl.step(meas), dtype=float).reshape(-1).copy()
+        rows.append(x.copy())
+        x = solve_ivp(lambda t, z: A @ z + B @ u + d, (k * 0.02, (k + 1) * 0.02), x, method="DOP853",
+                      rtol=1e-12, atol=1e-14).y[:, -1]
+    ref = np.array(rows)
+    for j, name in enumerate(plant.state_names):
+        np.testing.assert_allclose(traj[name][:100], ref[:, j], atol=1e-9, err_msg=name)

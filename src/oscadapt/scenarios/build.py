@@ -233,12 +233,13 @@ def _check_keys(table: dict, path: str, required: set, optional: set) -> None:
 SAMPLING_KEYS = ("sample_period", "delay", "quantization", "sample_method")
 
 
-def build_sampling(table: dict, path: str, t_end: Any, t_on: float | None):
+def build_sampling(table: dict, path: str, t_end: Any, t_on: float | None, channels: int = 2):
     """The controller's :class:`~oscadapt.sim.sampling.Sampling`, or None when it is not sampled.
 
     ``sample_period`` (Ts, at most t_end), ``delay`` (in [0, Ts], default 0), ``quantization``
     (``{ bits, range }``, an ADC on the measured error) and ``sample_method`` (``"exact"``,
-    ``"euler"`` or ``"tustin"``, default exact), each error naming its key."""
+    ``"euler"`` or ``"tustin"``, default exact), each error naming its key; ``channels``: the
+    measured channels the ADC's ranges are for."""
     from ..digital.controller import check_delay, check_method, check_period, check_quantization
     from ..sim.sampling import Sampling
 
@@ -260,7 +261,7 @@ def build_sampling(table: dict, path: str, t_end: Any, t_on: float | None):
     Ts = named("sample_period", check_period, table["sample_period"], horizon)
     delay = named("delay", check_delay, table.get("delay", 0.0), Ts)
     method = named("sample_method", check_method, table.get("sample_method", "exact"))
-    adc = named("quantization", check_quantization, table.get("quantization"), 2)
+    adc = named("quantization", check_quantization, table.get("quantization"), channels)
     quantization = None if adc is None else (adc[0], tuple(adc[1].tolist()))
     return Sampling(period=Ts, delay=delay, method=method, quantization=quantization,
                     adapt_from=float("inf") if t_on is None else t_on)
@@ -373,10 +374,6 @@ def build_loop(data: dict, t: float, memo: dict | None = None) -> ClosedLoop | S
                           noise=built(memo, build_noise, data.get("noise"), 2), disturbance=dist,
                           disturbance_enters=enters, sampling=sampling)
     ptable = data.get("plant")
-    if "sample_period" in ctable:
-        raise ScenarioError("controller.sample_period: sampled controllers run on the oscillator "
-                            "plants (plant.kind = \"oscillator\", \"stick_slip\") for now; "
-                            "oscadapt.digital.discretize steps this controller on its own")
     controller, t_on = built(memo, build_general_controller, ctable, "controller", plant,
                              tables=(ctable, ptable))
     robust = built(memo, build_robust, ctable, "controller", controller, tables=(ctable, ptable))
@@ -392,6 +389,13 @@ def build_loop(data: dict, t: float, memo: dict | None = None) -> ClosedLoop | S
         mtable = _table(data["model"], "model")
         loop = dataclasses.replace(loop, lyapunov=built(
             memo, check_model, mtable, plant, ctable, controller, tables=(mtable, ptable, ctable)))
+    if "sample_period" in ctable or any(key in ctable for key in SAMPLING_KEYS):
+        from ..digital import discretize
+
+        channels = discretize(loop, 1.0, compiled=False).form.nm
+        loop = dataclasses.replace(loop, sampling=built(
+            memo, build_sampling, ctable, "controller", data.get("t_end"), t_on, channels,
+            tables=(ctable, ptable, data.get("t_end"))))
     return loop
 
 

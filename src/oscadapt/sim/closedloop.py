@@ -75,6 +75,74 @@ class HybridLoop:
             self.robust.bind("rates", 4)(e, c, dc, vd[:nr])
         self.robust.bind("modify", 4)(e, c, dc, w_gates[:nr])
 
+    def __getstate__(self) -> dict:
+        """The fields, without what is rebuilt on first use (the bound wiring, the discrete
+        controller: closures do not pickle)."""
+        return {k: v for k, v in self.__dict__.items() if k not in ("_wiring", "discrete")}
+
+    # -- a sampled controller (``sampling``: oscadapt.sim.sampling) ------------------------------
+    @property
+    def _nu(self) -> int:
+        """The number of control inputs."""
+        return getattr(self.controller, "nu", 1)
+
+    @functools.cached_property
+    def sample_state_names(self) -> tuple[str, ...]:
+        """What a sampled controller keeps between instants, after the loop's other states
+        (none without sampling): the held input, the states it advanced to for the next
+        instant, and, with a delay, the input on its way."""
+        if self.sampling is None:
+            return ()
+        nu = self._nu
+        inputs = lambda what: (what,) if nu == 1 else tuple(f"{what}{i + 1}" for i in range(nu))  # noqa: E731
+        return (inputs("u_held") + tuple(f"{name}_next" for name in self.controller.state_names)
+                + (inputs("u_next") if self.sampling.delay > 0.0 else ()))
+
+    def sample_initial(self, y0: np.ndarray) -> np.ndarray:
+        """The sampled controller's own states at the start, from the loop's other states
+        ``y0``: no u has arrived (0), and the next states are the controller's states."""
+        if self.sampling is None:
+            return np.zeros(0)
+        npl, nc, nu = self.n_plant, len(self.controller.state_names), self._nu
+        pending = nu if self.sampling.delay > 0.0 else 0
+        return np.concatenate([np.zeros(nu), y0[npl:npl + nc], np.zeros(pending)])
+
+    @functools.cached_property
+    def discrete(self):
+        """The sampled controller (:func:`oscadapt.digital.discretize` of this loop), or None."""
+        if self.sampling is None:
+            return None
+        from ..digital import discretize
+
+        s = self.sampling
+        return discretize(self, s.period, s.method, s.delay, s.quantization_table(),
+                          adapt_from=s.adapt_from, compiled=False)
+
+    def at_event(self, t: float, y: np.ndarray, events: tuple[str, ...]) -> np.ndarray:
+        """The state just after the time ``events`` at t (``y`` is not changed): at a sample
+        instant the controller takes the states it advanced to at the last one, measures,
+        computes u (held, or sent on its way with a delay) and advances its states for the next
+        instant; at the arrival of a delayed u it is held."""
+        from .sampling import APPLY, SAMPLE
+
+        y = np.array(y, dtype=float)
+        npl, nc, nu = self.n_plant, len(self.controller.state_names), self._nu
+        iu = len(self.state_names) - len(self.sample_state_names)
+        c, held, nxt = y[npl:npl + nc], y[iu:iu + nu], y[iu + nu:iu + nu + nc]
+        pending = y[iu + nu + nc:iu + 2 * nu + nc]
+        for event in events:
+            if event == APPLY:
+                held[:] = pending
+            elif event == SAMPLE:
+                c[:] = nxt
+                ctrl = self.discrete
+                meas = ctrl.form.measure(self, t, y)
+                nxt[:] = c
+                u = np.zeros(nu)
+                ctrl.form.python(nxt, meas, t, ctrl.vector, np.zeros(max(ctrl.form.n_work, 1)), u)
+                (pending if self.sampling.delay > 0.0 else held)[:] = u
+        return y
+
     def element_states(self, y) -> list[np.ndarray]:
         """Each slot's internal states (empty arrays for elements without)."""
         y = np.asarray(y, dtype=float)
@@ -209,15 +277,6 @@ class ClosedLoop(HybridLoop):
                 + self.element_state_names + self.sample_state_names)
 
     @functools.cached_property
-    def sample_state_names(self) -> tuple[str, ...]:
-        """What a sampled controller keeps between instants (none without sampling): the held
-        input, the states it advanced to for the next instant, and a delayed u on its way."""
-        if self.sampling is None:
-            return ()
-        return (("u_held",) + tuple(f"{name}_next" for name in self.controller.state_names)
-                + (("u_next",) if self.sampling.delay > 0.0 else ()))
-
-    @functools.cached_property
     def element_state_names(self) -> tuple[str, ...]:
         """The slots' internal states, named ``<slot>_<state>``."""
         return tuple(f"{s.name}_{name}" for s in self.slots for name in s.element.state_names())
@@ -241,54 +300,12 @@ class ClosedLoop(HybridLoop):
 
     def initial_vector(self, initial: dict) -> np.ndarray:
         """y(0) from initial values by state name (absent ones are 0; a sampled controller's
-        next states are its states, its held u is 0 until the first u arrives)."""
-        given = dict(initial)
-        for name in self.controller.state_names if self.sampling is not None else ():
-            given[f"{name}_next"] = given.get(name, 0.0)
-        return np.array([float(given.get(name, 0.0)) if name not in ("u_held", "u_next") else 0.0
-                         for name in self.state_names])
-
-    @functools.cached_property
-    def discrete(self):
-        """The sampled controller (:func:`oscadapt.digital.discretize` of this loop), or None."""
-        if self.sampling is None:
-            return None
-        from ..digital import discretize
-
-        s = self.sampling
-        return discretize(self, s.period, s.method, s.delay, s.quantization_table(),
-                          adapt_from=s.adapt_from, compiled=False)
-
-    def at_event(self, t: float, y: np.ndarray, events: tuple[str, ...]) -> np.ndarray:
-        """The state just after the time ``events`` at t (``y`` is not changed): at a sample
-        instant the controller takes the states it advanced to at the last one, measures,
-        computes u (held, or sent on its way with a delay) and advances its states for the next
-        instant; at the arrival of a delayed u it is held."""
-        from .sampling import APPLY, SAMPLE
-
-        y = np.array(y, dtype=float)
-        npl, nc = self.n_plant, len(self.controller.state_names)
-        iu = len(self.state_names) - len(self.sample_state_names)
-        c, nxt = y[npl:npl + nc], y[iu + 1:iu + 1 + nc]
-        for event in events:
-            if event == APPLY:
-                y[iu] = y[iu + 1 + nc]
-            elif event == SAMPLE:
-                c[:] = nxt
-                ctrl = self.discrete
-                meas = ctrl.form.measure(self, t, y)
-                nxt[:] = c
-                u = np.zeros(ctrl.form.nu)
-                ctrl.form.python(nxt, meas, t, ctrl.vector, np.zeros(max(ctrl.form.n_work, 1)), u)
-                y[iu + 1 + nc if self.sampling.delay > 0.0 else iu] = u[0]
-        return y
+        own states after them, :meth:`~HybridLoop.sample_initial`)."""
+        n = len(self.state_names) - len(self.sample_state_names)
+        y0 = np.array([float(initial.get(name, 0.0)) for name in self.state_names[:n]])
+        return np.concatenate([y0, self.sample_initial(y0)])
 
     # -- evaluation --------------------------------------------------------------------------
-    def __getstate__(self) -> dict:
-        """The fields, without the bound wiring and the discrete controller (closures do not
-        pickle; rebuilt on first use)."""
-        return {k: v for k, v in self.__dict__.items() if k not in ("_wiring", "discrete")}
-
     @functools.cached_property
     def _wiring(self) -> "_Wiring":
         return _Wiring(self)

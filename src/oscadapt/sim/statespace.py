@@ -31,9 +31,10 @@ class StateSpaceLoop(HybridLoop):
     noise: object = None  # a SineSum, one channel per plant state: the controller measures x + n
     disturbance: object = None  # a one-channel SineSum, into the input or a state's derivative
     disturbance_enters: str = "input"
+    sampling: object = None  # a Sampling: the controller sampled (its robust law in its step map)
 
     def __post_init__(self):
-        object.__setattr__(self, "robust_slots", self._robust_gates())
+        object.__setattr__(self, "robust_slots", self._robust_gates() if self.sampling is None else ())
         object.__setattr__(self, "gate_slots", self.robust_slots)
         object.__setattr__(self, "slots", self.robust_slots)
         n = len(self.plant.state_names)
@@ -60,7 +61,8 @@ class StateSpaceLoop(HybridLoop):
 
     @property
     def state_names(self) -> tuple[str, ...]:
-        return tuple(self.plant.state_names) + tuple(self.controller.state_names)
+        return (tuple(self.plant.state_names) + tuple(self.controller.state_names)
+                + self.sample_state_names)
 
     @property
     def n_plant(self) -> int:
@@ -89,7 +91,8 @@ class StateSpaceLoop(HybridLoop):
         else:
             x0 = np.array([float(initial.get(name, 0.0)) for name in self.plant.state_names])
         extra = {name: initial[name] for name in self.extra_state_names if name in initial}
-        return np.concatenate([x0, self.controller.initial_state(initial.get("K"), initial.get("phi"), **extra)])
+        y0 = np.concatenate([x0, self.controller.initial_state(initial.get("K"), initial.get("phi"), **extra)])
+        return np.concatenate([y0, self.sample_initial(y0)])
 
     @property
     def _element_offset(self) -> int:
@@ -109,15 +112,27 @@ class StateSpaceLoop(HybridLoop):
         n = self.n_plant
         yy, zz = self._measured(t, y[:n])
         v = np.zeros(len(self.slots))
-        self._robust_values(np.asarray(zz, dtype=float), np.asarray(y[n:], dtype=float), v)
+        self._robust_values(np.asarray(zz, dtype=float), self._gains(y), v)
         return v.tolist()
+
+    def _gains(self, y) -> np.ndarray:
+        """The controller's states in y."""
+        n = self.n_plant
+        return np.asarray(y[n:n + len(self.controller.state_names)], dtype=float)
+
+    def _control(self, yy, c, y) -> np.ndarray:
+        """u: the law's, or the sampled controller's held one."""
+        if self.sampling is None:
+            return self.controller.control(yy, c)
+        iu = len(self.state_names) - len(self.sample_state_names)
+        return np.array(y[iu:iu + self._nu], dtype=float)
 
     def evaluate(self, t, y, modes=(), mems=()):
         """(dy, the gates' inputs, their input rates) at (t, y) in the discrete state."""
         n = self.n_plant
-        x, c = y[:n], np.asarray(y[n:], dtype=float)
+        x, c = y[:n], self._gains(y)
         yy, zz = self._measured(t, x)
-        u = self.controller.control(yy, c)
+        u = self._control(yy, c, y)
         matched = self.disturbance is not None and self.disturbance_enters == "input"
         dx = np.array(self.plant.derivative(t, x, u + self._disturbance(t) if matched else u), dtype=float)
         if self.disturbance is not None and not matched:
@@ -126,13 +141,13 @@ class StateSpaceLoop(HybridLoop):
         v = np.zeros(len(self.slots))
         self._robust_values(zz, c, v)
         vd = np.zeros(len(self.slots))
-        if self.adapting:
+        if self.adapting and self.sampling is None:
             dc = np.array(self.controller.derivative(yy, zz, c), dtype=float)
             w = [s.element.output(modes[i], v[i], mems[i]) for i, s in enumerate(self.slots)]
             self._robust_update(zz, c, dc, np.array(w), vd)
         else:
             dc = np.zeros(c.size)
-        return np.concatenate([dx, dc]), v, vd
+        return np.concatenate([dx, dc, np.zeros(len(self.sample_state_names))]), v, vd
 
     def derivative(self, t, y, modes=(), mems=()) -> np.ndarray:
         return self.evaluate(t, y, modes, mems)[0]
@@ -144,9 +159,9 @@ class StateSpaceLoop(HybridLoop):
 
     def outputs(self, t, y, modes=(), mems=()) -> dict[str, float]:
         n = self.n_plant
-        x, c = y[:n], y[n:]
+        x, c = y[:n], self._gains(y)
         yy, zz = self.plant.measured(t, x, self.command)  # the true outputs are recorded
-        u = self.controller.control(self._measured(t, x)[0], c)  # the input the loop applied
+        u = self._control(self._measured(t, x)[0], c, y)  # the input the loop applied
         row = {}
         if self.plant.state_names[0] == "r":  # command following: the error and the command
             rd = self.command.derivatives(t, 1)

@@ -508,17 +508,18 @@ def _slot_functions(w: _Writer, slots, aliases, el_args, mem_lo, mem_hi, z_lo, z
         w.emit("\n".join(block) + "\n\n")
 
 
-def _sample_function(w: _Writer, loop, iu: int, c0: int, nc: int, x: str) -> int:
+def _sample_function(w: _Writer, loop, iu: int, c0: int, nc: int, nu: int, prepare: str,
+                     meas: str, nm: int = 0) -> int:
     """loop_sample: the time events of a sampled controller at an instant (``ev``: 1 a delayed
-    u arrives, 2 a sample: the states it advanced to last time are taken, the error measured,
-    u computed and the states advanced by the step map); nothing for other loops. Returns the
-    width of the work rows the step map needs."""
+    u arrives, 2 a sample: the states it advanced to last time are taken, the measurement
+    formed by ``prepare`` into ``meas``, u computed and the states advanced by the step map);
+    nothing for other loops. Returns the width of the work rows the step map needs."""
     if getattr(loop, "sampling", None) is None:
         w.emit("@_hot\ndef loop_sample(t, ev, y, p, wk):\n    return\n\n\n")
         return 0
     form = loop.discrete.form
     step, offset = w.step_map(form)
-    nxt = iu + 1
+    nxt = iu + nu
     out = nxt + nc if loop.sampling.delay > 0.0 else iu
     w.emit(f"""{step}
 
@@ -526,17 +527,18 @@ def _sample_function(w: _Writer, loop, iu: int, c0: int, nc: int, x: str) -> int
 def loop_sample(t, ev, y, p, wk):
     \"\"\"A sampled controller's time events at t (ev: 1 a delayed u arrives, 2 a sample).\"\"\"
     if ev & 1:
-        y[{iu}] = y[{nxt + nc}]
+        for k in range({nu}):
+            y[{iu} + k] = y[{nxt + nc} + k]
     if ev & 2:
         for k in range({nc}):
             y[{c0} + k] = y[{nxt} + k]
-        loop_error(t, y, p, wk)
-        D_step(y[{nxt}:{nxt + nc}], {x}, t, p[{offset}:{offset + form.n_params}], wk[R_DW, 0:{max(form.n_work, 1)}], wk[R_DU, 0:{form.nu}])
-        y[{out}] = wk[R_DU, 0]
+{prepare}        D_step(y[{nxt}:{nxt + nc}], {meas}, t, p[{offset}:{offset + form.n_params}], wk[R_DW, 0:{max(form.n_work, 1)}], wk[R_DU, 0:{nu}])
+        for k in range({nu}):
+            y[{out} + k] = wk[R_DU, k]
 
 
 """)
-    return max(form.n_work, form.nu, 1)
+    return max(form.n_work, nu + nm, 1)
 
 
 def _generate_oscillator(loop: ClosedLoop, w: "_Writer") -> LoopCode:
@@ -692,7 +694,7 @@ def loop_record(t, y, modes, mems, p, ad, dy, wk, row):
 
 """)
     _slot_functions(w, all_slots, aliases, el_args, mem_lo, mem_hi, z_lo, z_hi)
-    n_work = _sample_function(w, loop, iu, c0, nc, x)
+    n_work = _sample_function(w, loop, iu, c0, nc, 1, "        loop_error(t, y, p, wk)\n", x)
     gain_lo = c0 if nc else ny + 5  # the adaptive gains' states, or a fixed law's K columns
     gain_hi = gain_lo + (ctrl.n if nc else n_fixed - 1)
     slot = _slot_array(ny, all_slots, mem_hi[-1] if all_slots else 0, len(columns),
@@ -743,7 +745,9 @@ def _generate_statespace(loop: StateSpaceLoop, w: "_Writer") -> LoopCode:
     nrd = max(2, npl)
     c0, c1 = npl, npl + nc
     cs = f"y[{c0}:{c1}]"
-    ny = npl + nc  # gates have no internal states
+    sampled = loop.sampling is not None
+    iu = npl + nc  # a sampled controller's held u, then its next states, then a delayed u
+    ny = iu + len(loop.sample_state_names)  # gates have no internal states
     gate_values = (f"    {w.method(robust, 'R0', 'values', [zv, cs, f'wk[R_V, 0:{ng}]'], robust_args)}\n"
                    if gates else "")
     gate_outputs = "".join(
@@ -752,9 +756,14 @@ def _generate_statespace(loop: StateSpaceLoop, w: "_Writer") -> LoopCode:
                                               f"wk[R_V, {i}]"], el_args[i]) + "\n"
         for i, s in enumerate(gates))
     dc = f"dy[{c0}:{c1}]"
-    adapt = _adaptation(w, loop, w.method(ctrl, "P1", "adapt", [yv, zv, cs, dc], ctrl_args), zv,
-                        cs, dc, f"wk[R_VD, 0:{ng}]", f"wk[R_W, 0:{ng}]", "", robust_args)
-    dist_column = (f"    row[{npl + nc + (2 if plant.state_names[0] == 'r' else 0) + ny_ + nu}] = "
+    if sampled:  # the controller's states and its own are constant between instants
+        adapt = f"    dy[{c0}:{c1}][:] = 0.0\n    dy[{iu}:{ny}][:] = 0.0"
+        control = f"for k in range({nu}):\n        wk[R_U, k] = y[{iu} + k]"
+    else:
+        adapt = _adaptation(w, loop, w.method(ctrl, "P1", "adapt", [yv, zv, cs, dc], ctrl_args), zv,
+                            cs, dc, f"wk[R_VD, 0:{ng}]", f"wk[R_W, 0:{ng}]", "", robust_args)
+        control = w.method(ctrl, "P1", "feedback", [yv, cs, uv], ctrl_args)
+    dist_column = (f"    row[{ny + (2 if plant.state_names[0] == 'r' else 0) + ny_ + nu}] = "
                    f"{sig(dist, 'D0', dist_args, 0, 1)}\n") if dist is not None else ""
     following = plant.state_names[0] == "r"
     meas = tuple(f"x{i + 1}" for i in range(ny_)) if following else tuple(f"y{i + 1}" for i in range(ny_))
@@ -763,13 +772,20 @@ def _generate_statespace(loop: StateSpaceLoop, w: "_Writer") -> LoopCode:
                + (("d",) if dist is not None else ()))
     levels = "\n".join(f"    rd[{k}] = " + w.method(cmd, "C0", "level", ["t", str(k)], cmd_args)
                        for k in range(nrd))
-    w.emit(f"""@_hot
-def loop_values(t, y, modes, mems, p, wk):
-    \"\"\"Command derivatives, y, z and u (wk[R_RD], wk[R_Y], wk[R_Z], wk[R_U]).\"\"\"
+    w.emit(f"""@_wrap
+def loop_measure(t, y, p, wk):
+    \"\"\"Command derivatives, y and z as the controller measures them (wk[R_RD], wk[R_Y],
+    wk[R_Z]).\"\"\"
     rd = wk[R_RD]
 {levels}
 {noisy}    {measure(xm)}
-    {w.method(ctrl, "P1", "feedback", [yv, cs, uv], ctrl_args)}
+
+
+@_hot
+def loop_values(t, y, modes, mems, p, wk):
+    \"\"\"Command derivatives, y, z and u (wk[R_RD], wk[R_Y], wk[R_Z], wk[R_U]).\"\"\"
+    loop_measure(t, y, p, wk)
+    {control}
 {gate_values}    return wk[R_U, 0]
 
 
@@ -791,9 +807,9 @@ def loop_record(t, y, modes, mems, p, ad, dy, wk, row):
     \"\"\"One output row; returns (max |z|, |z1|, |z2| (nan if none), max |u|). Only the
     outputs are evaluated (command, y, z, u), not the field; y and z are the true ones.\"\"\"
     loop_values(t, y, modes, mems, p, wk)
-{true_measure}    for k in range({npl + nc}):
+{true_measure}    for k in range({ny}):
         row[k] = y[k]
-    col = {npl + nc}
+    col = {ny}
 """ + ("""    row[col] = wk[R_RD, 0]
     row[col + 1] = wk[R_RD, 1]
     col += 2
@@ -813,8 +829,13 @@ def loop_record(t, y, modes, mems, p, ad, dy, wk, row):
 """)
     _slot_functions(w, gates, aliases, el_args, list(range(ng)), list(range(1, ng + 1)),
                     [ny] * ng, [ny] * ng)
-    _sample_function(w, loop, 0, 0, 0, "")
-    slot = _slot_array(ny, gates, ng, len(columns), [npl, nu, ny_, nz, nrd], c0, c0 + nu * ny_)
+    shared = sampled and loop.discrete.form.shared
+    nm = loop.discrete.form.nm if sampled else 0
+    copy = "" if shared else (f"        for k in range({ny_}):\n            wk[R_DU, {nu} + k] = wk[R_Y, k]\n"
+                              f"        for k in range({nz}):\n            wk[R_DU, {nu + ny_} + k] = wk[R_Z, k]\n")
+    n_work = _sample_function(w, loop, iu, c0, nc, nu, "        loop_measure(t, y, p, wk)\n" + copy,
+                              yv if shared else f"wk[R_DU, {nu}:{nu + nm}]", nm)
+    slot = _slot_array(ny, gates, ng, len(columns), [npl, nu, ny_, nz, nrd, n_work], c0, c0 + nu * ny_)
     return LoopCode(w.source(slot, columns, ny), columns, w.offset, slot)
 
 
@@ -916,6 +937,8 @@ def structure_of(loop) -> tuple:
     elif isinstance(loop, StateSpaceLoop):
         extra = (tuple(loop.plant.state_names), loop.controller.nu, loop.controller.ny,
                  loop.controller.nz, loop.disturbance_enters)
+        if loop.sampling is not None:  # the held states and the step map's text
+            extra += (loop.sample_state_names, loop.discrete.form.source)
     else:
         return (type(loop).__qualname__, id(loop))
     return (type(loop).__qualname__, tuple(p.structure() for p in parts), extra)
