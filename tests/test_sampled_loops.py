@@ -313,3 +313,14 @@ def test_a_sampled_theorem1_loop_agrees_with_its_controller_stepped_by_hand():
     ref = np.array(rows)
     for j, name in enumerate(plant.state_names):
         np.testing.assert_allclose(traj[name][:100], ref[:, j], atol=1e-9, err_msg=name)
+
+
+def test_export_c_takes_the_scenarios_own_sampling(tmp_path):
+    from oscadapt.digital.c_export import export_c
+
+    sc = _scenario(sample_period=0.025, sample_method="euler")
+    paths = export_c(sc, tmp_path / "c")
+    text = "".join(p.read_text() for p in paths)
+    plain = "".join(p.read_text() for p in export_c(_scenario(), tmp_path / "c0"))
+    assert "0.025" in text and "0.025" not in plain
+    assert text != plain

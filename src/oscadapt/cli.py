@@ -304,8 +304,10 @@ def _add_export_c_parser(sub) -> None:
     ex.add_argument("--out", required=True, metavar="DIR", help="output folder")
     ex.add_argument("--real", default="double", help="the C type of numbers: double or float")
     ex.add_argument("--ts", default=None, metavar="TS",
-                    help="the sampling period (default: the scenario's output_dt)")
-    ex.add_argument("--method", default="exact", help="exact, euler or tustin (default exact)")
+                    help="the sampling period (default: the scenario's controller.sample_period, "
+                         "else its output_dt)")
+    ex.add_argument("--method", default=None,
+                    help="exact, euler or tustin (default: the scenario's sample_method, else exact)")
 
 
 def _cmd_export_c(args) -> int:

@@ -551,11 +551,14 @@ int main(void)
     return {f"{name}.h": header, f"{name}.c": source, "main.c": main}
 
 
-def export_c(scenario, out, real: str = "double", Ts: float | None = None, method: str = "exact",
-             delay: float = 0.0, quantization=None) -> list[Path]:
+def export_c(scenario, out, real: str = "double", Ts: float | None = None, method: str | None = None,
+             delay: float | None = None, quantization=None) -> list[Path]:
     """Write the C code of ``scenario``'s discrete controller into the folder ``out``.
 
-    ``Ts`` defaults to the scenario's ``output_dt`` (0.01 unless it says otherwise). The folder
+    ``Ts``, ``method``, ``delay`` and ``quantization`` default to the scenario's sampled
+    controller (``controller.sample_period``, ``sample_method``, ``delay``, ``quantization``), so
+    the code is the step map its simulation runs; without one, to its ``output_dt`` (0.01 unless
+    it says otherwise), ``"exact"``, no delay and no ADC. The folder
     follows :mod:`oscadapt.output`'s policy: created if missing, refused when it holds files
     oscadapt did not write, its own files rewritten. Returns the paths written.
     """
@@ -566,8 +569,12 @@ def export_c(scenario, out, real: str = "double", Ts: float | None = None, metho
         raise ParameterError("real", real, "one of " + ", ".join(REALS))
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
+    ctable = scenario.data.get("controller", {})
     if Ts is None:
-        Ts = float(scenario.data.get("output_dt", 0.01))
+        Ts = ctable.get("sample_period", scenario.data.get("output_dt", 0.01))
+    method = ctable.get("sample_method", "exact") if method is None else method
+    delay = ctable.get("delay", 0.0) if delay is None else delay
+    quantization = ctable.get("quantization") if quantization is None else quantization
     from .controller import discretize
 
     ctrl = discretize(scenario, Ts, method=method, delay=delay, quantization=quantization, compiled=False)
