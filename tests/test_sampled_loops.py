@@ -239,6 +239,11 @@ def test_a_period_too_small_for_the_step_budget_is_refused_before_it_runs():
         _scenario(sample_period=1e-7).schedule()
 
 
+def test_a_period_whose_events_would_pass_the_memory_budget_is_refused_before_it_runs():
+    with pytest.raises(oa.BudgetError, match="sample_period = 1e-05 .*MiB.*solver.max_memory_mb = 100"):
+        _scenario(sample_period=1e-5).with_overrides({"solver.max_memory_mb": 100}).schedule()
+
+
 def test_the_cli_refuses_a_bad_period_in_one_line(tmp_path, capsys):
     from oscadapt.cli import main
 

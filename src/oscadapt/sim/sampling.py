@@ -27,6 +27,9 @@ from ..errors import BudgetError
 NONE, SAMPLE, APPLY = "", "sample", "apply"
 #: Instants closer than this (relative to max(1, |t|)) to a segment boundary are on it.
 ON_BOUNDARY = 1e-12
+#: Bytes a run keeps per sample event (its segment, and the compiled engine's row of it): an
+#: upper estimate for the memory budget.
+EVENT_BYTES = 1024
 
 
 @dataclass(frozen=True)
@@ -73,7 +76,7 @@ class Sampling:
         return {"bits": bits, "range": list(ranges)}
 
 
-def cut_at_samples(segments: tuple, max_steps: int) -> tuple:
+def cut_at_samples(segments: tuple, max_steps: int, max_memory_mb: float = math.inf) -> tuple:
     """The segments cut at every sample instant (and delayed arrival) of the run's
     :class:`Sampling`, each piece carrying the events at its start in the order they act
     (:data:`APPLY` before :data:`SAMPLE` at one instant). A run without sampling is left as it
@@ -84,8 +87,8 @@ def cut_at_samples(segments: tuple, max_steps: int) -> tuple:
     ScenarioError
         When the segments' loops are sampled differently (an event may not change it).
     BudgetError
-        When the run would have more than ``max_steps`` (``solver.max_steps``) sample events:
-        each one is at least one step.
+        When the run would have more than ``max_steps`` (``solver.max_steps``) sample events
+        (each one is at least one step), or they would take more than ``max_memory_mb``.
     """
     from ..errors import ScenarioError
     from .schedule import Segment
@@ -104,6 +107,11 @@ def cut_at_samples(segments: tuple, max_steps: int) -> tuple:
         raise BudgetError(f"controller.sample_period = {sampling.period:g} gives about {total:.4g} sample "
                           f"events, more than solver.max_steps = {max_steps} (each is at least one "
                           "step); raise controller.sample_period or solver.max_steps")
+    if total * EVENT_BYTES / 2**20 > max_memory_mb:
+        raise BudgetError(f"controller.sample_period = {sampling.period:g} gives about {total:.4g} sample "
+                          f"events, about {total * EVENT_BYTES / 2**20:.4g} MiB, more than "
+                          f"solver.max_memory_mb = {max_memory_mb:g}; raise controller.sample_period "
+                          "or solver.max_memory_mb")
     instants = sampling.instants(t0, t1).tolist()
     events = [(t, SAMPLE) for t in instants]
     if sampling.delay > 0.0:

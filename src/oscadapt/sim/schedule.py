@@ -159,7 +159,8 @@ class Schedule:
         # read-only: a scenario hands out its one schedule again and again
         object.__setattr__(self, "initial", MappingProxyType(dict(self.initial)))
         object.__setattr__(self, "segments", cut_at_samples(cut_at_jumps(tuple(self.segments)),
-                                                            self.options.max_steps))
+                                                            self.options.max_steps,
+                                                            self.options.max_memory_mb))
         self.check_budget()
 
     def __getstate__(self) -> dict:
