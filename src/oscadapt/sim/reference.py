@@ -336,7 +336,7 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                     raise _Stop(t, diverged_message(t, _worst_state(names, y), opts.divergence_bound))
                 modes, mems = _reconcile(loop, t, y, modes, mems)
             if changed or (seg.events and k > 0):
-                modes, mems = _catch_up(loop, t, y, modes, mems, diag, event_log)
+                modes, mems = _fire_pending(True, loop, t, y, modes, mems, diag, event_log)
             last_segment = k == len(schedule.segments) - 1
             while t < seg.t_end:
                 events = _Events(loop, modes, mems, opts.divergence_bound, max(1.0, magnitude(y)))
@@ -380,15 +380,8 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                     modes, mems = _switch(loop, t, y, cur_modes, cur_mems, i, target, guard, diag)
                     event_log.append((t, loop.slots[i].name, cur_modes[i], modes[i]))
                     diag["events"] += 1
-                    for _ in range(2 * len(loop.slots)):  # guards crossed at the same instant
-                        found = _coincident(loop, t, y, modes, mems)
-                        if found is None:
-                            break
-                        k, guard_k = found
-                        before = list(modes)
-                        modes, mems = _switch(loop, t, y, modes, mems, k, guard_k.target, guard_k, diag)
-                        event_log.append((t, loop.slots[k].name, before[k], modes[k]))
-                        diag["events"] += 1
+                    # guards crossed at the same instant
+                    modes, mems = _fire_pending(False, loop, t, y, modes, mems, diag, event_log)
                     if t - last_event_t < SAME_INSTANT * max(1.0, abs(t)):
                         same_time_events += 1
                         if same_time_events > ZENO_SWITCHES:
@@ -555,11 +548,13 @@ def _jumped(loop, t, y, modes, mems):
     return None
 
 
-def _catch_up(loop, t, y, modes, mems, diag, event_log):
-    """The discrete state after firing, at a time event, every guard a jump carried past
-    (:func:`_jumped`), each logged."""
-    for _ in range(2 * len(loop.slots) + 1):
-        found = _jumped(loop, t, y, modes, mems)
+def _fire_pending(jumps: bool, loop, t, y, modes, mems, diag, event_log):
+    """The discrete state after firing, one by one, the guards due at t without a crossing to
+    locate, each logged: with ``jumps``, those a jump at a time event carried past
+    (:func:`_jumped`), else those another switch put on their surface moving across
+    (:func:`_coincident`)."""
+    for _ in range(2 * len(loop.slots) + (1 if jumps else 0)):
+        found = (_jumped if jumps else _coincident)(loop, t, y, modes, mems)
         if found is None:
             break
         k, guard = found

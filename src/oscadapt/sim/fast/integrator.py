@@ -604,13 +604,18 @@ def _jumped(t, y, modes, mems, ctx, p, ad, wk):
 
 
 @_hot
-def _catch_up(r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap):
-    """Fire, at a time event, every guard a jump carried past (:func:`_jumped`), logging each;
-    returns (events logged so far, sliding entries, grazings)."""
+def _fire_pending(jumps, r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap):
+    """Fire, one by one, the guards due at t without a crossing to locate, logging each: with
+    ``jumps``, those a jump at a time event carried past (:func:`_jumped`), else those another
+    switch put on their surface moving across (:func:`_coincident`). Returns (events logged so
+    far, sliding entries, grazings) (as reference._fire_pending)."""
     entries = 0
     grazings = 0
-    for _ in range(2 * ctx[1][0, META_NSLOT] + 1):
-        i, j, target = _jumped(t, y, modes, mems, ctx, p, ad, wk)
+    for _ in range(2 * ctx[1][0, META_NSLOT] + (1 if jumps else 0)):
+        if jumps:
+            i, j, target = _jumped(t, y, modes, mems, ctx, p, ad, wk)
+        else:
+            i, j, target = _coincident(t, y, modes, mems, ctx, p, ad, wk)
         if i < 0:
             break
         old = modes[i]
@@ -1453,7 +1458,7 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                 break
             _reconcile(t, y, modes, mems, ctx, p, ad, wk)
         if seg > 0 and (ip[seg, IP_RECONCILE] or ip[seg, IP_EVENTS]):
-            nev, entered, grazed = _catch_up(r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap)
+            nev, entered, grazed = _fire_pending(True, r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap)
             entries += entered
             grazings += grazed
         tb = tseg[seg + 1]
@@ -1653,15 +1658,10 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
             entries += entered
             grazings += grazed
             nev = _log_event(evlog, r, nev, cap, t, i, old, modes[i])
-            for _ in range(2 * ctx[1][0, META_NSLOT]):  # guards crossed at the same instant
-                k, jk, target = _coincident(t, y, modes, mems, ctx, p, ad, wk)
-                if k < 0:
-                    break
-                old_k = modes[k]
-                entered, grazed = _switch(k, jk, target, True, t, y, modes, mems, ctx, p, ad, wk)
-                entries += entered
-                grazings += grazed
-                nev = _log_event(evlog, r, nev, cap, t, k, old_k, modes[k])
+            # guards crossed at the same instant
+            nev, entered, grazed = _fire_pending(False, r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap)
+            entries += entered
+            grazings += grazed
             if t - last_event_t < SAME_INSTANT * max(1.0, abs(t)):
                 same_time += 1
                 if same_time > ZENO_SWITCHES:
