@@ -15,6 +15,7 @@ kept for one release as deprecated aliases (:data:`DEPRECATED`): ``ds.err`` stil
 from __future__ import annotations
 
 import re
+import sys
 import warnings
 from dataclasses import dataclass
 
@@ -123,15 +124,18 @@ def per_run_dataset(columns: dict[str, np.ndarray], dims: tuple[str, ...], shape
     and ``long_name``."""
     import xarray as xr
 
+    register_deprecated_aliases()
     data = {k: (dims, np.asarray(columns[k], dtype=dtype).reshape(shape), quantity(k).attrs)
             for k, (dtype, _, _) in PER_RUN.items() if k in columns}
     return xr.Dataset(data, coords=coords or {}, attrs=attrs or {})
 
 
-def _register_aliases() -> None:
+def register_deprecated_aliases() -> None:
     """``ds.err`` and ``ds.diverged_at`` on a dataset that has ``err_final`` / ``t_diverged``:
     the renamed variable, with a DeprecationWarning (a dataset with a variable of the old name
-    gets that variable, as before)."""
+    gets that variable, as before). Registered when this package makes or reads its first
+    dataset (:func:`per_run_dataset`, :mod:`oscadapt.sweeps`), or at import where xarray is
+    already loaded: importing xarray costs a quarter of a second that most commands do not need."""
     import xarray as xr
 
     for old, new in DEPRECATED.items():
@@ -148,4 +152,5 @@ def _register_aliases() -> None:
                 xr.register_dataset_accessor(old)(alias)
 
 
-_register_aliases()
+if "xarray" in sys.modules:
+    register_deprecated_aliases()

@@ -95,7 +95,7 @@ def _panel(ax, letter, title, lines, ylabel, *, adapt_from=None, twin=None, note
         ax.set_zorder(1)
         ax.patch.set_visible(False)
     ax.set_xlabel(TIME)
-    ax.set_title(f"({letter}) {title}", loc="left")
+    ax.set_title(f"({letter}) {title}", loc="left", y=1.0)  # placed, not measured
     _adapt_line(ax, adapt_from, [traj for traj, _ in runs.values()])
     if len(handles) == 1:  # a lone curve is named by the panel's y label, not in the legend
         handles[0].set_label(f"_{handles[0].get_label().lstrip('_')}")
@@ -156,7 +156,7 @@ def _phase(ax, letter, traj, adapt_from):
         ax.plot(r[:1], rdot[:1], "ko", ms=4, label="start")
     ax.set_xlabel("$r$")
     ax.set_ylabel(r"$\dot r$")
-    ax.set_title(f"({letter}) phase plot", loc="left")
+    ax.set_title(f"({letter}) phase plot", loc="left", y=1.0)
     ax.set_aspect("equal", adjustable="datalim")
 
 

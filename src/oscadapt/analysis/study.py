@@ -11,13 +11,16 @@ from __future__ import annotations
 
 import json
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
-import xarray as xr
 
 from ..errors import OscadaptError, ParameterError
 from .check import check_prediction
 from .limitcycles import Prediction, limit_cycles
+
+if TYPE_CHECKING:  # xarray is imported where a study is made (it costs a quarter of a second)
+    import xarray as xr
 
 #: The variables of a study, with their descriptions.
 DESCRIPTIONS = {
@@ -75,6 +78,8 @@ def cycle_study(scenario, key: str, values, variant: str = "main", freeze_gains=
         out["simulated_frequency"].append(m.frequency)
         out["distortion"].append(m.distortion)
         out["simulated_status"].append(m.status)
+    import xarray as xr
+
     data = {k: (key, np.asarray(v), {"description": DESCRIPTIONS[k]}) for k, v in out.items()}
     return xr.Dataset(data, coords={key: values},
                       attrs={"scenario": sc.name, "signal": signal, "engine": engine})
@@ -87,6 +92,8 @@ def add_predictions(ds: xr.Dataset, freeze_gains=None, variant: str = "main") ->
 
     Only axes of dotted keys are supported (not array entries such as ``plant.A[0][1]``).
     """
+    import xarray as xr
+
     from ..scenarios import Scenario
 
     if not isinstance(ds, xr.Dataset) or "scenario_data" not in ds.attrs:

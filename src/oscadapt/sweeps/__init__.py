@@ -16,10 +16,13 @@ from typing import Any, Mapping
 
 import xarray as xr
 
+from ..names import register_deprecated_aliases
 from ..scenarios import Scenario, load_scenario
 from .dataset import VARIABLES
 from .run import run_plan
 from .spec import MAX_MEMORY_MB, MAX_RUNS, Axis, Plan, axes_from_mappings, parse_axis
+
+register_deprecated_aliases()  # ds.err, ds.diverged_at on the datasets of sweeps (oscadapt.names)
 
 
 def sweep(scenario: Scenario | str, grid: Mapping[str, Any] | None = None,
