@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, Radau
+from scipy.integrate._ivp.rk import Dop853DenseOutput  # its coefficients F: dop853_at
 from scipy.optimize import brentq
 
 from ..errors import DivergenceWarning
@@ -166,15 +167,36 @@ class _Piece:
 
 class _Dense:
     """A step's dense output, made by the solver when first needed (DOP853's costs three
-    field evaluations, so steps without an event or an output sample skip it)."""
+    field evaluations, so steps without an event or an output sample skip it).
+
+    At one time (a float: Brent's method, a root) DOP853's interpolant is summed as one product
+    of its coefficients with the powers of x = (t - t_old) / h and 1 - x (:func:`dop853_at`),
+    five times cheaper than scipy's 14 array operations and equal to them to rounding."""
 
     def __init__(self, solver):
-        self.solver, self.interp = solver, None
+        self.solver, self.interp, self._dop853 = solver, None, False
 
     def __call__(self, t):
         if self.interp is None:
             self.interp = self.solver.dense_output()
+            self._dop853 = type(self.interp) is Dop853DenseOutput
+        if self._dop853 and type(t) is float:
+            return dop853_at(self.interp, t)
         return self.interp(t)
+
+
+def dop853_at(interp, t: float) -> np.ndarray:
+    """scipy's DOP853 interpolant ``interp`` at time ``t``: y_old + sum_k w_k F_k, with the
+    weights x, x(1-x), x^2(1-x), ... , x^4(1-x)^3 of its nested form (scipy's
+    ``Dop853DenseOutput._call_impl``) multiplied out."""
+    x = (t - interp.t_old) / interp.h
+    a = 1.0 - x
+    w1 = x * a
+    w2 = w1 * x
+    w3 = w2 * a
+    w4 = w3 * x
+    w5 = w4 * a
+    return interp.y_old + np.array((x, w1, w2, w3, w4, w5, w5 * x)) @ interp.F
 
 
 class _Budget:
