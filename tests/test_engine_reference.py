@@ -364,3 +364,25 @@ def test_to_csv_overwrites_whole(tmp_path):
     assert lines[0].startswith("t,r,rdot")
     assert len(lines) == 1 + 6
     assert [p.name for p in tmp_path.iterdir()] == ["out.csv"]
+
+
+def test_dop853_interpolant_at_one_time_is_scipys_to_rounding():
+    """The engine sums DOP853's interpolant at one time itself (reference.dop853_at, five
+    times cheaper): it must be scipy's polynomial, to a few units in the last place, at every
+    point of a step (a change of scipy's Dop853DenseOutput makes this fail)."""
+    from scipy.integrate import DOP853
+
+    from oscadapt.sim.reference import dop853_at
+
+    def field(t, y):
+        return np.array([y[1], -y[0] - 0.3 * y[1] ** 3 + np.sin(2 * t), y[0] * y[1], -2.0 * y[3]])
+
+    solver = DOP853(field, 0.0, np.array([1.0, 0.0, 0.5, 1.0]), 10.0, rtol=1e-9, atol=1e-12)
+    for _ in range(5):
+        solver.step()
+        interp = solver.dense_output()
+        for q in np.linspace(0.0, 1.0, 101):
+            t = float(interp.t_old + q * (interp.t - interp.t_old))
+            want = interp(t)
+            ulp = 8 * np.finfo(float).eps
+            assert np.allclose(dop853_at(interp, t), want, rtol=ulp, atol=ulp * np.abs(want).max())

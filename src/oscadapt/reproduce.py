@@ -119,21 +119,20 @@ def _experiments(ids: list[str], engine: str, figures: bool, jobs: int) -> Itera
     """The experiments in the order of ``ids``, each run of each a task of its own: with
     ``jobs`` > 1 they are spread over that many worker processes (one long experiment's
     variants run side by side), and each figure is drawn by a worker as soon as its runs are
-    in. The first run is made in this process before the workers start (with the fast engine it
+    in. With the fast engine the first run is made in this process before the workers start (it
     compiles or loads the integrator, which the forked workers then share); a Ctrl-C here stops
     the workers."""
     scenarios = [load_scenario(sid) for sid in ids]
     tasks = [(sc.id, v) for sc in scenarios for v in ["main", *sc.variant_names]]
-    first = _run(*tasks[0], engine)
+    pending = {tasks[0]: _Here._Done(_run(*tasks[0], engine))} if engine == "fast" else {}
     pool = None
-    if jobs > 1 and len(tasks) > 2:
+    if jobs > 1 and len(tasks) - len(pending) > 1:
         methods = multiprocessing.get_all_start_methods()
         context = multiprocessing.get_context("fork" if "fork" in methods else None)
-        pool = context.Pool(min(jobs, len(tasks) - 1), initializer=_ignore_interrupts)
+        pool = context.Pool(min(jobs, len(tasks) - len(pending)), initializer=_ignore_interrupts)
     runner = pool if pool is not None else _Here()
     try:
-        pending = {tasks[0]: _Here._Done(first)}
-        pending.update({task: runner.apply_async(_run, (*task, engine)) for task in tasks[1:]})
+        pending.update({task: runner.apply_async(_run, (*task, engine)) for task in tasks if task not in pending})
         ready = None  # the previous experiment, waiting for its figure
         for sc in scenarios:  # each experiment's runs in; its figure goes to the workers
             got = {v: pending.pop((sc.id, v)).get() for v in ["main", *sc.variant_names]}
