@@ -227,6 +227,34 @@ def test_every_tolerance_of_the_hybrid_semantics_is_defined_in_one_module_only()
     assert not twice, twice
 
 
+def test_no_other_module_reads_a_tolerance_of_the_hybrid_semantics():
+    """Both engines take their hybrid decisions through oscadapt.hybrid's functions (guard
+    offsets, on the surface, crossing at once, a root at the restart, the same instant, ...):
+    no other module of the package names one of its tolerances, so a decision cannot drift
+    apart between the engines."""
+    import ast
+    from pathlib import Path
+
+    import oscadapt
+    from oscadapt import hybrid
+
+    # SLIDE is the sliding mode's number, not a tolerance
+    tolerances = {n for n, v in vars(hybrid).items() if n.isupper() and n != "SLIDE"
+                  and isinstance(v, (int, float))}
+    assert {"GUARD_BAND", "ON_SURFACE", "ROOT_AT_START", "SAMPLE_EDGE", "ZENO_SWITCHES"} <= tolerances
+    package = Path(oscadapt.__file__).parent
+    found = []
+    for path in package.rglob("*.py"):
+        if path.name == "hybrid.py" and path.parent == package:
+            continue
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            name = (node.id if isinstance(node, ast.Name) else node.attr if isinstance(node, ast.Attribute)
+                    else node.name if isinstance(node, ast.alias) else "")
+            if name in tolerances:
+                found.append(f"{path.relative_to(package)}:{getattr(node, 'lineno', '?')}: {name}")
+    assert not found, found
+
+
 def test_the_stop_messages_are_written_once():
     """Both engines word a stopped run with oscadapt.hybrid's functions: no other module of the
     package spells a stop reason out."""

@@ -1,11 +1,13 @@
-"""The tolerances of the hybrid (switching) semantics and the words of its stop reasons, written
-once for both engines.
+"""The tolerances of the hybrid (switching) semantics, the decisions taken with them, and the
+words of its stop reasons, written once for both engines.
 
-The reference engine reads the tolerances as Python numbers; the compiled integrator
-(:mod:`oscadapt.sim.fast.integrator`) freezes them into its machine code, so this file is one of
-its ``COMPILED_FROM`` sources: an edit here must be followed by the new digest there, or the
-integrator refuses to import instead of running with the old values. No other module of the
-package defines these names (a test checks it).
+The decisions are plain functions of numbers (is a guard on its surface, does it cross at once,
+is a root at the restart, are two switches at the same instant, ...): the reference engine calls
+them as Python, the compiled integrator (:mod:`oscadapt.sim.fast.integrator`) compiles them in
+and freezes the tolerances into its machine code, so this file is one of its ``COMPILED_FROM``
+sources: an edit here must be followed by the new digest there, or the integrator refuses to
+import instead of running with the old values. No other module of the package defines the
+tolerances, nor reads them: each engine asks these functions (a test checks both).
 """
 
 from __future__ import annotations
@@ -45,6 +47,96 @@ ROOT_AT_START = 1e-13
 SAME_INSTANT = 1e-12
 #: ... and more than this many of them in a row are Zeno switching: the run stops.
 ZENO_SWITCHES = 50
+
+
+
+# -- the decisions on these tolerances (``scale`` is max(1, |y|) where it is taken) -------------
+def guard_offset(direction: float, slides: bool, scale: float) -> float:
+    """How far beyond its surface, in its direction, a guard fires: :data:`SLIDE_BAND` for a
+    sign switch that can slide, else :data:`GUARD_BAND`, times ``scale`` at the restart."""
+    return direction * ((SLIDE_BAND if slides else GUARD_BAND) * scale)
+
+
+def on_surface(value: float, scale: float) -> bool:
+    """A guard's value is on its surface (:data:`ON_SURFACE`)."""
+    return abs(value) <= ON_SURFACE * scale
+
+
+def crosses_at_once(rate: float, direction: float, scale: float) -> bool:
+    """A guard on its surface moving across it in its direction (:data:`CROSSING_RATE`)."""
+    return rate * direction > CROSSING_RATE * scale
+
+
+def carried_past(value: float, direction: float, scale: float) -> bool:
+    """A guard already beyond its surface in its direction (a jump of its input carried it)."""
+    return value * direction > ON_SURFACE * scale
+
+
+def slide_kept(switching_value: float, v: float) -> bool:
+    """A slide outlasts a scheduled change while its switching value stays on the surface
+    (:data:`SLIDE_KEPT`, relative to max(1, |v|))."""
+    return abs(switching_value) <= SLIDE_KEPT * max(1.0, abs(v))
+
+
+def fd_step(t: float, y_max: float, f_max: float) -> float:
+    """The step along the field of the central differences of a rate along the flow:
+    :data:`FD_STEP` relative to max(1, |t|, max |y|), divided by max(1, max |f|)."""
+    return FD_STEP * max(1.0, abs(t), y_max) / max(f_max, 1.0)
+
+
+def equivalent_value(a: float, b: float) -> float:
+    """Filippov's equivalent value alpha in [-1, 1] where the switching value's rates along the
+    fields of modes -1 and +1 are ``a`` and ``b``: the combination tangent to the surface."""
+    if a == b:
+        return 0.0
+    return -1.0 + 2.0 * a / (a - b)
+
+
+def root_at_start(t_root: float, t_piece: float) -> bool:
+    """A root at the restart point itself (:data:`ROOT_AT_START`): the piece is integrated again
+    with a tiny first step."""
+    return t_root <= t_piece + ROOT_AT_START * max(1.0, abs(t_piece))
+
+
+def same_instant(t: float, t_last: float) -> bool:
+    """A switch at the same instant as the previous one (:data:`SAME_INSTANT`)."""
+    return t - t_last < SAME_INSTANT * max(1.0, abs(t))
+
+
+def is_zeno(switches_at_one_instant: int) -> bool:
+    """More switches in a row at one instant than :data:`ZENO_SWITCHES`: the run stops."""
+    return switches_at_one_instant > ZENO_SWITCHES
+
+
+def too_short(steps_in_a_row: int) -> bool:
+    """:data:`SHORT_STEPS` steps in a row shorter than ``solver.min_step``: the run stops."""
+    return steps_in_a_row >= SHORT_STEPS
+
+
+
+def crossed(g_old: float, g_new: float, direction: float) -> bool:
+    """An event's value changed sign in its direction between two points (reaching 0 counts,
+    as in scipy's ``solve_ivp``)."""
+    if direction > 0:
+        return g_old <= 0.0 and g_new >= 0.0
+    return direction < 0 and g_old >= 0.0 and g_new <= 0.0
+
+
+def before_surface(g_old: float, g_new: float, direction: float) -> bool:
+    """A guard on the near side of its surface at both ends of a step: it may still have crossed
+    and come back inside the step (the excursion check)."""
+    return direction * g_old < 0.0 and direction * g_new < 0.0
+
+def edge_below(t: float) -> float:
+    """Output samples at or after this time belong to the piece that starts at ``t``
+    (:data:`SAMPLE_EDGE` before it: a sample at a restart is taken from the new piece)."""
+    return t - SAMPLE_EDGE
+
+
+def edge_above(t: float) -> float:
+    """Output samples up to this time are taken at the end ``t`` of a run (:data:`SAMPLE_EDGE`
+    after it)."""
+    return t + SAMPLE_EDGE
 
 
 # -- the reasons a run stops before t_end, in the words both engines use ------------------------

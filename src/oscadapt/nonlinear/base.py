@@ -43,7 +43,7 @@ from typing import Callable, ClassVar
 
 import numpy as np
 
-from ..hybrid import SLIDE, SLIDE_KEPT
+from ..hybrid import SLIDE, slide_kept
 from ..parts import Part
 
 
@@ -204,12 +204,12 @@ class HybridElement(Part):
         """The state after the element's parameters change at a scheduled time.
 
         Memoryless elements recompute their mode from the input; elements with memory keep it.
-        A slide is kept while its switching value stays on the surface (within
-        :data:`SLIDE_KEPT`, relative); a change that moves it off (a step of the command under
+        A slide is kept while its switching value stays on the surface
+        (:func:`oscadapt.hybrid.slide_kept`); a change that moves it off (a step of the command under
         a gate on u) leaves the slide to the side the value is on.
         """
         if self.slides and mode == SLIDE:
-            if abs(self.switching_value(v, vdot)) <= SLIDE_KEPT * max(1.0, abs(v)):
+            if slide_kept(self.switching_value(v, vdot), v):
                 return mode, memory
             return self.initial_state(v, vdot)
         if self.has_memory:

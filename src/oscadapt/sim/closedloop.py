@@ -19,7 +19,7 @@ import numpy as np
 
 from ..control.robust import GatedSaturation, HoldGate
 from ..errors import ParameterError
-from ..hybrid import FD_STEP
+from ..hybrid import equivalent_value, fd_step
 from ..nonlinear import SLIDE, Saturation
 from ..plants.base import Slot
 
@@ -31,9 +31,8 @@ def magnitude(y: np.ndarray) -> float:
 
 def rate_along(fn, t: float, y: np.ndarray, f: np.ndarray) -> float:
     """d/dt of ``fn(t, y)`` along the field ``f`` at (t, y), by central differences with the
-    step :data:`oscadapt.hybrid.FD_STEP` scaled to t, y and f."""
-    scale = max(1.0, abs(t), magnitude(y))
-    eps = FD_STEP * scale / max(magnitude(f), 1.0)
+    step :func:`oscadapt.hybrid.fd_step` scaled to t, y and f."""
+    eps = fd_step(t, magnitude(y), magnitude(f))
     return (fn(t + eps, y + eps * f) - fn(t - eps, y - eps * f)) / (2.0 * eps)
 
 
@@ -198,11 +197,7 @@ class HybridLoop:
         lo = list(modes)
         hi = list(modes)
         lo[i], hi[i] = -1, 1
-        a = self.switching_rate(i, t, y, lo, mems)
-        b = self.switching_rate(i, t, y, hi, mems)
-        if a == b:
-            return 0.0
-        return -1.0 + 2.0 * a / (a - b)
+        return equivalent_value(self.switching_rate(i, t, y, lo, mems), self.switching_rate(i, t, y, hi, mems))
 
     def with_sliding(self, t, y, modes, mems) -> list[float]:
         """``mems`` with every sliding slot's entry set to its current equivalent value."""

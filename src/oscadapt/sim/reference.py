@@ -22,8 +22,9 @@ from scipy.optimize import brentq
 
 from ..errors import DivergenceWarning
 from ..hybrid import (
-    CROSSING_RATE, GUARD_BAND, ON_SURFACE, ROOT_AT_START, SAME_INSTANT, SAMPLE_EDGE, SHORT_STEPS,
-    SLIDE_BAND, ZENO_SWITCHES, diverged_message, failed_message, max_events_message, max_steps_message,
+    before_surface, carried_past, crossed, crosses_at_once, edge_above, edge_below, guard_offset, is_zeno, on_surface,
+    root_at_start, same_instant, too_short, diverged_message, failed_message, max_events_message,
+    max_steps_message,
     min_step_message, state_text, zeno_message,
 )
 from ..nonlinear import SLIDE
@@ -77,8 +78,6 @@ class _Events:
         self.actions, self.directions, offsets = [], [], []
         self.kinds = []  # per event: 0 value guard, 1 rate guard, 2 end of a slide, 3 divergence
         self.calls = []  # per guard: (slot, mode, index, memory array, bound surface)
-        band = GUARD_BAND * scale
-        slide_band = SLIDE_BAND * scale
         for i, slot in enumerate(loop.slots):
             el = slot.element
             if el.slides and modes[i] == SLIDE:
@@ -93,7 +92,7 @@ class _Events:
             for guard in el.guards(modes[i]):
                 self.actions.append((i, guard.target, guard))
                 self.directions.append(guard.direction)
-                offsets.append(guard.direction * (slide_band if el.slides else band))
+                offsets.append(guard_offset(guard.direction, el.slides, scale))
                 self.kinds.append(1 if guard.on_rate else 0)
                 self.calls.append((i, int(modes[i]), guard.index, mem, el.bind("surface", 6),
                                    loop.element_range(i)))
@@ -103,7 +102,6 @@ class _Events:
         self.kinds.append(3)
         self.calls.append(None)
         self.offsets = np.array(offsets)
-        self.direction = np.array(self.directions, dtype=float)
         self.n_guards = sum(1 for k in self.kinds if k < 2)
         self.needs_rates = any(k == 1 for k in self.kinds)
 
@@ -212,7 +210,7 @@ class _Budget:
         self.short = self.short + 1 if t - t_old < self.min_step else 0
         if self.steps > self.max_steps:
             return max_steps_message(t, self.max_steps)
-        if self.short >= SHORT_STEPS:
+        if too_short(self.short):
             return min_step_message(t, self.min_step)
         return ""
 
@@ -231,12 +229,10 @@ def _root(g, a: float, b: float, ga: float, gb: float) -> float:
     return brentq(known, a, b, xtol=_ROOT_TOL, rtol=_ROOT_TOL)
 
 
-def _active(g, g_new, direction) -> np.ndarray:
-    """The events whose values changed sign in their direction over a step (as in scipy's
-    ``solve_ivp``, a value reaching 0 counts)."""
-    up = (g <= 0) & (g_new >= 0)
-    down = (g >= 0) & (g_new <= 0)
-    return np.nonzero((up & (direction > 0)) | (down & (direction < 0)))[0]
+def _active(g, g_new, directions) -> list[int]:
+    """The events whose values changed sign in their direction over a step
+    (:func:`oscadapt.hybrid.crossed`)."""
+    return [j for j, (a, b, d) in enumerate(zip(g.tolist(), g_new.tolist(), directions)) if crossed(a, b, d)]
 
 
 def _integrate_piece(fun, t, y, t_bound, opts, events: _Events, budget: _Budget,
@@ -257,7 +253,7 @@ def _integrate_piece(fun, t, y, t_bound, opts, events: _Events, budget: _Budget,
     ts = [t]  # the step ends
     y = np.asarray(y, dtype=float)
     start = _StepEnd(t, y, events.values(t, y), solver.f if fsal else None)
-    cursor = int(np.searchsorted(t_samples, t - SAMPLE_EDGE, side="left"))
+    cursor = int(np.searchsorted(t_samples, edge_below(t), side="left"))
     got_t, got_y = [], []
 
     def take(dense, hi: int) -> None:
@@ -282,8 +278,8 @@ def _integrate_piece(fun, t, y, t_bound, opts, events: _Events, budget: _Budget,
         reason = budget.step(t_old, t_new)
         end = _StepEnd(t_new, y_new, events.values(t_new, y_new), solver.f if fsal else None)
         fired, stop = None, end
-        active = _active(start.g, end.g, events.direction)
-        if active.size:
+        active = _active(start.g, end.g, events.directions)
+        if active:
             roots = [_root(lambda tt, j=j: events.value(j, tt, dense(tt)), t_old, t_new,
                            start.g[j], end.g[j]) for j in active]
             k = int(np.argmin(roots))
@@ -301,12 +297,12 @@ def _integrate_piece(fun, t, y, t_bound, opts, events: _Events, budget: _Budget,
             start = end
             continue
         if fired is None and not reason and run_ends_at_bound:
-            take(dense, int(np.searchsorted(t_samples, t_end + SAMPLE_EDGE, side="right")))
+            take(dense, int(np.searchsorted(t_samples, edge_above(t_end), side="right")))
         else:
-            take(dense, int(np.searchsorted(t_samples, t_end - SAMPLE_EDGE, side="left")))
+            take(dense, int(np.searchsorted(t_samples, edge_below(t_end), side="left")))
         if not (len(ts) > 1 and t_end == ts[-1]):  # (a root at the previous step's end)
             ts.append(t_end)
-        at_start = fired is not None and inside is None and t_end <= ts[0] + ROOT_AT_START * max(1.0, abs(ts[0]))
+        at_start = fired is not None and inside is None and root_at_start(t_end, ts[0])
         return piece(t_end, y_end, fired, budget=reason, root_at_start=at_start), solver
 
 
@@ -404,9 +400,9 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                     diag["events"] += 1
                     # guards crossed at the same instant
                     modes, mems = _fire_pending(False, loop, t, y, modes, mems, diag, event_log)
-                    if t - last_event_t < SAME_INSTANT * max(1.0, abs(t)):
+                    if same_instant(t, last_event_t):
                         same_time_events += 1
-                        if same_time_events > ZENO_SWITCHES:
+                        if is_zeno(same_time_events):
                             raise _Stop(t, zeno_message(t, loop.slots[i].name), "failed")
                     else:
                         same_time_events = 0
@@ -507,14 +503,14 @@ def _inside_crossing(events: _Events, interp, fun, n_inside: int, a: _StepEnd, b
             return fn(tt, interp(tt))
 
         found = None
-        if d * a.g[j] < 0.0 and d * b.g[j] < 0.0:
+        if before_surface(a.g[j], b.g[j], d):
             found = _excursion(g, fn, d, ta, tb, a.g[j], b.g[j], a.rate(j, fn, fun),
                                b.rate(j, fn, fun), interp, fun)
         if found is None and n_inside > 0:
             xs = ta + (tb - ta) * np.arange(n_inside + 1) / (n_inside + 1)
             gs = [a.g[j]] + [g(x) for x in xs[1:]]
             for q in range(1, len(xs)):
-                if (d > 0 and gs[q - 1] <= 0.0 <= gs[q]) or (d < 0 and gs[q - 1] >= 0.0 >= gs[q]):
+                if crossed(gs[q - 1], gs[q], d):
                     found = (xs[q - 1], xs[q], gs[q - 1], gs[q])
                     break
         if found is None:
@@ -565,7 +561,7 @@ def _jumped(loop, t, y, modes, mems):
         for guard in el.guards(modes[k]):
             if guard.on_rate:
                 continue
-            if guard.direction * loop.guard_value(k, guard, t, y, modes, mems) > ON_SURFACE * big:
+            if carried_past(loop.guard_value(k, guard, t, y, modes, mems), guard.direction, big):
                 return k, guard
     return None
 
@@ -598,9 +594,9 @@ def _coincident(loop, t, y, modes, mems):
         for guard in slot.element.guards(modes[k]):
             def g(tt, yy, k=k, guard=guard):
                 return loop.guard_value(k, guard, tt, yy, modes, mems)
-            if abs(g(t, y)) > ON_SURFACE * big:
+            if not on_surface(g(t, y), big):
                 continue
-            if loop.rate_along_flow(g, t, y, modes, mems) * guard.direction > CROSSING_RATE * big:
+            if crosses_at_once(loop.rate_along_flow(g, t, y, modes, mems), guard.direction, big):
                 return k, guard
     return None
 
@@ -616,9 +612,9 @@ def _fires_at_once(loop, i, t, y, modes, mems, back_to) -> bool:
             return loop.guard_value(i, guard, tt, yy, modes, mems)
         value = g(t, y)
         big = max(1.0, magnitude(y))
-        if abs(value) > ON_SURFACE * big:
+        if not on_surface(value, big):
             continue
-        if loop.rate_along_flow(g, t, y, modes, mems) * guard.direction > CROSSING_RATE * big:
+        if crosses_at_once(loop.rate_along_flow(g, t, y, modes, mems), guard.direction, big):
             return True
     return False
 

@@ -8,8 +8,6 @@ their cache key includes this file's text, so a change here never runs stale com
 
 from __future__ import annotations
 
-from ...hybrid import SHORT_STEPS  # noqa: F401 - steps in a row shorter than solver.min_step, for the integrator
-
 # -- integer flags per segment (columns of ``ip``) -------------------------------------------
 IP_ADAPTING = 0     # 1 while the controller adapts
 IP_RECONCILE = 1    # 1 when the closed loop differs from the previous segment's

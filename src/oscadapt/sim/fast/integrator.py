@@ -68,14 +68,11 @@ from .codes import (
     RES_STATUS, RES_T_STOP, RES_WORST, RES_WORST_VALUE, SL_MEM_HI, SL_MEM_LO, SL_MEMORY,
     SL_NGUARDS, SL_PROVISIONAL, SL_RATE, SL_SLIDES, STATUS_DIVERGED, STATUS_FAILED,
     STATUS_MAX_EVENTS, STATUS_OK, STATUS_ZENO, OPT_MIN_STEP, OPT_MAX_STEPS, STATUS_MAX_STEPS,
-    STATUS_MIN_STEP, STATUS_INTERRUPTED, INTERRUPT_EVERY, SHORT_STEPS, OPT_GUARD_SAMPLES,
+    STATUS_MIN_STEP, STATUS_INTERRUPTED, INTERRUPT_EVERY, OPT_GUARD_SAMPLES,
 )
 
-from ... import hybrid  # noqa: F401 - one of COMPILED_FROM
-from ...hybrid import (
-    CROSSING_RATE, FD_STEP, GUARD_BAND, ON_SURFACE, ROOT_AT_START, SAME_INSTANT, SLIDE, SLIDE_BAND,
-    SLIDE_KEPT, ZENO_SWITCHES, SAMPLE_EDGE as T_TOL,
-)
+from ... import hybrid  # one of COMPILED_FROM: its decisions are compiled in below
+from ...hybrid import SLIDE
 from .. import guard_model
 from ..guard_model import EXCURSION_ITERATIONS
 
@@ -84,7 +81,7 @@ from ..guard_model import EXCURSION_ITERATIONS
 #: this file changes, not when they do: an edit of one of them must change this file too, so
 #: importing with another digest is an error that says what to write here.
 COMPILED_FROM = ("sim/fast/codes.py", "sim/guard_model.py", "hybrid.py")
-COMPILED_FROM_DIGEST = "ce6fc381bcca539d"
+COMPILED_FROM_DIGEST = "a3cc88819493d110"
 
 
 def compiled_from_digest() -> str:
@@ -280,6 +277,25 @@ _hot = njit(cache=True, _nrt=False, error_model="numpy")
 #: them carry these flags: nothing in them depends on the order of additions.
 _hot_sums = njit(cache=True, _nrt=False, error_model="numpy", fastmath={"reassoc", "contract"})
 
+#: The hybrid semantics' decisions, written once in :mod:`oscadapt.hybrid` (the reference engine
+#: calls the same functions as Python), compiled in here.
+_decision = njit(cache=True, _nrt=False, error_model="numpy", inline="always")
+guard_offset = _decision(hybrid.guard_offset)
+on_surface = _decision(hybrid.on_surface)
+crosses_at_once = _decision(hybrid.crosses_at_once)
+carried_past = _decision(hybrid.carried_past)
+slide_kept = _decision(hybrid.slide_kept)
+fd_step = _decision(hybrid.fd_step)
+equivalent_value = _decision(hybrid.equivalent_value)
+root_at_start = _decision(hybrid.root_at_start)
+same_instant = _decision(hybrid.same_instant)
+is_zeno = _decision(hybrid.is_zeno)
+too_short = _decision(hybrid.too_short)
+edge_below = _decision(hybrid.edge_below)
+edge_above = _decision(hybrid.edge_above)
+crossed = _decision(hybrid.crossed)
+before_surface = _decision(hybrid.before_surface)
+
 #: Kinds of event functions.
 EV_GUARD = 0
 EV_ALPHA = 1
@@ -382,14 +398,14 @@ def _flow_value(i, j, t, y, modes, mems, ctx, p, ad, dy):
 
 @_hot
 def _fd_step(t, y, f):
-    """The step along the field ``f`` of the central differences of a rate along the flow:
-    FD_STEP relative to max(1, |t|, |y|), divided by max(1, |f|)."""
-    scale = max(1.0, abs(t))
+    """The step along the field ``f`` of the central differences of a rate along the flow
+    (:func:`oscadapt.hybrid.fd_step`)."""
+    ymax = 0.0
     fmax = 0.0
     for k in range(y.shape[0]):
-        scale = max(scale, abs(y[k]))
+        ymax = max(ymax, abs(y[k]))
         fmax = max(fmax, abs(f[k]))
-    return FD_STEP * scale / max(fmax, 1.0)
+    return fd_step(t, ymax, fmax)
 
 
 @_hot
@@ -419,9 +435,7 @@ def _equivalent_unit(i, t, y, modes, mems, ctx, p, ad, wk):
     modes[i] = 1
     b = _rate_along_flow(i, -1, t, y, modes, mems, ctx, p, ad, wk)
     modes[i] = mode
-    if a == b:
-        return 0.0
-    return -1.0 + 2.0 * a / (a - b)
+    return equivalent_value(a, b)
 
 
 @_hot
@@ -482,7 +496,7 @@ def _reconcile(t, y, modes, mems, ctx, p, ad, wk):
     for i in range(slot[0, META_NSLOT]):
         if slot[1 + i, SL_SLIDES] and modes[i] == SLIDE:
             value = s[R_VD, i] if slot[1 + i, SL_RATE] else s[R_V, i]
-            if abs(value) <= SLIDE_KEPT * max(1.0, abs(s[R_V, i])):
+            if slide_kept(value, s[R_V, i]):
                 continue
         elif slot[1 + i, SL_MEMORY]:
             continue
@@ -523,8 +537,9 @@ def _build_events(modes, ctx, p, evs):
 
 
 @_inline
-def _event_value(e, evs, t, y, modes, mems, ctx, p, ad, wk, bound, band):
-    """Event function ``e``; a non-sliding guard fires ``band`` beyond its surface."""
+def _event_value(e, evs, t, y, modes, mems, ctx, p, ad, wk, bound, scale):
+    """Event function ``e``; a guard fires beyond its surface (:func:`oscadapt.hybrid.guard_offset`
+    at ``scale``, max(1, |y|) at the restart)."""
     kind = evs[e, 2]
     if kind == EV_DIVERGE:
         big = 0.0
@@ -542,9 +557,7 @@ def _event_value(e, evs, t, y, modes, mems, ctx, p, ad, wk, bound, band):
         modes[i] = mode
         return rate
     g = _guard_value(i, evs[e, 1], modes[i], evs[e, 5] != 0, t, y, modes, mems, ctx, p, ad, wk[3])
-    if ctx[1][1 + i, SL_SLIDES]:
-        return g - evs[e, 3] * band * (SLIDE_BAND / GUARD_BAND)
-    return g - evs[e, 3] * band
+    return g - guard_offset(evs[e, 3], ctx[1][1 + i, SL_SLIDES] != 0, scale)
 
 
 @_hot
@@ -560,9 +573,9 @@ def _fires_at_once(i, back_to, t, y, modes, mems, ctx, p, ad, wk):
         if direction == 0 or target != back_to:
             continue
         value = _guard_value(i, j, modes[i], on_rate, t, y, modes, mems, ctx, p, ad, wk[3])
-        if abs(value) > ON_SURFACE * big:
+        if not on_surface(value, big):
             continue
-        if _rate_along_flow(i, j, t, y, modes, mems, ctx, p, ad, wk) * direction > CROSSING_RATE * big:
+        if crosses_at_once(_rate_along_flow(i, j, t, y, modes, mems, ctx, p, ad, wk), direction, big):
             return True
     return False
 
@@ -598,7 +611,7 @@ def _jumped(t, y, modes, mems, ctx, p, ad, wk):
             if direction == 0 or on_rate:
                 continue
             value = _guard_value(i, j, modes[i], on_rate, t, y, modes, mems, ctx, p, ad, wk[3])
-            if value * direction > ON_SURFACE * big:
+            if carried_past(value, direction, big):
                 return i, j, target
     return -1, 0, 0
 
@@ -643,9 +656,9 @@ def _coincident(t, y, modes, mems, ctx, p, ad, wk):
             if direction == 0:
                 continue
             value = _guard_value(i, j, modes[i], on_rate, t, y, modes, mems, ctx, p, ad, wk[3])
-            if abs(value) > ON_SURFACE * big:
+            if not on_surface(value, big):
                 continue
-            if _rate_along_flow(i, j, t, y, modes, mems, ctx, p, ad, wk) * direction > CROSSING_RATE * big:
+            if crosses_at_once(_rate_along_flow(i, j, t, y, modes, mems, ctx, p, ad, wk), direction, big):
                 return i, j, target
     return -1, 0, 0
 
@@ -1098,14 +1111,14 @@ def _dense(dop, tt, t0, h, y0, Q, out):
         out[k] = y0[k] + h * x * (Q[0, k] + x * (Q[1, k] + x * (Q[2, k] + x * Q[3, k])))
 
 @_inline
-def _event_on_dense(e, tt, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound, band):
+def _event_on_dense(e, tt, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound, scale):
     yd = wk[4]
     _dense(dop, tt, t0, h, y0, Q, yd)
-    return _event_value(e, evs, tt, yd, modes, mems, ctx, p, ad, wk, bound, band)
+    return _event_value(e, evs, tt, yd, modes, mems, ctx, p, ad, wk, bound, scale)
 
 
 @_hot_sums
-def _brent(e, xa, xb, fa, fb, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound, band):
+def _brent(e, xa, xb, fa, fb, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound, scale):
     """Root of event ``e`` on the dense output in [xa, xb] (scipy's brentq, xtol = rtol = 4 eps).
 
     ``fa``, ``fb``: the event's values at xa and xb where known (at the step's ends, from the
@@ -1117,11 +1130,11 @@ def _brent(e, xa, xb, fa, fb, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, w
     fpre = fa
     if math.isnan(fpre):
         fpre = _event_on_dense(e, xpre, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound,
-                               band)
+                               scale)
     fcur = fb
     if math.isnan(fcur):
         fcur = _event_on_dense(e, xcur, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound,
-                               band)
+                               scale)
     if fpre == 0.0:
         return xpre
     if fcur == 0.0 or fpre * fcur > 0.0:
@@ -1169,7 +1182,7 @@ def _brent(e, xa, xb, fa, fb, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, w
             xcur += scur
         else:
             xcur += delta if sbis > 0 else -delta
-        fcur = _event_on_dense(e, xcur, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound, band)
+        fcur = _event_on_dense(e, xcur, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound, scale)
     return xcur
 
 
@@ -1234,7 +1247,7 @@ def _event_rate(e, evs, t, y, f, modes, mems, ctx, p, ad, wk):
 
 @_hot
 def _excursion(e, g0, g1, r0, r1, t0, h, y0, Q, dop, evs, modes, mems, ctx, sliding, p, ad, wk,
-               bound, band):
+               bound, scale):
     """An excursion of guard event ``e`` across its surface and back within the step [t0, t0 + h],
     on the same side of its surface at both ends (values ``g0``, ``g1``, rates ``r0``, ``r1``).
 
@@ -1264,7 +1277,7 @@ def _excursion(e, g0, g1, r0, r1, t0, h, y0, Q, dop, evs, modes, mems, ctx, slid
             break
         xq = xa + w * x
         gq = d * _event_on_dense(e, xq, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound,
-                                 band)
+                                 scale)
         if gq >= 0.0:
             return True, xa, xq
         # yd holds the dense output at xq (from _event_on_dense)
@@ -1299,7 +1312,7 @@ def _store(r, ks, tk, yk, modes, mems, ctx, p, ad, wk, t_final, out, res):
     res[r, RES_ERR_LAST] = err
     if err > SETTLE_TOL:
         res[r, RES_LAST_ABOVE] = tk
-    if tk >= 0.9 * t_final - T_TOL:
+    if tk >= edge_below(0.9 * t_final):
         res[r, RES_ERR_FINAL] = max(res[r, RES_ERR_FINAL], err)
     res[r, RES_MAX_U] = max(res[r, RES_MAX_U], uabs)
     for k in range(slot[0, META_GAIN_LO], slot[0, META_GAIN_HI]):
@@ -1316,7 +1329,7 @@ def _record(r, ks, tb, include_end, t0, h, y0, Q, dop, modes, mems, ctx, sliding
     yk = wk[4]
     while ks < ns:
         tk = ts[ks]
-        if not (tk < tb - T_TOL or (include_end and tk <= tb + T_TOL)):
+        if not (tk < edge_below(tb) or (include_end and tk <= edge_above(tb))):
             break
         _dense(dop, tk, t0, h, y0, Q, yk)
         mm = mems
@@ -1440,7 +1453,7 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
     same_time = 0
     sliding = False
     ne = 0
-    band = 0.0
+    scale = 0.0
     t_piece = t
     retry_small = False
     need_jac = True
@@ -1472,13 +1485,13 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                 big = 1.0
                 for k in range(n):
                     big = max(big, abs(y[k]))
-                band = GUARD_BAND * big
+                scale = big
                 t_piece = t
                 _rhs(t, y, modes, mems, ctx, sliding, p, ad, K[0], wk)
                 nfev += 1
                 n_guards = 0
                 for e in range(ne):
-                    g_old[e] = _event_value(e, evs, t, y, modes, mems, ctx, p, ad, wk, bound, band)
+                    g_old[e] = _event_value(e, evs, t, y, modes, mems, ctx, p, ad, wk, bound, scale)
                     n_guards += evs[e, 2] == EV_GUARD
                 old_rates = n_guards == 0  # r_old is computed when a bump check needs it
                 if h < 0.0:
@@ -1537,7 +1550,7 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
             steps += 1
             need_jac = True
             short = short + 1 if hh < min_step else 0
-            if steps > max_steps or short >= SHORT_STEPS:
+            if steps > max_steps or too_short(short):
                 status = STATUS_MAX_STEPS if steps > max_steps else STATUS_MIN_STEP
                 _stop(r, res, status, t, y)
                 break
@@ -1552,15 +1565,12 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
             ie = -1
             te = t_new
             for e in range(ne):
-                g_new[e] = _event_value(e, evs, t_new, y_new, modes, mems, ctx, p, ad, wk, bound, band)
+                g_new[e] = _event_value(e, evs, t_new, y_new, modes, mems, ctx, p, ad, wk, bound, scale)
                 d = evs[e, 3]
-                up = g_old[e] <= 0.0 and g_new[e] >= 0.0
-                down = g_old[e] >= 0.0 and g_new[e] <= 0.0
                 xa = t
                 xb = t_new
-                crossed = (d > 0 and up) or (d < 0 and down)
-                if (not crossed and evs[e, 2] == EV_GUARD and d * g_old[e] < 0.0
-                        and d * g_new[e] < 0.0):
+                found_one = crossed(g_old[e], g_new[e], d)
+                if not found_one and evs[e, 2] == EV_GUARD and before_surface(g_old[e], g_new[e], d):
                     # the guard's cubic model from its values and rates at the step ends: a bump
                     # towards the surface is checked on the dense output at its top
                     if not old_rates:
@@ -1577,12 +1587,12 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                             have_q = True
                         found, xq, xr = _excursion(e, g_old[e], g_new[e], r_old[e], r_new[e], t, hh, y,
                                                    Q, dop, evs, modes, mems, ctx, sliding, p, ad, wk,
-                                                   bound, band)
+                                                   bound, scale)
                         if found and xr < te:
                             xa = xq
                             xb = xr
-                            crossed = True
-                if not crossed and n_inside > 0 and evs[e, 2] == EV_GUARD:
+                            found_one = True
+                if not found_one and n_inside > 0 and evs[e, 2] == EV_GUARD:
                     # an excursion across the surface and back within the step
                     if not have_q:
                         nfev += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, hh, modes,
@@ -1594,27 +1604,26 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                         if xq >= te:
                             break
                         gq = _event_on_dense(e, xq, t, hh, y, Q, dop, evs, modes, mems, ctx, p, ad,
-                                             wk, bound, band)
-                        if (d > 0 and g_prev <= 0.0 and gq >= 0.0) or (d < 0 and g_prev >= 0.0
-                                                                       and gq <= 0.0):
+                                             wk, bound, scale)
+                        if crossed(g_prev, gq, d):
                             xb = xq
-                            crossed = True
+                            found_one = True
                             break
                         xa = xq
                         g_prev = gq
-                if crossed:
+                if found_one:
                     if not have_q:
                         nfev += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, hh, modes,
                                                     mems, ctx, sliding, p, ad, wk)
                         have_q = True
                     root = _brent(e, xa, xb, g_old[e] if xa == t else np.nan,
                                   g_new[e] if xb == t_new else np.nan, t, hh, y, Q, dop, evs, modes,
-                                  mems, ctx, p, ad, wk, bound, band)
+                                  mems, ctx, p, ad, wk, bound, scale)
                     if ie < 0 or root < te:
                         ie = e
                         te = root
             if ie < 0:
-                if ks < ns and ts[ks] <= t_new + T_TOL:
+                if ks < ns and ts[ks] <= edge_above(t_new):
                     if not have_q:
                         nfev += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, hh, modes,
                                                     mems, ctx, sliding, p, ad, wk)
@@ -1640,7 +1649,7 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                 finite = finite and math.isfinite(y[k])
             h = hh
             restart = True
-            if te <= t_piece + ROOT_AT_START * max(1.0, abs(t)) and not retry_small:
+            if root_at_start(te, t_piece) and not retry_small:
                 # a root at the restart point itself: a guard sits on its surface there and a
                 # large first step crossed it again later; retry with a tiny first step
                 retry_small = True
@@ -1662,9 +1671,9 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
             nev, entered, grazed = _fire_pending(False, r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap)
             entries += entered
             grazings += grazed
-            if t - last_event_t < SAME_INSTANT * max(1.0, abs(t)):
+            if same_instant(t, last_event_t):
                 same_time += 1
-                if same_time > ZENO_SWITCHES:
+                if is_zeno(same_time):
                     status = STATUS_ZENO
             else:
                 same_time = 0
@@ -1677,7 +1686,7 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                 break
         if status != STATUS_OK:
             break
-    if ks == 0 and ts.shape[0] > 0 and ts[0] <= tseg[0] + T_TOL:
+    if ks == 0 and ts.shape[0] > 0 and ts[0] <= edge_above(tseg[0]):
         # stopped before the first step: keep the initial state as the one sample
         for k in range(n):
             y[k] = y0[r, k]
