@@ -386,3 +386,25 @@ def test_dop853_interpolant_at_one_time_is_scipys_to_rounding():
             want = interp(t)
             ulp = 8 * np.finfo(float).eps
             assert np.allclose(dop853_at(interp, t), want, rtol=ulp, atol=ulp * np.abs(want).max())
+
+
+@pytest.mark.parametrize("as_log", [False, True])
+def test_excursions_are_found_per_slot_in_the_order_of_the_log(as_log):
+    """note_excursions: an event that takes a slot back to the mode its previous event left ends
+    an excursion; slots interleave; the shortest is the first in the log among equals; a list
+    of tuples (the reference engine) and the compiled engine's EventLog give the same."""
+    from types import SimpleNamespace
+
+    from oscadapt.sim.trajectory import EventLog, note_excursions
+
+    events = [(0.1, "a", 0, 1), (0.15, "b", 0, 1), (0.2, "a", 1, 0), (0.3, "b", 1, 0),
+              (0.35, "a", 0, 1), (0.4, "a", 1, 0), (0.5, "b", 0, -1), (0.55, "b", -1, 0)]
+    if as_log:
+        names = ("a", "b")
+        events = EventLog(np.array([(t, names.index(s), b, a) for t, s, b, a in events], float), names)
+    traj = SimpleNamespace(diagnostics={"steps": 10}, t=np.array([0.0, 1.2]), t_stop=1.2, events=events)
+    note_excursions(traj)
+    # a: 0.1 (ends 0.2), 0.15 (0.35), 0.05 (0.4); b: 0.15 (0.3), 0.05 (0.55); mean step 0.12
+    assert traj.diagnostics["short_excursions"] == 3
+    assert traj.diagnostics["shortest_excursion"] == pytest.approx(0.05)
+    assert traj.diagnostics["shortest_excursion_at"] == (0.4 if 0.4 - 0.35 <= 0.55 - 0.5 else 0.55)

@@ -12,6 +12,7 @@ against the theorem's assumptions when one is given.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,12 +78,23 @@ def check_positive_definite(name: str, value) -> np.ndarray:
     mat = as_matrix(name, value)
     if mat.shape[0] != mat.shape[1]:
         raise ParameterError(name, value, "a square matrix")
+    problem = _definiteness(np.ascontiguousarray(mat).tobytes(), mat.shape[0])
+    if problem:
+        raise ParameterError(name, value, problem)
+    return mat
+
+
+@functools.lru_cache(maxsize=256)
+def _definiteness(data: bytes, n: int) -> str:
+    """What an n x n matrix lacks to be symmetric positive definite ("" when nothing), kept for
+    the last matrices asked about (a batch checks the same gains in every run)."""
+    mat = np.frombuffer(data).reshape(n, n)
     if not np.allclose(mat, mat.T, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(mat).max())):
-        raise ParameterError(name, value, "a symmetric matrix")
+        return "a symmetric matrix"
     eig = np.linalg.eigvalsh(mat)
     if eig.min() <= 0:
-        raise ParameterError(name, value, f"a positive-definite matrix (eigenvalues {eigenvalues_text(eig)})")
-    return mat
+        return f"a positive-definite matrix (eigenvalues {eigenvalues_text(eig)})"
+    return ""
 
 
 @dataclass(frozen=True, eq=False)
@@ -206,12 +218,9 @@ def theorem1(M, Gamma, Lambda, lam: float) -> OutputFeedbackAdaptive:
 
 def check_controllable(A_s, R) -> None:
     """(A_s, R) controllable: rank [R, A_s R, ..., A_s^(n-1) R] = n."""
+    A_s, R = np.asarray(A_s, dtype=float), np.asarray(R, dtype=float)
     n = A_s.shape[0]
-    blocks, block = [], np.asarray(R, dtype=float)
-    for _ in range(n):
-        blocks.append(block)
-        block = A_s @ block
-    rank = np.linalg.matrix_rank(np.hstack(blocks))
+    rank = _controllability_rank(A_s.tobytes(), R.tobytes(), R.shape)
     if rank < n:
         raise DesignError(f"(A_s, R) is not controllable: the controllability matrix has rank {rank} < {n}")
 
@@ -221,8 +230,30 @@ def lyapunov_P(A_s, R) -> np.ndarray:
     A_s = as_matrix("A_s", A_s)
     n = A_s.shape[0]
     R = as_matrix("R", R, (n, n))
+    return _lyapunov(A_s.tobytes(), R.tobytes(), n).copy()
+
+
+# The design's two costly steps, kept for the last matrices they were asked for: the runs of a
+# batch that vary the controller's gains (Lambda, Gamma, lambda) share one plant and one design,
+# and each run is checked as a single run would be (oscadapt.scenarios.Scenario.check_runs).
+@functools.lru_cache(maxsize=256)
+def _controllability_rank(a_s: bytes, r: bytes, r_shape: tuple[int, ...]) -> int:
+    R = np.frombuffer(r).reshape(r_shape)
+    A_s = np.frombuffer(a_s).reshape(R.shape[0], R.shape[0])
+    blocks, block = [], R
+    for _ in range(A_s.shape[0]):
+        blocks.append(block)
+        block = A_s @ block
+    return int(np.linalg.matrix_rank(np.hstack(blocks)))
+
+
+@functools.lru_cache(maxsize=256)
+def _lyapunov(a_s: bytes, r: bytes, n: int) -> np.ndarray:
+    A_s, R = np.frombuffer(a_s).reshape(n, n), np.frombuffer(r).reshape(n, n)
     P = solve_continuous_lyapunov(A_s.T, -R)
-    return 0.5 * (P + P.T)
+    P = 0.5 * (P + P.T)
+    P.flags.writeable = False
+    return P
 
 
 def corollary1(B, P, Gamma, Lambda, lam: float) -> OutputFeedbackAdaptive:

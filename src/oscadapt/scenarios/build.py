@@ -388,7 +388,7 @@ def build_loop(data: dict, t: float, memo: dict | None = None) -> ClosedLoop | S
     if "model" in data:
         mtable = _table(data["model"], "model")
         loop = dataclasses.replace(loop, lyapunov=built(
-            memo, check_model, mtable, plant, ctable, controller, tables=(mtable, ptable, ctable)))
+            memo, check_model, mtable, plant, ctable, controller, memo, tables=(mtable, ptable, ctable)))
     if "sample_period" in ctable or any(key in ctable for key in SAMPLING_KEYS):
         from ..digital import discretize
 
@@ -415,9 +415,11 @@ def _same_shape(key: str, value, shape: tuple) -> None:
                              + (f" (got {' x '.join(map(str, got))})" if got else ""))
 
 
-def check_model(table: dict, plant, ctable: dict, controller):
+def check_model(table: dict, plant, ctable: dict, controller, memo: dict | None = None):
     """Run Theorem 1's design checks against the ``[model]`` table (defaults from the plant);
-    returns the run's :class:`~oscadapt.control.lyapunov.LyapunovFunction`."""
+    returns the run's :class:`~oscadapt.control.lyapunov.LyapunovFunction`. The checks depend on
+    the model, the plant and the controller's M only: the runs of a batch that vary other
+    controller keys (Lambda, Gamma, lambda) share one (``memo``, :func:`built`)."""
     for key in table:
         if key not in MODEL_KEYS:
             raise ScenarioError(f"model.{key} is not a known key: expected one of " + ", ".join(sorted(MODEL_KEYS)))
@@ -444,8 +446,10 @@ def check_model(table: dict, plant, ctable: dict, controller):
         B = np.asarray(given["B"], dtype=float)
         # Corollary 2 updates with B0 = B / |b|, so its M is B^T P / |b| (proof of Corollary 2)
         scale = np.abs(B).max() if ctable.get("kind") == "corollary2" else 1.0
-        report = check_theorem1(given["A"], B, given["C"], given["E"], controller.M * scale,
-                                table["K_s"], R=R, d=given["d"])
+        inputs = (given["A"], B, given["C"], given["E"], np.asarray(controller.M) * scale, table["K_s"], R,
+                  given["d"])
+        report = built(memo, check_theorem1, *inputs,
+                       tables=tuple(None if x is None else np.asarray(x, dtype=float).tolist() for x in inputs))
     except ParameterError as exc:
         raise exc.prefixed("model") from None
     except DesignError as exc:

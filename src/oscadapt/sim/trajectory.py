@@ -56,6 +56,10 @@ class EventLog(Sequence):
     def _row(self, row: list) -> tuple[float, str, int, int]:
         return row[0], self._names[int(row[1])], int(row[2]), int(row[3])
 
+    def columns(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(times, slot indices, modes before, modes after) as arrays, without tuples."""
+        return self._log[:, 0], self._log[:, 1], self._log[:, 2], self._log[:, 3]
+
     def __eq__(self, other) -> bool:
         if isinstance(other, EventLog):
             return self._names == other._names and np.array_equal(self._log, other._log)
@@ -189,17 +193,25 @@ def note_excursions(traj: Trajectory) -> None:
     """
     steps = max(int(traj.diagnostics.get("steps", 0)), 1)
     mean_step = (float(traj.t_stop) - float(traj.t[0])) / steps if len(traj.t) else 0.0
-    last: dict[str, tuple[float, int, int]] = {}
-    shortest, at, short = float("inf"), float("nan"), 0
-    for t, slot, before, after in traj.events:
-        prev = last.get(slot)
-        if prev is not None and (prev[1], prev[2]) == (after, before):  # back to the mode it left
-            length = t - prev[0]
-            short += length < mean_step
-            if length < shortest:
-                shortest, at = length, t
-        last[slot] = (t, before, after)
-    traj.diagnostics["short_excursions"] = short
-    if at == at:  # found one
-        traj.diagnostics["shortest_excursion"] = shortest
-        traj.diagnostics["shortest_excursion_at"] = at
+    t, slot, before, after = _event_columns(traj.events)
+    # each slot's events together, in the order of the log: an event that takes its slot back to
+    # the mode the slot's previous event left ends an excursion
+    order = np.argsort(slot, kind="stable")
+    t, slot, before, after = t[order], slot[order], before[order], after[order]
+    back = (slot[1:] == slot[:-1]) & (before[:-1] == after[1:]) & (after[:-1] == before[1:])
+    lengths = t[1:][back] - t[:-1][back]
+    traj.diagnostics["short_excursions"] = int(np.count_nonzero(lengths < mean_step))
+    if lengths.size:  # the shortest, the first in the log among equals
+        k = np.lexsort((order[1:][back], lengths))[0]
+        traj.diagnostics["shortest_excursion"] = float(lengths[k])
+        traj.diagnostics["shortest_excursion_at"] = float(t[1:][back][k])
+
+
+def _event_columns(events) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(times, slot numbers, modes before, modes after) of an event log or a list of events."""
+    if isinstance(events, EventLog):
+        return events.columns()
+    slots: dict[str, int] = {}
+    rows = [(t, slots.setdefault(name, len(slots)), b, a) for t, name, b, a in events]
+    cols = np.array(rows, dtype=float).reshape(len(rows), 4)
+    return cols[:, 0], cols[:, 1], cols[:, 2], cols[:, 3]
