@@ -12,7 +12,7 @@ from typing import Any, Mapping, Sequence
 from ..errors import OscadaptError, ParameterError, ScenarioError, shown
 from ..sim.schedule import Schedule, Segment, SolverOptions
 from . import schema
-from .build import adapt_from, build_loop, construct
+from .build import adapt_from, build_loop, built, construct
 
 #: Scenario files larger than this are refused before they are read.
 MAX_FILE_BYTES = 16 * 2**20
@@ -89,7 +89,7 @@ def build_schedule(data: dict, memo: dict | None = None) -> Schedule:
         if prev is not None and loop == prev.loop:
             loop = prev.loop
         segments.append(prev := Segment(ta, tb, loop))
-    options = construct(SolverOptions, data.get("solver", {}), "solver")
+    options = built(memo, construct, SolverOptions, data.get("solver", {}), "solver")
     return Schedule(tuple(segments), copy.deepcopy(data["initial"]),
                     output_dt=float(data.get("output_dt", 0.01)), options=options)
 
