@@ -84,7 +84,7 @@ def check_positive_definite(name: str, value) -> np.ndarray:
     return mat
 
 
-@functools.lru_cache(maxsize=256)
+@functools.lru_cache(maxsize=64)
 def _definiteness(data: bytes, n: int) -> str:
     """What an n x n matrix lacks to be symmetric positive definite ("" when nothing), kept for
     the last matrices asked about (a batch checks the same gains in every run)."""
@@ -233,10 +233,11 @@ def lyapunov_P(A_s, R) -> np.ndarray:
     return _lyapunov(A_s.tobytes(), R.tobytes(), n).copy()
 
 
-# The design's two costly steps, kept for the last matrices they were asked for: the runs of a
-# batch that vary the controller's gains (Lambda, Gamma, lambda) share one plant and one design,
-# and each run is checked as a single run would be (oscadapt.scenarios.Scenario.check_runs).
-@functools.lru_cache(maxsize=256)
+# The design's two costly steps, kept for the last 64 matrices they were asked for (at most
+# about 15 MB each for n = 100): the runs of a batch that vary the controller's gains (Lambda,
+# Gamma, lambda) share one plant and one design, and each run is checked as a single run would
+# be (oscadapt.scenarios.Scenario.check_runs).
+@functools.lru_cache(maxsize=64)
 def _controllability_rank(a_s: bytes, r: bytes, r_shape: tuple[int, ...]) -> int:
     R = np.frombuffer(r).reshape(r_shape)
     A_s = np.frombuffer(a_s).reshape(R.shape[0], R.shape[0])
@@ -247,7 +248,7 @@ def _controllability_rank(a_s: bytes, r: bytes, r_shape: tuple[int, ...]) -> int
     return int(np.linalg.matrix_rank(np.hstack(blocks)))
 
 
-@functools.lru_cache(maxsize=256)
+@functools.lru_cache(maxsize=64)
 def _lyapunov(a_s: bytes, r: bytes, n: int) -> np.ndarray:
     A_s, R = np.frombuffer(a_s).reshape(n, n), np.frombuffer(r).reshape(n, n)
     P = solve_continuous_lyapunov(A_s.T, -R)
