@@ -132,7 +132,8 @@ def _experiments(ids: list[str], engine: str, figures: bool, jobs: int) -> Itera
         pool = context.Pool(min(jobs, len(tasks) - len(pending)), initializer=_ignore_interrupts)
     runner = pool if pool is not None else _Here()
     try:
-        pending.update({task: runner.apply_async(_run, (*task, engine)) for task in tasks if task not in pending})
+        pending.update({task: runner.apply_async(_run, (*task, engine))
+                        for task in tasks if task not in pending})
         ready = None  # the previous experiment, waiting for its figure
         for sc in scenarios:  # each experiment's runs in; its figure goes to the workers
             got = {v: pending.pop((sc.id, v)).get() for v in ["main", *sc.variant_names]}

@@ -448,8 +448,8 @@ def check_model(table: dict, plant, ctable: dict, controller, memo: dict | None 
         scale = np.abs(B).max() if ctable.get("kind") == "corollary2" else 1.0
         inputs = (given["A"], B, given["C"], given["E"], np.asarray(controller.M) * scale, table["K_s"], R,
                   given["d"])
-        report = built(memo, check_theorem1, *inputs,
-                       tables=tuple(None if x is None else np.asarray(x, dtype=float).tolist() for x in inputs))
+        key = tuple(None if x is None else np.asarray(x, dtype=float).tolist() for x in inputs)
+        report = built(memo, check_theorem1, *inputs, tables=key)
     except ParameterError as exc:
         raise exc.prefixed("model") from None
     except DesignError as exc:

@@ -197,7 +197,8 @@ class HybridLoop:
         lo = list(modes)
         hi = list(modes)
         lo[i], hi[i] = -1, 1
-        return equivalent_value(self.switching_rate(i, t, y, lo, mems), self.switching_rate(i, t, y, hi, mems))
+        return equivalent_value(self.switching_rate(i, t, y, lo, mems),
+                                self.switching_rate(i, t, y, hi, mems))
 
     def with_sliding(self, t, y, modes, mems) -> list[float]:
         """``mems`` with every sliding slot's entry set to its current equivalent value."""

@@ -22,9 +22,9 @@ from scipy.optimize import brentq
 
 from ..errors import DivergenceWarning
 from ..hybrid import (
-    before_surface, carried_past, crossed, crosses_at_once, edge_above, edge_below, guard_offset, is_zeno, on_surface,
-    root_at_start, same_instant, too_short, diverged_message, failed_message, max_events_message,
-    max_steps_message,
+    before_surface, carried_past, crossed, crosses_at_once, edge_above, edge_below, guard_offset,
+    is_zeno, on_surface, root_at_start, same_instant, too_short, diverged_message, failed_message,
+    max_events_message, max_steps_message,
     min_step_message, state_text, zeno_message,
 )
 from ..nonlinear import SLIDE
@@ -232,7 +232,8 @@ def _root(g, a: float, b: float, ga: float, gb: float) -> float:
 def _active(g, g_new, directions) -> list[int]:
     """The events whose values changed sign in their direction over a step
     (:func:`oscadapt.hybrid.crossed`)."""
-    return [j for j, (a, b, d) in enumerate(zip(g.tolist(), g_new.tolist(), directions)) if crossed(a, b, d)]
+    return [j for j, (a, b, d) in enumerate(zip(g.tolist(), g_new.tolist(), directions))
+            if crossed(a, b, d)]
 
 
 def _integrate_piece(fun, t, y, t_bound, opts, events: _Events, budget: _Budget,
