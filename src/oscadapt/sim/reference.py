@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, Radau
+from scipy.integrate._ivp.common import validate_first_step  # a solver restarted in place
 from scipy.integrate._ivp.rk import Dop853DenseOutput  # its coefficients F: dop853_at
 from scipy.optimize import brentq
 
@@ -236,8 +237,47 @@ def _active(g, g_new, directions) -> list[int]:
             if crossed(a, b, d)]
 
 
-def _integrate_piece(fun, t, y, t_bound, opts, events: _Events, budget: _Budget,
-                     first_step: float | None, t_samples: np.ndarray,
+class _Integrator:
+    """scipy's integrator of one run (``solver.method``), started at each piece.
+
+    An explicit Runge-Kutta solver (DOP853, RK45, RK23) given a first step is restarted in
+    place: its state is set as its constructor sets it (time, state, bound, the field there,
+    the step) without the constructor's checks and allocations, which cost about 45 us, three
+    times a DOP853 step's own work, at each of the thousands of restarts of a run that
+    switches at almost every step. The steps are those of a new solver, bit for bit (a test
+    compares them). Other methods (implicit, with Jacobians and factorizations) are made anew.
+    The field it integrates is ``self.fun``, set per piece (the solver holds one function
+    that calls it)."""
+
+    def __init__(self, opts):
+        self.opts, self.solver = opts, None
+        self.fun = None
+
+    def _field(self, t, y):
+        return self.fun(t, y)
+
+    def start(self, fun, t: float, y: np.ndarray, t_bound: float, first_step: float | None):
+        """The solver at (t, y) integrating ``fun`` towards ``t_bound`` (its counters from 0)."""
+        self.fun = fun
+        solver, cls = self.solver, _METHODS[self.opts.method]
+        if solver is None or first_step is None or cls not in _FSAL or y.size != solver.n:
+            opts = self.opts
+            kwargs = {} if first_step is None else {"first_step": first_step}
+            self.solver = cls(self._field, t, y, t_bound, rtol=opts.rtol, atol=opts.atol,
+                              max_step=opts.max_step, **kwargs)
+            return self.solver
+        solver.nfev = solver.njev = solver.nlu = 0
+        solver.t, solver.y, solver.t_bound = t, y, t_bound
+        solver.t_old = solver.y_old = solver.h_previous = None
+        solver.direction = np.sign(t_bound - t) if t_bound != t else 1
+        solver.status = "running"
+        solver.f = solver.fun(t, y)
+        solver.h_abs = validate_first_step(first_step, t, t_bound)
+        return solver
+
+
+def _integrate_piece(integrator: _Integrator, fun, t, y, t_bound, opts, events: _Events,
+                     budget: _Budget, first_step: float | None, t_samples: np.ndarray,
                      run_ends_at_bound: bool) -> tuple[_Piece, object]:
     """Integrate ``fun`` from (t, y) towards ``t_bound`` with scipy's integrator, step by step,
     up to the first event: a sign change of an event's value over a step (located by Brent's
@@ -247,12 +287,10 @@ def _integrate_piece(fun, t, y, t_bound, opts, events: _Events, budget: _Budget,
     Each output sample in [t, end of the piece) (and at ``t_bound`` itself when the run ends
     there, ``run_ends_at_bound``) is taken from the dense output of the step it falls in.
     Returns the piece and the solver (for its counters)."""
-    kwargs = {} if first_step is None else {"first_step": first_step}
-    solver = _METHODS[opts.method](fun, t, y, t_bound, rtol=opts.rtol, atol=opts.atol,
-                                   max_step=opts.max_step, **kwargs)
+    y = np.asarray(y, dtype=float)
+    solver = integrator.start(fun, t, y, t_bound, first_step)
     fsal = isinstance(solver, _FSAL)
     ts = [t]  # the step ends
-    y = np.asarray(y, dtype=float)
     start = _StepEnd(t, y, events.values(t, y), solver.f if fsal else None)
     cursor = int(np.searchsorted(t_samples, edge_below(t), side="left"))
     got_t, got_y = [], []
@@ -328,6 +366,7 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
     event_log: list[tuple[float, str, int, int]] = []
     status, message, t_stop = "ok", "", schedule.t_end
     budget = _Budget(opts.max_steps, opts.min_step)
+    integrator = _Integrator(opts)
     start = (t, y.copy(), loop, list(modes), list(mems))
     first_step = None
     retry_small = False
@@ -371,8 +410,8 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                 if retry_small:
                     step = min(1e-9 * max(1.0, abs(t)), seg.t_end - t)
                 with np.errstate(over="ignore", invalid="ignore"):
-                    piece, solver = _integrate_piece(fun, t, y, seg.t_end, opts, events, budget, step,
-                                                     t_samples, last_segment)
+                    piece, solver = _integrate_piece(integrator, fun, t, y, seg.t_end, opts, events,
+                                                     budget, step, t_samples, last_segment)
                 for key in ("nfev", "njev", "nlu"):
                     diag[key] += getattr(solver, key)
                 diag["steps"] += piece.steps
