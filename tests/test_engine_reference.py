@@ -388,6 +388,42 @@ def test_dop853_interpolant_at_one_time_is_scipys_to_rounding():
             assert np.allclose(dop853_at(interp, t), want, rtol=ulp, atol=ulp * np.abs(want).max())
 
 
+@pytest.mark.parametrize("method", ["DOP853", "RK45", "RK23"])
+def test_a_solver_restarted_in_place_steps_as_a_new_one_bit_for_bit(method):
+    """The engine restarts scipy's explicit Runge-Kutta solvers in place at each piece instead
+    of making new ones (reference._Integrator): after steps of another field elsewhere, the
+    restarted solver must take exactly the steps, dense output and counts of a new solver (a
+    change of scipy's solver state makes this fail)."""
+    from scipy.integrate import DOP853, RK23, RK45
+
+    from oscadapt.sim.reference import _Integrator
+
+    def field(t, y):
+        return np.array([y[1], -y[0] - 0.3 * y[1] ** 3 + np.sin(2 * t), y[0] * y[1]])
+
+    def other(t, y):
+        return -3.0 * y + 1.0
+
+    opts = SolverOptions(method=method, rtol=1e-8, atol=1e-10, max_step=0.5)
+    integrator = _Integrator(opts)
+    first = integrator.start(other, 0.0, np.array([2.0, -1.0, 4.0]), 5.0, None)
+    for _ in range(4):
+        first.step()
+    first.dense_output()
+    y0 = np.array([1.0, 0.0, 0.5])
+    again = integrator.start(field, 1.0, y0.copy(), 7.0, 0.01)
+    assert again is first
+    new = {"DOP853": DOP853, "RK45": RK45, "RK23": RK23}[method](
+        field, 1.0, y0.copy(), 7.0, rtol=1e-8, atol=1e-10, max_step=0.5, first_step=0.01)
+    for _ in range(6):
+        assert again.step() == new.step()
+        assert (again.t, again.t_old, again.status) == (new.t, new.t_old, new.status)
+        assert np.array_equal(again.y, new.y) and np.array_equal(again.f, new.f)
+        ts = np.linspace(again.t_old, again.t, 7)
+        assert np.array_equal(again.dense_output()(ts), new.dense_output()(ts))
+    assert (again.nfev, again.njev, again.nlu) == (new.nfev, new.njev, new.nlu)
+
+
 @pytest.mark.parametrize("as_log", [False, True])
 def test_excursions_are_found_per_slot_in_the_order_of_the_log(as_log):
     """note_excursions: an event that takes a slot back to the mode its previous event left ends
