@@ -9,10 +9,10 @@ in the same process and alternating rounds:
 * a plain numpy right-hand side of the same closed loop, written out by hand below (linear
   spring and damping, relay with hysteresis on the input, the adaptive law (22)-(24)), timed
   with ``timeit``;
-* scipy's own floor: what a new DOP853, one step, its dense output and Brent's evaluations of
-  it cost on the plain right-hand side, once per restart of the run (the engine restarts at
-  every switch): no engine that drives scipy's integrator through these switches can cost less
-  per evaluation.
+* what a user writes with scipy alone: ``solve_ivp`` on that plain right-hand side with the
+  relay's band edge as a terminal event, restarted in the other mode at each switch (the same
+  method, tolerances and samples): its run time, its evaluations and its cost per evaluation,
+  the peer the engine's end-to-end time is compared with.
 
 Both are CPU times of the process (``time.process_time``): on a shared machine they are less
 disturbed by other processes than wall time.
@@ -43,58 +43,75 @@ ROOT = HERE.parent
 CHILD = r'''
 import json, sys, time, timeit, warnings
 import numpy as np
-from scipy.integrate import DOP853
+from scipy.integrate import solve_ivp
 import oscadapt as oa
 from oscadapt.sim.reference import simulate_reference
 
 warnings.simplefilter("ignore")
 sc = oa.load_scenario("input-relay")
 schedule = sc.schedule()
+opts = schedule.options
 plant = sc.data["plant"]
 ctrl = sc.data["controller"]
 c, k, b = plant["damping"]["c"], plant["stiffness"]["k"], plant["b"]
 M, delta = plant["input"]["M"], plant["input"]["delta"]
 p, l1, l2, l3 = ctrl["p"], ctrl["lambda1"], ctrl["lambda2"], ctrl["lambda3"]
-relay = [M]  # the relay's memory: its output, +M or -M
-
-
-def plain(t, y):
-    """The same loop as a plain numpy right-hand side (x = [r, r'], r_des = 0)."""
-    x1, x2, k1, k2, phi = y
-    u = k1 * x1 + k2 * x2 + phi
-    s = p * x1 + x2
-    return np.array([x2, (b * relay[0] - c * x2 - k * x1),
-                     -s * l1 * x1, -s * l2 * x2, -l3 * s])
-
-
 y0 = schedule.y0()
+t_end = schedule.t_end
+t_samples = schedule.sample_times()
 
 
-def scipy_piece():
-    """What scipy alone does for one switch of this run, on the plain right-hand side: a new
-    DOP853 from the switch, its one step, its dense output and the 6 dense-output evaluations of
-    Brent's method (the engine's average per switch)."""
-    solver = DOP853(plain, 0.0, y0, 30.0, rtol=1e-8, atol=1e-10, first_step=4e-3)
-    solver.step()
-    dense = solver.dense_output()
-    for k in range(6):
-        dense(solver.t * (k + 1) / 8)
+def plain(t, y, mode=1):
+    # the same loop as a plain numpy right-hand side (x = [r, r'], r_des = 0; the relay's
+    # output M mode)
+    x1, x2, k1, k2, phi = y
+    s = p * x1 + x2
+    return np.array([x2, b * M * mode - c * x2 - k * x1, -s * l1 * x1, -s * l2 * x2, -l3 * s])
+
+
+def by_hand():
+    # what a user writes with scipy alone: solve_ivp with the relay's band edge as a terminal
+    # event, restarted in the other mode at each switch, samples by t_eval
+    t, y = 0.0, y0.copy()
+    u = y[2] * y[0] + y[3] * y[1] + y[4]
+    mode = 1 if u > delta else (-1 if u < -delta else (1 if u >= 0 else -1))
+    nfev, switches, r_end, k1_end = 0, 0, float("nan"), float("nan")
+    while True:
+        def field(t, y, mode=mode):
+            return plain(t, y, mode)
+
+        def edge(t, y, mode=mode):
+            u = y[2] * y[0] + y[3] * y[1] + y[4]
+            return u + delta if mode > 0 else u - delta
+        edge.terminal, edge.direction = True, -mode
+        sol = solve_ivp(field, (t, t_end), y, method=opts.method, rtol=opts.rtol, atol=opts.atol,
+                        max_step=opts.max_step, events=edge,
+                        t_eval=t_samples[(t_samples >= t) & (t_samples <= t_end)])
+        nfev += sol.nfev
+        if np.size(sol.y):
+            r_end, k1_end = float(sol.y[0][-1]), float(sol.y[2][-1])
+        if sol.status != 1:
+            return nfev, switches, r_end, k1_end
+        t, y, mode, switches = float(sol.t_events[0][0]), sol.y_events[0][0], -mode, switches + 1
 
 
 rounds = int(sys.argv[1])
-runs, plains, pieces = [], [], []
+runs, plains, hands = [], [], []
 for _ in range(rounds):
     t0 = time.process_time()
     traj = simulate_reference(schedule)
     runs.append(time.process_time() - t0)
+    t0 = time.process_time()
+    hand = by_hand()
+    hands.append(time.process_time() - t0)
     n = 20000
     plains.append(min(timeit.repeat(lambda: plain(0.3, y0), number=n, repeat=5,
                                     timer=time.process_time)) / n)
-    pieces.append(min(timeit.repeat(scipy_piece, number=500, repeat=3, timer=time.process_time)) / 500)
 d = traj.diagnostics
 print(json.dumps({"run_s": min(runs), "nfev": d["nfev"], "steps": d["steps"],
                   "events": d["events"], "plain_s": min(plains), "status": traj.status,
-                  "piece_s": min(pieces), "restarts": d.get("restarts", 0),
+                  "hand_s": min(hands), "hand_nfev": hand[0], "hand_switches": hand[1],
+                  "hand_r_end": hand[2], "hand_K1_end": hand[3],
                   "r_end": float(traj["r"][-1]), "K1_end": float(traj["K1"][-1])}))
 '''
 
@@ -146,12 +163,23 @@ def main(argv=None) -> int:
         lines.append(f"| {name} | {_commit(tree)} | {best['run_s']:.2f} s | {best['nfev']} | {best['steps']} | "
                      f"{best['events']} | {per * 1e6:.1f} us | {best['plain_s'] * 1e6:.2f} us | {ratio:.1f}x |")
     here = summary["this checkout"]
-    floor = here["piece_s"] * here["restarts"] / here["nfev"]
-    lines += ["", f"scipy's own floor on this run: a new DOP853 at each of its {here['restarts']} restarts, "
-                  f"one step, its dense output and 6 evaluations of it for Brent's method, on the plain "
-                  f"right-hand side, cost {here['piece_s'] * 1e6:.0f} us each: {floor * 1e6:.1f} us per "
-                  f"evaluation, {floor / here['plain_s']:.1f}x the plain right-hand side, before any "
-                  "guard, switch, sample or model of the engine's own."]
+    hand_per = here["hand_s"] / here["hand_nfev"]
+    lines += ["", "What a user writes with scipy alone, in the same child: `solve_ivp` (same method and "
+                  "tolerances, the samples by `t_eval`) on the plain right-hand side, the relay's band edge "
+                  "a terminal event, restarted in the other mode at each switch:", "",
+                  "| | run | nfev | switches | per evaluation | ratio | r(30) | K1(30) |",
+                  "|---|---|---|---|---|---|---|---|",
+                  f"| solve_ivp by hand | {here['hand_s']:.2f} s | {here['hand_nfev']} | {here['hand_switches']} | "
+                  f"{hand_per * 1e6:.1f} us | {hand_per / here['plain_s']:.1f}x | {here['hand_r_end']:.6g} | "
+                  f"{here['hand_K1_end']:.9g} |",
+                  f"| reference engine | {here['run_s']:.2f} s | {here['nfev']} | {here['events']} | "
+                  f"{here['run_s'] / here['nfev'] * 1e6:.1f} us | {here['ratio']:.1f}x | {here['r_end']:.6g} | "
+                  f"{here['K1_end']:.9g} |", "",
+              f"Reference engine / solve_ivp by hand, end to end: {here['run_s'] / here['hand_s']:.2f}. "
+              "The engine runs the declared parts as Python, checks every step for a crossing and return "
+              "of the band edge inside it and takes its samples from the dense output; solve_ivp by hand "
+              "does none of that and starts each restart with a new solver and an initial-step search "
+              f"({here['hand_nfev'] / here['nfev']:.2f} times the evaluations)."]
     if args.baseline is not None:
         a, b = summary["this checkout"], summary["baseline"]
         lines += ["", f"Run time, this checkout / baseline: {a['run_s'] / b['run_s']:.2f} "

@@ -201,7 +201,8 @@ def _fmt(x: float) -> str:
 
 def claims_markdown(results: list[ClaimResult]) -> str:
     """The claims table: the paper's words, the number measured, the check and the verdict."""
-    beyond = any(r.scenario not in paper_ids() for r in results)
+    paper = set(paper_ids())
+    beyond = any(r.scenario not in paper for r in results)
     title = ("Claims of Hong & Bernstein (2001) and of the scenarios beyond the paper" if beyond
              else "Claims of Hong & Bernstein (2001)")
     lines = [f"# {title}, checked by simulation", "",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import functools
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
@@ -341,13 +342,19 @@ COLLECTIONS = ("paper", "beyond")
 
 def scenario_ids(collection: str = "paper") -> list[str]:
     """The ids of a packaged collection (:data:`COLLECTIONS`), in figure order."""
+    return list(_packaged_ids(collection))
+
+
+@functools.lru_cache(maxsize=8)
+def _packaged_ids(collection: str) -> tuple[str, ...]:
+    """:func:`scenario_ids`, read once per process (every packaged file is parsed)."""
     folder = resources.files(__package__).joinpath(collection)
     files = [p for p in folder.iterdir() if p.name.endswith(".toml")] if folder.is_dir() else []
     found = []
     for p in files:
         data = tomllib.loads(p.read_text(encoding="utf-8"))
         found.append((data.get("figure", 999), data["id"]))
-    return [i for _, i in sorted(found)]
+    return tuple(i for _, i in sorted(found))
 
 
 def paper_ids() -> list[str]:
