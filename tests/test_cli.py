@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import subprocess
 import sys
 
@@ -127,6 +128,23 @@ def test_console_script_prints_no_traceback(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.strip() == ("oscadapt: error: controller.p = -1 is not allowed: "
                                    "expected a number > 0")
+
+
+def test_console_script_exits_0_with_its_output_whole(tmp_path):
+    """The console script (cli.run) skips the garbage collector's walk at exit: what the
+    command wrote and printed is whole, and the status is main's."""
+    import tomllib
+
+    script = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())["project"]["scripts"]
+    assert script == {"oscadapt": "oscadapt.cli:run"}
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+    proc = subprocess.run([sys.executable, "-m", "oscadapt", "run", "deadzone-stiffness", "--set", "t_end=2",
+                           "--out", str(tmp_path)], capture_output=True, text=True, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.endswith("\n") and "deadzone-stiffness" in proc.stdout
+    rows = (tmp_path / "deadzone-stiffness.csv").read_text().splitlines()
+    assert rows[0].startswith("t,") and len(rows) > 100
+    assert all(len(r.split(",")) == len(rows[0].split(",")) for r in rows)
 
 
 @pytest.mark.parametrize("command", ["list", "show", "run", "reproduce"])

@@ -11,12 +11,13 @@ traceback); 130 interrupted (Ctrl-C; no partial file is left).
 from __future__ import annotations
 
 import argparse
+import gc
 import signal
 import sys
 import time
 import tomllib
 import warnings
-from typing import Any, Sequence
+from typing import Any, NoReturn, Sequence
 
 from . import ENGINES, __version__, load_scenario, simulate
 from .analysis.cli import add_analyze_parser, cmd_analyze
@@ -406,6 +407,21 @@ def main(argv: Sequence[str] | None = None) -> int:
             signal.signal(signal.SIGINT, previous)
 
 
+def run() -> NoReturn:
+    """The ``oscadapt`` console script and ``python -m oscadapt``: :func:`main`, then exit
+    with its status.
+
+    Before exiting, every object is moved out of the cyclic garbage collector's reach
+    (:func:`gc.freeze`): Python's last collections at shutdown would otherwise walk all the
+    objects numpy, scipy, numba and matplotlib made at import, about 0.4 s of a 10 s
+    ``reproduce`` on a 2-core machine, to free memory the process is about to give back.
+    Files are closed by then and the standard streams are still flushed at exit. (Not in
+    :func:`main`, which tests and other programs call in their own processes.)"""
+    status = main()
+    gc.freeze()
+    sys.exit(status)
+
+
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
     """``warnings.showwarning``: a :class:`CacheWarning` or :class:`SweepWarning` (a fault
     recovered from: the command goes on) as one line of stderr; any other warning as Python
@@ -426,4 +442,4 @@ def _error(message: str, kind: str = "error") -> None:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

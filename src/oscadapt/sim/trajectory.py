@@ -131,9 +131,11 @@ class Trajectory:
         table = np.column_stack([self[c] for c in cols]) if len(self.t) else np.empty((0, len(cols)))
         from ..output import atomic_file
 
+        row = ",".join(["%.12g"] * len(cols)) + "\n"  # numpy.savetxt's format, on floats
         with atomic_file(path) as fh:
             fh.write(",".join(cols) + "\n")
-            np.savetxt(fh, table, delimiter=",", fmt="%.12g")
+            for k in range(0, len(table), 4096):  # in blocks: a long run's text is not held whole
+                fh.write("".join([row % tuple(values) for values in table[k:k + 4096].tolist()]))
         return path
 
     def to_pandas(self):
