@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import json
 import multiprocessing
 import os
@@ -129,7 +130,14 @@ def _experiments(ids: list[str], engine: str, figures: bool, jobs: int) -> Itera
     if jobs > 1 and len(tasks) - len(pending) > 1:
         methods = multiprocessing.get_all_start_methods()
         context = multiprocessing.get_context("fork" if "fork" in methods else None)
-        pool = context.Pool(min(jobs, len(tasks) - len(pending)), initializer=_ignore_interrupts)
+        # the workers' garbage collector leaves alone what they inherit (the imported
+        # libraries: a full collection walks them all, about 0.1 s each time); this process's
+        # collector takes its objects back at once
+        gc.freeze()
+        try:
+            pool = context.Pool(min(jobs, len(tasks) - len(pending)), initializer=_ignore_interrupts)
+        finally:
+            gc.unfreeze()
     runner = pool if pool is not None else _Here()
     try:
         pending.update({task: runner.apply_async(_run, (*task, engine))
