@@ -396,7 +396,10 @@ def test_a_solver_restarted_in_place_steps_as_a_new_one_bit_for_bit(method):
     change of scipy's solver state makes this fail)."""
     from scipy.integrate import DOP853, RK23, RK45
 
-    from oscadapt.sim.reference import _Integrator
+    from oscadapt.sim.reference import _METHODS, _Integrator, _restarts_exactly
+
+    def reference_restarts(name):
+        return _restarts_exactly(_METHODS[name])
 
     def field(t, y):
         return np.array([y[1], -y[0] - 0.3 * y[1] ** 3 + np.sin(2 * t), y[0] * y[1]])
@@ -412,7 +415,7 @@ def test_a_solver_restarted_in_place_steps_as_a_new_one_bit_for_bit(method):
     first.dense_output()
     y0 = np.array([1.0, 0.0, 0.5])
     again = integrator.start(field, 1.0, y0.copy(), 7.0, 0.01)
-    assert again is first
+    assert again is first and reference_restarts(method)
     new = {"DOP853": DOP853, "RK45": RK45, "RK23": RK23}[method](
         field, 1.0, y0.copy(), 7.0, rtol=1e-8, atol=1e-10, max_step=0.5, first_step=0.01)
     for _ in range(6):
@@ -422,6 +425,38 @@ def test_a_solver_restarted_in_place_steps_as_a_new_one_bit_for_bit(method):
         ts = np.linspace(again.t_old, again.t, 7)
         assert np.array_equal(again.dense_output()(ts), new.dense_output()(ts))
     assert (again.nfev, again.njev, again.nlu) == (new.nfev, new.njev, new.nlu)
+
+
+def test_a_restart_in_place_that_is_not_exact_makes_new_solvers(monkeypatch):
+    """The engine checks once per process that the installed scipy's solver, restarted in
+    place, steps as a new one; where it does not (here: a restart that forgets the field at
+    the new point), every piece gets a new solver and the run is what new solvers give."""
+    from scipy.integrate import DOP853
+
+    from oscadapt.sim import reference
+
+    assert reference._restarts_exactly(DOP853)  # the installed scipy: restarted in place
+    schedule = oa.load_scenario("relay-stiffness").schedule()
+    want = simulate_reference(schedule)
+
+    def forgetful(solver, t, y, t_bound, first_step):
+        solver.t, solver.y, solver.t_bound, solver.h_abs = t, y, t_bound, first_step
+        solver.t_old = solver.y_old = solver.h_previous = None
+        solver.status = "running"
+
+    monkeypatch.setattr(reference, "_restart_in_place", forgetful)
+    reference._restarts_exactly.cache_clear()
+    try:
+        assert not reference._restarts_exactly(DOP853)
+        integrator = reference._Integrator(SolverOptions())
+        first = integrator.start(lambda t, y: -y, 0.0, np.ones(2), 1.0, None)
+        assert integrator.start(lambda t, y: -y, 0.5, np.ones(2), 1.0, 0.1) is not first
+        got = simulate_reference(schedule)
+    finally:
+        reference._restarts_exactly.cache_clear()
+    assert got.diagnostics["events"] == want.diagnostics["events"] > 0
+    for key in ("r", "K1", "u"):
+        assert np.array_equal(got[key], want[key])
 
 
 @pytest.mark.parametrize("as_log", [False, True])

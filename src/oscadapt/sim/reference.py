@@ -11,13 +11,13 @@ favours being right and independent over speed; it is the yardstick of the fast 
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, Radau
-from scipy.integrate._ivp.common import validate_first_step  # a solver restarted in place
 from scipy.integrate._ivp.rk import Dop853DenseOutput  # its coefficients F: dop853_at
 from scipy.optimize import brentq
 
@@ -241,13 +241,13 @@ class _Integrator:
     """scipy's integrator of one run (``solver.method``), started at each piece.
 
     An explicit Runge-Kutta solver (DOP853, RK45, RK23) given a first step is restarted in
-    place: its state is set as its constructor sets it (time, state, bound, the field there,
-    the step) without the constructor's checks and allocations, which cost about 45 us, three
-    times a DOP853 step's own work, at each of the thousands of restarts of a run that
-    switches at almost every step. The steps are those of a new solver, bit for bit (a test
-    compares them). Other methods (implicit, with Jacobians and factorizations) are made anew.
-    The field it integrates is ``self.fun``, set per piece (the solver holds one function
-    that calls it)."""
+    place (:func:`_restart_in_place`) instead of made anew: the constructor's checks and
+    allocations cost about 45 us, three times a DOP853 step's own work, at each of the
+    thousands of restarts of a run that switches at almost every step. Other methods
+    (implicit, with Jacobians and factorizations) are made anew, and so are these where the
+    installed scipy's solver does not step, restarted so, as a new one does
+    (:func:`_restarts_exactly`). The field it integrates is ``self.fun``, set per piece (the
+    solver holds one function that calls it)."""
 
     def __init__(self, opts):
         self.opts, self.solver = opts, None
@@ -260,20 +260,56 @@ class _Integrator:
         """The solver at (t, y) integrating ``fun`` towards ``t_bound`` (its counters from 0)."""
         self.fun = fun
         solver, cls = self.solver, _METHODS[self.opts.method]
-        if solver is None or first_step is None or cls not in _FSAL or y.size != solver.n:
+        if (solver is None or first_step is None or cls not in _FSAL or y.size != solver.n
+                or not _restarts_exactly(cls)):
             opts = self.opts
             kwargs = {} if first_step is None else {"first_step": first_step}
             self.solver = cls(self._field, t, y, t_bound, rtol=opts.rtol, atol=opts.atol,
                               max_step=opts.max_step, **kwargs)
             return self.solver
-        solver.nfev = solver.njev = solver.nlu = 0
-        solver.t, solver.y, solver.t_bound = t, y, t_bound
-        solver.t_old = solver.y_old = solver.h_previous = None
-        solver.direction = np.sign(t_bound - t) if t_bound != t else 1
-        solver.status = "running"
-        solver.f = solver.fun(t, y)
-        solver.h_abs = validate_first_step(first_step, t, t_bound)
+        _restart_in_place(solver, t, y, t_bound, first_step)
         return solver
+
+
+def _restart_in_place(solver, t: float, y: np.ndarray, t_bound: float, first_step: float) -> None:
+    """Set an explicit Runge-Kutta ``solver`` of scipy's at (t, y), integrating towards
+    ``t_bound`` with a first step ``first_step`` (0 < first_step <= t_bound - t), as its
+    constructor sets a new one: its counters from 0 and its field evaluated there."""
+    solver.nfev = solver.njev = solver.nlu = 0
+    solver.t, solver.y, solver.t_bound = t, y, t_bound
+    solver.t_old = solver.y_old = solver.h_previous = None
+    solver.direction = np.sign(t_bound - t) if t_bound != t else 1
+    solver.status = "running"
+    solver.f = solver.fun(t, y)
+    solver.h_abs = first_step
+
+
+@functools.lru_cache(maxsize=None)
+def _restarts_exactly(cls) -> bool:
+    """Whether scipy's solver class ``cls``, restarted in place after steps elsewhere, takes
+    the steps, dense output and evaluations of a new one bit for bit (checked once per process
+    on a small non-linear field: the restart sets scipy's attributes, which a later scipy may
+    rename or add to)."""
+    def field(t, y):
+        return np.array([y[1], -y[0] - 0.3 * y[1] ** 3 + np.sin(2.0 * t)])
+
+    try:
+        solver = cls(field, 0.0, np.array([2.0, -1.0]), 5.0, rtol=1e-8, atol=1e-10, max_step=0.5)
+        solver.step()
+        solver.dense_output()
+        y0 = np.array([1.0, 0.5])
+        _restart_in_place(solver, 1.0, y0.copy(), 3.0, 0.01)
+        new = cls(field, 1.0, y0.copy(), 3.0, rtol=1e-8, atol=1e-10, max_step=0.5, first_step=0.01)
+        for _ in range(3):
+            solver.step()
+            new.step()
+            ts = np.linspace(new.t_old, new.t, 5)
+            if not (solver.t == new.t and np.array_equal(solver.y, new.y)
+                    and np.array_equal(solver.dense_output()(ts), new.dense_output()(ts))):
+                return False
+        return solver.nfev == new.nfev
+    except Exception:  # noqa: BLE001 - any failure of the restart: make new solvers instead
+        return False
 
 
 def _integrate_piece(integrator: _Integrator, fun, t, y, t_bound, opts, events: _Events,
