@@ -310,10 +310,10 @@ def test_dop853_sums_are_exactly_the_nonzero_coefficients_of_scipy_tables():
 
     from scipy.integrate._ivp import dop853_coefficients as tables
 
-    from oscadapt.sim.fast import integrator
+    from oscadapt.sim.fast import dense, steppers
 
     source = "".join(inspect.getsource(f.py_func) for f in (
-        integrator._dop853_step, integrator._dop853_dense_stages, integrator._dense_coefficients))
+        steppers._dop853_step, steppers._dop853_dense_stages, dense._dense_coefficients))
 
     def named(table):
         return {tuple(int(i) for i in m.split(", ")) for m in re.findall(rf"\b{table}\[([\d, ]+)\]", source)}

@@ -159,7 +159,7 @@ def test_the_guard_model_finds_a_bump_and_both_engines_compile_the_same_one():
     slopes +4 and -4 reaches 0 at x = 1/2; one with no slope has no bump; and the integrator's
     compiled copy returns what the Python function (the reference engine's) returns."""
     from oscadapt.sim import guard_model
-    from oscadapt.sim.fast import integrator
+    from oscadapt.sim.fast import events
 
     assert guard_model.bump(-1.0, -1.0, 4.0, -4.0) == pytest.approx(0.5, abs=1e-15)
     assert guard_model.hermite(0.5, -1.0, -1.0, 4.0, -4.0) == pytest.approx(0.0, abs=1e-15)
@@ -168,4 +168,4 @@ def test_the_guard_model_finds_a_bump_and_both_engines_compile_the_same_one():
     rng = np.random.default_rng(7)
     for G0, G1, D0, D1 in zip(-rng.exponential(size=500), -rng.exponential(size=500),
                               rng.normal(scale=4.0, size=500), rng.normal(scale=4.0, size=500)):
-        assert integrator._bump(G0, G1, D0, D1) == guard_model.bump(G0, G1, D0, D1)
+        assert events._bump(G0, G1, D0, D1) == guard_model.bump(G0, G1, D0, D1)

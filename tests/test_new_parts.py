@@ -182,12 +182,44 @@ def test_an_edited_declaration_is_compiled_afresh(tmp_path):
     assert r_plain == run(plain)        # the cached module of the unedited copy is reused
 
 
-@pytest.mark.parametrize("edited", ["sim/fast/codes.py", "sim/guard_model.py", "hybrid.py"])
+def test_the_integrator_digest_covers_every_module_its_code_imports():
+    """COMPILED_FROM must name every module of the package that the integrator's code reaches
+    through its imports (its parts, their constants and decisions): one left out could be
+    edited without the integrator's cache being invalidated."""
+    import ast
+
+    from oscadapt.sim.fast import integrator
+
+    package = ROOT / "src" / "oscadapt"
+    reached, stack = set(), [package / "sim" / "fast" / "integrator.py"]
+    while stack:
+        path = stack.pop()
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if not isinstance(node, ast.ImportFrom) or not node.level:
+                continue
+            base = path.parent
+            for _ in range(node.level - 1):
+                base = base.parent
+            targets = [base / (node.module or "").replace(".", "/")]
+            targets += [t / alias.name for t in targets[:1] for alias in node.names]
+            for target in targets:
+                module = target.with_suffix(".py")
+                if not module.is_file():  # a package (``from ... import hybrid``)
+                    continue
+                name = module.relative_to(package).as_posix()
+                if name not in reached:
+                    reached.add(name)
+                    stack.append(module)
+    assert reached == set(integrator.COMPILED_FROM)
+
+
+@pytest.mark.parametrize("edited", ["sim/fast/codes.py", "sim/guard_model.py", "hybrid.py",
+                                    "sim/fast/kernel.py", "sim/fast/events.py"])
 def test_an_edit_of_what_the_integrator_compiles_in_stops_its_import(tmp_path, edited):
-    """numba's cache of the integrator is invalidated by edits of integrator.py only; the
-    constants of codes.py and the guard model are compiled into it, so a copy of the package
-    with either edited refuses to import the integrator and says what to change, instead of
-    loading stale machine code."""
+    """numba's cache of the integrator is invalidated by edits of integrator.py only; its parts,
+    the constants of codes.py and the guard model are compiled into it, so a copy of the
+    package with one of them edited refuses to import the integrator and says what to change,
+    instead of loading stale machine code."""
     from oscadapt.sim.fast import integrator
 
     assert integrator.compiled_from_digest() == integrator.COMPILED_FROM_DIGEST

@@ -1,0 +1,266 @@
+"""Event location in the compiled integrator: the events of a discrete state (each guard
+of each slot, the ends of a slide, the divergence bound), their values, Brent's method on the
+dense output, the guards' rates at a step's ends and the search for a crossing and return of a
+guard's surface inside one step (the cubic guard model of :mod:`oscadapt.sim.guard_model`)."""
+
+from __future__ import annotations
+
+import math
+
+from ...hybrid import SLIDE
+from .. import guard_model
+from ..guard_model import EXCURSION_ITERATIONS
+from .codes import META_NSLOT, R_V, R_VD, SL_NGUARDS, SL_SLIDES
+from .kernel import (
+    _hot, _hot_sums, _inline, _inputs, _surface, _switch_of, _values, EPS, guard_offset,
+)
+from .field import _fd_step, _guard_value, _rate_along_flow, _rhs
+from .dense import _dense
+
+
+#: Kinds of event functions.
+EV_GUARD = 0
+EV_ALPHA = 1
+EV_DIVERGE = 2
+
+
+@_hot
+def _build_events(modes, ctx, p, evs):
+    """Fill ``evs`` (rows: slot, guard, kind, direction, target, on_rate); return their number."""
+    fns, slot, s = ctx
+    ne = 0
+    for i in range(slot[0, META_NSLOT]):
+        if slot[1 + i, SL_SLIDES] and modes[i] == SLIDE:
+            for target in (1, -1):
+                evs[ne, 0] = i
+                evs[ne, 1] = 0
+                evs[ne, 2] = EV_ALPHA
+                evs[ne, 3] = target
+                evs[ne, 4] = target
+                evs[ne, 5] = 0
+                ne += 1
+            continue
+        for j in range(slot[1 + i, SL_NGUARDS]):
+            direction, target, on_rate = _switch_of(fns, i, j, modes[i], p)
+            if direction == 0:
+                continue
+            evs[ne, 0] = i
+            evs[ne, 1] = j
+            evs[ne, 2] = EV_GUARD
+            evs[ne, 3] = direction
+            evs[ne, 4] = target
+            evs[ne, 5] = 1 if on_rate else 0
+            ne += 1
+    evs[ne, 2] = EV_DIVERGE
+    evs[ne, 3] = -1
+    ne += 1
+    return ne
+
+
+@_inline
+def _event_value(e, evs, t, y, modes, mems, ctx, p, ad, wk, bound, scale):
+    """Event function ``e``; a guard fires beyond its surface (:func:`oscadapt.hybrid.guard_offset`
+    at ``scale``, max(1, |y|) at the restart)."""
+    kind = evs[e, 2]
+    if kind == EV_DIVERGE:
+        big = 0.0
+        for k in range(y.shape[0]):
+            big = max(big, abs(y[k]))
+        return bound - big
+    i = evs[e, 0]
+    if kind == EV_ALPHA:
+        # a slide ends where the field of the side it leaves to turns tangent: the rate of the
+        # switching value in mode +1 rises through 0 (alpha reaches +1) or in mode -1 falls
+        # through 0 (alpha reaches -1); these rates have no pole, alpha = -1 + 2a/(a - b) has
+        mode = modes[i]
+        modes[i] = evs[e, 4]
+        rate = _rate_along_flow(i, -1, t, y, modes, mems, ctx, p, ad, wk)
+        modes[i] = mode
+        return rate
+    g = _guard_value(i, evs[e, 1], modes[i], evs[e, 5] != 0, t, y, modes, mems, ctx, p, ad, wk[3])
+    return g - guard_offset(evs[e, 3], ctx[1][1 + i, SL_SLIDES] != 0, scale)
+
+
+@_inline
+def _event_on_dense(e, tt, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound, scale):
+    yd = wk[4]
+    _dense(dop, tt, t0, h, y0, Q, yd)
+    return _event_value(e, evs, tt, yd, modes, mems, ctx, p, ad, wk, bound, scale)
+
+
+@_hot_sums
+def _brent(e, xa, xb, fa, fb, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound, scale):
+    """Root of event ``e`` on the dense output in [xa, xb] (scipy's brentq, xtol = rtol = 4 eps).
+
+    ``fa``, ``fb``: the event's values at xa and xb where known (at the step's ends, from the
+    step's own states), else nan (evaluated on the dense output)."""
+    xtol = 4.0 * EPS
+    rtol = 4.0 * EPS
+    xpre = xa
+    xcur = xb
+    fpre = fa
+    if math.isnan(fpre):
+        fpre = _event_on_dense(e, xpre, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound,
+                               scale)
+    fcur = fb
+    if math.isnan(fcur):
+        fcur = _event_on_dense(e, xcur, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound,
+                               scale)
+    if fpre == 0.0:
+        return xpre
+    if fcur == 0.0 or fpre * fcur > 0.0:
+        return xcur
+    xblk = 0.0
+    fblk = 0.0
+    spre = 0.0
+    scur = 0.0
+    for _ in range(100):
+        if fpre != 0.0 and fcur != 0.0 and (fpre < 0.0) != (fcur < 0.0):
+            xblk = xpre
+            fblk = fpre
+            spre = xcur - xpre
+            scur = spre
+        if abs(fblk) < abs(fcur):
+            xpre = xcur
+            xcur = xblk
+            xblk = xpre
+            fpre = fcur
+            fcur = fblk
+            fblk = fpre
+        delta = (xtol + rtol * abs(xcur)) / 2.0
+        sbis = (xblk - xcur) / 2.0
+        if fcur == 0.0 or abs(sbis) < delta:
+            return xcur
+        if abs(spre) > delta and abs(fcur) < abs(fpre):
+            if xpre == xblk:
+                stry = -fcur * (xcur - xpre) / (fcur - fpre)
+            else:
+                dpre = (fpre - fcur) / (xpre - xcur)
+                dblk = (fblk - fcur) / (xblk - xcur)
+                stry = -fcur * (fblk * dblk - fpre * dpre) / (dblk * dpre * (fblk - fpre))
+            if 2.0 * abs(stry) < min(abs(spre), 3.0 * abs(sbis) - delta):
+                spre = scur
+                scur = stry
+            else:
+                spre = sbis
+                scur = sbis
+        else:
+            spre = sbis
+            scur = sbis
+        xpre = xcur
+        fpre = fcur
+        if abs(scur) > delta:
+            xcur += scur
+        else:
+            xcur += delta if sbis > 0 else -delta
+        fcur = _event_on_dense(e, xcur, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound, scale)
+    return xcur
+
+
+
+
+
+@_hot
+def _guard_rates(ne, evs, t, y, f, modes, mems, ctx, p, ad, wk, out):
+    """d/dt along the field ``f`` at (t, y) of every guard event's value, into ``out`` (central
+    differences as :func:`_rate_along_flow`, with ``f`` given: the step ends' fields are known,
+    so this costs two evaluations of the slots' inputs, shared by all guards)."""
+    fns, slot, s = ctx
+    n = y.shape[0]
+    on_rate = False
+    for e in range(ne):
+        if evs[e, 2] == EV_GUARD and evs[e, 5] != 0:
+            on_rate = True
+    eps = _fd_step(t, y, f)
+    yp = wk[1]
+    for side in range(2):
+        sgn = 1.0 if side == 0 else -1.0
+        for k in range(n):
+            yp[k] = y[k] + sgn * eps * f[k]
+        if on_rate:
+            _inputs(fns, t + sgn * eps, yp, modes, mems, p, ad, wk[3], s)
+        else:
+            _values(fns, t + sgn * eps, yp, modes, mems, p, s)
+        for e in range(ne):
+            if evs[e, 2] != EV_GUARD:
+                out[e] = 0.0
+                continue
+            i = evs[e, 0]
+            vd = s[R_VD, i] if evs[e, 5] != 0 else 0.0
+            g = _surface(fns, i, evs[e, 1], modes[i], mems, yp, s[R_V, i], vd, p)
+            out[e] = g if side == 0 else (out[e] - g) / (2.0 * eps)
+
+
+#: The guards' cubic model over a step (:mod:`oscadapt.sim.guard_model`, shared with the
+#: reference engine), compiled into the loop.
+_bump = _hot(guard_model.bump)
+
+
+@_hot
+def _event_rate(e, evs, t, y, f, modes, mems, ctx, p, ad, wk):
+    """d/dt of guard event ``e``'s value at (t, y) along the field ``f`` (central differences as
+    :func:`_rate_along_flow`; wk[1] and wk[3] are scratch)."""
+    fns, slot, s = ctx
+    n = y.shape[0]
+    eps = _fd_step(t, y, f)
+    yp = wk[1]
+    i = evs[e, 0]
+    for k in range(n):
+        yp[k] = y[k] + eps * f[k]
+    up = _guard_value(i, evs[e, 1], modes[i], evs[e, 5] != 0, t + eps, yp, modes, mems, ctx, p, ad,
+                      wk[3])
+    for k in range(n):
+        yp[k] = y[k] - eps * f[k]
+    down = _guard_value(i, evs[e, 1], modes[i], evs[e, 5] != 0, t - eps, yp, modes, mems, ctx, p, ad,
+                        wk[3])
+    return (up - down) / (2.0 * eps)
+
+
+@_hot
+def _excursion(e, g0, g1, r0, r1, t0, h, y0, Q, dop, evs, modes, mems, ctx, sliding, p, ad, wk,
+               bound, scale):
+    """An excursion of guard event ``e`` across its surface and back within the step [t0, t0 + h],
+    on the same side of its surface at both ends (values ``g0``, ``g1``, rates ``r0``, ``r1``).
+
+    The cubic Hermite model of the guard over the step says whether and where it bumps towards
+    the surface; the guard is evaluated on the dense output at the top of that bump, and while
+    it has not crossed there, the model is rebuilt (with the true value and rate there) on the
+    part of the step that holds the true top, and checked again. Returns ``(found, xa, xb)``,
+    the guard before its surface at xa and beyond it at xb (a bracket for Brent's method).
+    Costs nothing more than the step-end rates for a guard that does not bump towards its
+    surface; each check costs a guard evaluation, each refinement a field evaluation and two
+    guard evaluations more."""
+    d = evs[e, 3]
+    xa = t0
+    xb = t0 + h
+    ga = d * g0
+    gb = d * g1
+    ra = d * r0
+    rb = d * r1
+    yd = wk[4]
+    f = wk[5]
+    for _ in range(EXCURSION_ITERATIONS):
+        w = xb - xa
+        if w <= 4.0 * EPS * max(1.0, abs(xa)):
+            break
+        x = _bump(ga, gb, w * ra, w * rb)
+        if x < 0.0:
+            break
+        xq = xa + w * x
+        gq = d * _event_on_dense(e, xq, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound,
+                                 scale)
+        if gq >= 0.0:
+            return True, xa, xq
+        # yd holds the dense output at xq (from _event_on_dense)
+        _rhs(xq, yd, modes, mems, ctx, sliding, p, ad, f, wk)
+        rq = d * _event_rate(e, evs, xq, yd, f, modes, mems, ctx, p, ad, wk)
+        if rq > 0.0:  # still rising: the top is after xq
+            xa = xq
+            ga = gq
+            ra = rq
+        else:
+            xb = xq
+            gb = gq
+            rb = rq
+    return False, xa, xb
+
