@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import errno
 import hashlib
+import io
 import os
 import signal
 import subprocess
@@ -460,10 +461,21 @@ def test_bad_value_inside_a_variant_names_the_variant(box, capsys):
 
 
 def test_disk_full_names_the_file_not_the_temporary(box, capsys, monkeypatch):
-    def full(*args, **kwargs):
-        raise OSError(errno.ENOSPC, "No space left on device")
+    from oscadapt import output
 
-    monkeypatch.setattr(np, "savetxt", full)
+    class Full(io.StringIO):
+        def write(self, text):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+    def full_disk(path, *args, **kwargs):
+        """The CSV's temporary file is made, then every write to it fails as on a full disk."""
+        fh = open(path, *args, **kwargs)
+        if ".csv." not in str(path):
+            return fh
+        fh.close()
+        return Full()
+
+    monkeypatch.setattr(output, "open", full_disk, raising=False)
     code, _, err = box.cli(capsys, "run", "deadzone-stiffness")
     assert code == 2 and "No space left on device" in err and "deadzone-stiffness.csv" in err
     assert len(err.strip().splitlines()) == 1
