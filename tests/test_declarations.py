@@ -14,7 +14,7 @@ import pytest
 
 from oscadapt.control import AdaptiveStateFeedback, Constant, LinearStateFeedback, Sine, corollary2, theorem1
 from oscadapt.nonlinear import CATALOGUE, HybridElement
-from oscadapt.parts import declared_arity
+from oscadapt.parts import declared_arity, register_helpers
 from oscadapt.plants import CanonicalPlant, LinearDamping, LinearPlant, Oscillator, StickSlip, VanDerPolDamping
 
 RNG = np.random.default_rng(20261214)
@@ -22,6 +22,7 @@ ELEMENT_METHODS = {"map": 4, "start": 3, "switch": 2, "surface": 6, "latch": 6, 
 
 
 def _compiled(cls, name):
+    register_helpers()  # as the fast engine does before it compiles anything
     return numba.njit(getattr(cls, name))
 
 

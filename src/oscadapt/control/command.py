@@ -16,13 +16,12 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba.extending import register_jitable
 
 from ..errors import BudgetError, ParameterError, check_real
-from ..parts import Part, param
+from ..parts import Part, helper, param
 
 
-@register_jitable
+@helper
 def sine_derivative(omega, arg, k):
     """The k-th time derivative of sin(omega t + phase) at arg = omega t + phase."""
     quarter = k % 4

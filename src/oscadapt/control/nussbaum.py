@@ -29,10 +29,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba.extending import register_jitable
 
 from ..errors import ParameterError, check_real
-from ..parts import param
+from ..parts import helper, param
 from .adaptive import AdaptiveStateFeedback
 from .theorem1 import OutputFeedbackAdaptive, corollary2
 
@@ -41,19 +40,19 @@ K_NAME = "k"
 
 
 # -- the law, written once (numba-compilable; see docs/extending.md) ------------------------
-@register_jitable
+@helper
 def nussbaum(k):
     """The Nussbaum function N(k) = k^2 cos k."""
     return k * k * math.cos(k)
 
 
-@register_jitable
+@helper
 def nussbaum_slope(k):
     """dN/dk = 2 k cos k - k^2 sin k."""
     return 2.0 * k * math.cos(k) - k * k * math.sin(k)
 
 
-@register_jitable
+@helper
 def nominal(x, c):
     """v = K x + phi, the paper's control for b > 0 (c = [K1, ..., Kn, phi, k])."""
     n = x.shape[0]
@@ -63,7 +62,7 @@ def nominal(x, c):
     return v
 
 
-@register_jitable
+@helper
 def nussbaum_rates(x, s, v, gain, scale, lam, gamma, dc):
     """dc = [K', phi', k'] = [-scale s (gain x)^T, -lam s, -gamma s v] (gain n x n, row by row)."""
     n = x.shape[0]
@@ -76,7 +75,7 @@ def nussbaum_rates(x, s, v, gain, scale, lam, gamma, dc):
     dc[n + 1] = -gamma * s * v
 
 
-@register_jitable
+@helper
 def row_times(m, x):
     """s = m . x."""
     s = 0.0

@@ -30,12 +30,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba.extending import register_jitable
 
 from ..errors import ParameterError
 from ..nonlinear.base import HybridElement
 from ..nonlinear.catalogue import Play, _SignSwitch
-from ..parts import Part, param
+from ..parts import Part, helper, param
 
 
 @dataclass(frozen=True)
@@ -76,7 +75,7 @@ def _centre(name: str, value, size: int) -> tuple[float, ...]:
     return tuple(float(v) for v in arr)
 
 
-@register_jitable
+@helper
 def leak(c, dc, rate, K0, phi0):
     """dc -= rate (c - c0), with c0 = [K0, phi0]: the leakage of sigma- and e-modification."""
     nk = K0.shape[0]
@@ -86,7 +85,7 @@ def leak(c, dc, rate, K0, phi0):
         dc[nk + i] -= rate * (c[nk + i] - phi0[i])
 
 
-@register_jitable
+@helper
 def norm(e):
     """|e|, the Euclidean norm of the error the law adapts on."""
     size = 0.0
@@ -104,7 +103,7 @@ class _Leakage(RobustLaw):
     phi0: tuple = param(check="custom", shape="vector", doc="phi's centre")
 
 
-@register_jitable
+@helper
 def e_rate(e, sigma):
     """sigma |e|: e-modification's leakage rate."""
     return sigma * norm(e)

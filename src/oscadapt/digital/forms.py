@@ -28,7 +28,6 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from ..control.adaptive import AdaptiveStateFeedback, LinearStateFeedback
@@ -291,6 +290,11 @@ def _compiled(source: str, names: tuple, form: Form):
     key = (source, names)
     fn = _COMPILED.get(key)
     if fn is None:
+        import numba  # here: only a compiled step needs it (the reference engine runs Python)
+
+        from ..parts import register_helpers
+
+        register_helpers()
         wrap = numba.njit(inline="always", error_model="numpy")
         namespace = {}
         for name, raw in form.functions.items():
@@ -300,7 +304,7 @@ def _compiled(source: str, names: tuple, form: Form):
     return fn
 
 
-#: The helpers of :mod:`oscadapt.digital.laws` the steps call (numba-registered already).
+#: The helpers of :mod:`oscadapt.digital.laws` the steps call (numba compiles them in: :func:`oscadapt.parts.helper`).
 _HELPERS = ("quantize", "adapting_time", "advance_constant", "advance_leak", "average", "predict",
             "advance_projection", "gate_from_hold")
 

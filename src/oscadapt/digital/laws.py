@@ -15,14 +15,15 @@ from __future__ import annotations
 
 import math
 
-from numba.extending import register_jitable
+from ..parts import helper
+
 
 #: The method codes, as the parameter vector holds them (floats).
 EXACT, EULER, TUSTIN = 0.0, 1.0, 2.0
 METHODS = {"exact": EXACT, "euler": EULER, "tustin": TUSTIN}
 
 
-@register_jitable
+@helper
 def quantize(meas, out, bits, lsb, code_lo, code_hi):
     """The ADC: ``out[i]`` is ``meas[i]`` rounded to the nearest multiple of ``lsb[i]`` (a half
     rounds up) and clamped to the codes ``[code_lo, code_hi]`` (two's complement, ``bits``
@@ -35,7 +36,7 @@ def quantize(meas, out, bits, lsb, code_lo, code_hi):
             out[i] = meas[i]
 
 
-@register_jitable
+@helper
 def adapting_time(t, ts, t_on):
     """How long the controller adapts within [t, t + ts): ``ts`` from ``t_on`` on, none before,
     the part after ``t_on`` in the interval that holds it."""
@@ -47,7 +48,7 @@ def adapting_time(t, ts, t_on):
     return h
 
 
-@register_jitable
+@helper
 def advance_constant(c, dc, h):
     """c += h dc: the exact advance of states whose rates are constant over the interval (every
     method agrees on it)."""
@@ -55,7 +56,7 @@ def advance_constant(c, dc, h):
         c[i] += h * dc[i]
 
 
-@register_jitable
+@helper
 def leak_factor(rate, h, method):
     """The factor f of ``c += h f c'(t_k)`` for the leakage c' = g - rate (c - c0) with g and
     rate held: exact (1 - exp(-rate h)) / (rate h), Euler 1, Tustin (trapezoidal, the bilinear
@@ -70,27 +71,27 @@ def leak_factor(rate, h, method):
     return -math.expm1(-z) / z
 
 
-@register_jitable
+@helper
 def advance_leak(c, dc, h, rate, method):
     """c += h f dc, ``dc`` the leakage law's update at t_k (see :func:`leak_factor`)."""
     advance_constant(c, dc, h * leak_factor(rate, h, method))
 
 
-@register_jitable
+@helper
 def average(dc, dc_end):
     """dc = (dc + dc_end) / 2: the trapezoidal rule's rate from the rates at the two ends."""
     for i in range(dc.shape[0]):
         dc[i] = 0.5 * (dc[i] + dc_end[i])
 
 
-@register_jitable
+@helper
 def predict(c, dc, h, c_end):
     """c_end = c + h dc: the states at the interval's end by one Euler step."""
     for i in range(c.shape[0]):
         c_end[i] = c[i] + h * dc[i]
 
 
-@register_jitable
+@helper
 def project_line(c, delta, bound):
     """c + delta, stopped where a gain moving outwards meets the box [-bound, bound]: the exact
     advance of a projected gain whose update is constant (a gain already beyond the bound and
@@ -103,7 +104,7 @@ def project_line(c, delta, bound):
     return new
 
 
-@register_jitable
+@helper
 def advance_projection(c, dc, h, bounds, method):
     """c += h dc (``dc`` already gated at t_k), each gain stopped at its bound except for Euler,
     whose single step may overshoot it."""
@@ -114,7 +115,7 @@ def advance_projection(c, dc, h, bounds, method):
             c[i] = project_line(c[i], h * dc[i], bounds[i])
 
 
-@register_jitable
+@helper
 def gate_from_hold(signal):
     """1 (adapt) while the hold's switching signal ``limit - |u|`` is positive, else 0."""
     if signal > 0.0:

@@ -13,20 +13,19 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from numba.extending import register_jitable
 
 from ..nonlinear import Saturation, Sign
-from ..parts import param
+from ..parts import helper, param
 from .base import Slot, SlotPlant
 
 
-@register_jitable
+@helper
 def eta_rate(y, tau_r):
     """eta' of eq. (40)."""
     return (1.0 - y[3]) * y[1] - y[3] * y[2] / tau_r
 
 
-@register_jitable
+@helper
 def friction(y, w, a0, a2, tau_r):
     """F_f of eq. (36) given the slot outputs w = (sat value, sgn value)."""
     kappa = y[3]

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import math
 
-from numba.extending import register_jitable
+from ..parts import helper
+
 
 #: The model is checked on the dense output where its bump towards the surface, grown by this
 #: factor, would reach the surface (the model is only a model) ...
@@ -20,7 +21,7 @@ BUMP_REACH = 2.0
 EXCURSION_ITERATIONS = 8
 
 
-@register_jitable
+@helper
 def hermite(x: float, g0: float, g1: float, d0: float, d1: float) -> float:
     """The cubic Hermite interpolant on [0, 1] of values g0, g1 and slopes d0, d1 at x."""
     x2 = x * x
@@ -29,7 +30,7 @@ def hermite(x: float, g0: float, g1: float, d0: float, d1: float) -> float:
             + (3.0 * x2 - 2.0 * x3) * g1 + (x3 - x2) * d1)
 
 
-@register_jitable
+@helper
 def bump(G0: float, G1: float, D0: float, D1: float) -> float:
     """The top in (0, 1) of a bump towards 0 of the cubic Hermite model of values ``G0``, ``G1``
     < 0 and slopes ``D0``, ``D1`` (per unit interval) at 0 and 1: its highest interior maximum,

@@ -8,9 +8,11 @@ parts' declarations (:mod:`oscadapt.sim.fast.codegen`); the integrator that runs
 treats a corrupt entry as a miss.
 """
 
+from ...parts import register_helpers
 from . import numba_cache
 
 numba_cache.install()  # before the integrator is compiled or loaded (on import of .batch)
+register_helpers()  # the declared methods' helpers, compiled into the code that calls them
 
 from .batch import BatchSummary, simulate_many  # noqa: E402
 from .engine import simulate_fast

@@ -94,7 +94,7 @@ from .events import (
 COMPILED_FROM = ("sim/fast/kernel.py", "sim/fast/field.py", "sim/fast/transitions.py",
                  "sim/fast/stepsize.py", "sim/fast/steppers.py", "sim/fast/dense.py",
                  "sim/fast/events.py", "sim/fast/codes.py", "sim/guard_model.py", "hybrid.py")
-COMPILED_FROM_DIGEST = "e9636297d97933b9"
+COMPILED_FROM_DIGEST = "b5fe7c51edd9d6fd"
 
 
 def compiled_from_digest() -> str:
