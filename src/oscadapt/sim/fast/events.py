@@ -1,7 +1,8 @@
 """Event location in the compiled integrator: the events of a discrete state (each guard
 of each slot, the ends of a slide, the divergence bound), their values, Brent's method on the
 dense output, the guards' rates at a step's ends and the search for a crossing and return of a
-guard's surface inside one step (the cubic guard model of :mod:`oscadapt.sim.guard_model`)."""
+guard's surface inside one step (the cubic guard model of :mod:`oscadapt.sim.guard_model`),
+and the earliest event of an accepted step from all of them (:func:`_earliest_event`)."""
 
 from __future__ import annotations
 
@@ -10,12 +11,13 @@ import math
 from ...hybrid import SLIDE
 from .. import guard_model
 from ..guard_model import EXCURSION_ITERATIONS
-from .codes import META_NSLOT, R_V, R_VD, SL_NGUARDS, SL_SLIDES
+from .codes import D_NFEV, META_NSLOT, R_V, R_VD, SL_NGUARDS, SL_SLIDES
 from .kernel import (
-    _hot, _hot_sums, _inline, _inputs, _surface, _switch_of, _values, EPS, guard_offset,
+    _hot, _hot_sums, _inline, _inputs, _surface, _switch_of, _values, before_surface, crossed, EPS,
+    guard_offset,
 )
 from .field import _fd_step, _guard_value, _rate_along_flow, _rhs
-from .dense import _dense
+from .dense import _dense, _dense_coefficients
 
 
 #: Kinds of event functions.
@@ -264,3 +266,84 @@ def _excursion(e, g0, g1, r0, r1, t0, h, y0, Q, dop, evs, modes, mems, ctx, slid
             rb = rq
     return False, xa, xb
 
+
+@_hot
+def _earliest_event(ne, evs, gbuf, no_guards, old_rates, n_inside, implicit, dop, fsal, t, t_new, hh,
+                    y, y_new, K, Q, modes, mems, ctx, sliding, p, ad, wk, bound, scale, cnt):
+    """The earliest of the ``ne`` events ``evs`` in the accepted step from (t, y) to (t_new,
+    y_new): a sign change in its direction at the step's ends, an excursion across a guard's
+    surface and back that the guard's cubic model shows, or one at the ``n_inside`` points
+    inside the step, located by Brent's method on the dense output.
+
+    ``gbuf`` holds the events' values at both ends (rows 0, 1: row 1 is written here) and the
+    guards' rates there (rows 2, 3: computed when a bump check first needs them; row 2 is
+    there already when ``old_rates``). Returns (the event, or -1; its time; whether ``Q`` holds
+    the step's interpolant; whether row 3 holds the rates at the step's end, as it does when
+    there are ``no_guards``)."""
+    g_old = gbuf[0]
+    g_new = gbuf[1]
+    r_old = gbuf[2]
+    r_new = gbuf[3]
+    have_q = False
+    new_rates = no_guards  # r_new likewise (it becomes r_old of the next step)
+    ie = -1
+    te = t_new
+    for e in range(ne):
+        g_new[e] = _event_value(e, evs, t_new, y_new, modes, mems, ctx, p, ad, wk, bound, scale)
+        d = evs[e, 3]
+        xa = t
+        xb = t_new
+        found_one = crossed(g_old[e], g_new[e], d)
+        if not found_one and evs[e, 2] == EV_GUARD and before_surface(g_old[e], g_new[e], d):
+            # the guard's cubic model from its values and rates at the step ends: a bump
+            # towards the surface is checked on the dense output at its top
+            if not old_rates:
+                _guard_rates(ne, evs, t, y, K[0], modes, mems, ctx, p, ad, wk, r_old)
+                old_rates = True
+            if not new_rates:
+                _guard_rates(ne, evs, t_new, y_new, K[fsal], modes, mems, ctx, p, ad, wk,
+                             r_new)
+                new_rates = True
+            if _bump(d * g_old[e], d * g_new[e], d * hh * r_old[e], d * hh * r_new[e]) > 0.0:
+                if not have_q:
+                    cnt[D_NFEV] += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, hh, modes,
+                                                       mems, ctx, sliding, p, ad, wk)
+                    have_q = True
+                found, xq, xr = _excursion(e, g_old[e], g_new[e], r_old[e], r_new[e], t, hh, y,
+                                           Q, dop, evs, modes, mems, ctx, sliding, p, ad, wk,
+                                           bound, scale)
+                if found and xr < te:
+                    xa = xq
+                    xb = xr
+                    found_one = True
+        if not found_one and n_inside > 0 and evs[e, 2] == EV_GUARD:
+            # an excursion across the surface and back within the step
+            if not have_q:
+                cnt[D_NFEV] += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, hh, modes,
+                                                   mems, ctx, sliding, p, ad, wk)
+                have_q = True
+            g_prev = g_old[e]
+            for q in range(1, n_inside + 1):
+                xq = t + hh * q / (n_inside + 1)
+                if xq >= te:
+                    break
+                gq = _event_on_dense(e, xq, t, hh, y, Q, dop, evs, modes, mems, ctx, p, ad,
+                                     wk, bound, scale)
+                if crossed(g_prev, gq, d):
+                    xb = xq
+                    found_one = True
+                    break
+                xa = xq
+                g_prev = gq
+        if found_one:
+            if not have_q:
+                cnt[D_NFEV] += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, hh, modes,
+                                                   mems, ctx, sliding, p, ad, wk)
+                have_q = True
+            root = _brent(e, xa, xb, g_old[e] if xa == t else math.nan,
+                          g_new[e] if xb == t_new else math.nan, t, hh, y, Q, dop, evs, modes,
+                          mems, ctx, p, ad, wk, bound, scale)
+            if ie < 0 or root < te:
+                ie = e
+                te = root
+    return ie, te, have_q, new_rates

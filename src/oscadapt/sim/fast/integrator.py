@@ -4,8 +4,11 @@
 Its parts, by interface: :mod:`.kernel` (calling a loop's functions, compilation flags, the
 hybrid decisions compiled in), :mod:`.field` (the field of a discrete state, guard values and
 rates, sliding), :mod:`.transitions` (the discrete state at starts, restarts and switches),
-:mod:`.stepsize` (step-size control), :mod:`.steppers` (tableaux and steps), :mod:`.dense`
-(dense output and samples) and :mod:`.events` (event location).
+:mod:`.stepsize` (step-size control), :mod:`.steppers` (tableaux, steps, a step accepted by
+error control), :mod:`.dense` (dense output and samples) and :mod:`.events` (event location,
+the earliest event of a step). The driver :func:`_run` reads as the algorithm: per segment,
+per piece of constant discrete state, an accepted step, its earliest event, then a sample and
+the next step, or a switch and a restart.
 
 The loop a run integrates arrives as data: a tuple ``fns`` of eight compiled functions made for
 its structure by :mod:`oscadapt.sim.fast.codegen` from the parts' declarations (first-class
@@ -62,7 +65,7 @@ import numpy as np
 from numba import njit, types
 
 from .codes import (
-    D_EVENTS, D_GRAZINGS, D_NFEV, D_NJEV, D_NLU, D_REJECTED, D_RESTARTS, D_SLIDING, D_STEPS,
+    D_EVENTS, D_GRAZINGS, D_NFEV, D_RESTARTS, D_SLIDING, D_STEPS,
     INTERRUPT_EVERY, IP_ADAPTING, IP_EVENTS, IP_RECONCILE, META_MAX_EV, META_NMEM, META_NSLOT,
     META_WIDTH, METHOD_DOP853, METHOD_RODAS4, N_ROWS, OPT_ATOL, OPT_BOUND, OPT_GUARD_SAMPLES,
     OPT_MAX_EVENTS, OPT_MAX_STEP, OPT_MAX_STEPS, OPT_METHOD, OPT_MIN_STEP, OPT_RTOL,
@@ -72,18 +75,15 @@ from .codes import (
     STATUS_MIN_STEP, STATUS_OK, STATUS_ZENO,
 )
 from .kernel import (
-    _check_signals_at, _clear_error_at, _functions, _hot, _mat, _sample, _vec, before_surface,
-    crossed, edge_above, is_zeno, root_at_start, same_instant, too_short,
+    _check_signals_at, _clear_error_at, _functions, _hot, _mat, _sample, _vec, edge_above, is_zeno,
+    root_at_start, same_instant, too_short,
 )
 from .field import _is_sliding, _rhs
 from .transitions import _fire_pending, _initial_discrete, _log_event, _reconcile, _switch
-from .stepsize import _error_factor, _initial_step, MAX_FACTOR, MIN_FACTOR, SAFETY
-from .steppers import _dop853_step, _dp5_step, _jacobian, _rodas_step, DOP_POWER
+from .stepsize import _initial_step
+from .steppers import _accepted_step, DOP_POWER
 from .dense import _dense, _dense_coefficients, _record, _store
-from .events import (
-    _brent, _build_events, _bump, _event_on_dense, _event_value, _excursion, _guard_rates,
-    EV_DIVERGE, EV_GUARD,
-)
+from .events import _build_events, _earliest_event, _event_value, EV_DIVERGE, EV_GUARD
 
 
 #: The other sources compiled into this module's cached machine code (the integrator's parts,
@@ -94,7 +94,7 @@ from .events import (
 COMPILED_FROM = ("sim/fast/kernel.py", "sim/fast/field.py", "sim/fast/transitions.py",
                  "sim/fast/stepsize.py", "sim/fast/steppers.py", "sim/fast/dense.py",
                  "sim/fast/events.py", "sim/fast/codes.py", "sim/guard_model.py", "hybrid.py")
-COMPILED_FROM_DIGEST = "b5fe7c51edd9d6fd"
+COMPILED_FROM_DIGEST = "910eb44c76955fd0"
 
 
 def compiled_from_digest() -> str:
@@ -171,8 +171,6 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
     y = vec[0]
     y_new = vec[1]
     ytmp = vec[2]
-    J = mats[0]
-    G = mats[1]
     g_old = gbuf[0]
     g_new = gbuf[1]
     r_old = gbuf[2]
@@ -197,14 +195,9 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
     res[r, RES_LAST_ABOVE] = -np.inf
     res[r, RES_MAX_GAIN] = 0.0
     res[r, RES_ERR_LAST] = np.nan
-    nfev = 0
-    njev = 0
-    nlu = 0
-    steps = 0
-    rejected = 0
-    restarts = 0
-    entries = 0
-    grazings = 0
+    cnt = diag[r]  # the run's counters (D_*), counted in place
+    for k in range(cnt.shape[0]):
+        cnt[k] = 0
 
     t = tseg[0]
     status = STATUS_OK
@@ -226,7 +219,6 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
     scale = 0.0
     t_piece = t
     retry_small = False
-    need_jac = True
     for seg in range(nseg):
         p = fp[r, seg]
         ad = ip[seg, IP_ADAPTING]
@@ -242,8 +234,8 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
             _reconcile(t, y, modes, mems, ctx, p, ad, wk)
         if seg > 0 and (ip[seg, IP_RECONCILE] or ip[seg, IP_EVENTS]):
             nev, entered, grazed = _fire_pending(True, r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap)
-            entries += entered
-            grazings += grazed
+            cnt[D_SLIDING] += entered
+            cnt[D_GRAZINGS] += grazed
         tb = tseg[seg + 1]
         last = seg == nseg - 1
         restart = True
@@ -258,7 +250,7 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                 scale = big
                 t_piece = t
                 _rhs(t, y, modes, mems, ctx, sliding, p, ad, K[0], wk)
-                nfev += 1
+                cnt[D_NFEV] += 1
                 n_guards = 0
                 for e in range(ne):
                     g_old[e] = _event_value(e, evs, t, y, modes, mems, ctx, p, ad, wk, bound, scale)
@@ -267,136 +259,40 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                 if h < 0.0:
                     h = _initial_step(t, y, K[0], tb, max_step, rtol, atol, order, modes, mems,
                                       ctx, sliding, p, ad, wk)
-                    nfev += 1
+                    cnt[D_NFEV] += 1
                 if retry_small:
                     h = 1e-9 * max(1.0, abs(t))
-                restarts += 1
-                need_jac = True
+                cnt[D_RESTARTS] += 1
                 restart = False
             # -- one accepted step (scipy's step-size control) --
-            step_rejected = False
-            hh = 0.0
-            t_new = t
-            h_next = h
-            failed = False
-            while True:
-                if h < 10.0 * abs(np.nextafter(t, np.inf) - t):
-                    failed = True
-                    break
-                h = min(h, max_step)
-                t_new = min(t + h, tb)
-                hh = t_new - t
-                if implicit:
-                    if need_jac:
-                        _jacobian(t, y, K, J, ytmp, modes, mems, ctx, sliding, p, ad, wk)
-                        njev += 1
-                        nfev += n + 1
-                        need_jac = False
-                    errn = _rodas_step(t, y, hh, K, J, G, piv, y_new, ytmp, rtol, atol, modes,
-                                       mems, ctx, sliding, p, ad, wk)
-                    nlu += 1
-                elif dop:
-                    errn = _dop853_step(t, y, hh, K, y_new, ytmp, rtol, atol, modes, mems, ctx,
-                                        sliding, p, ad, wk)
-                    nfev += 6
-                else:
-                    errn = _dp5_step(t, y, hh, K, y_new, ytmp, rtol, atol, modes, mems, ctx, sliding,
-                                     p, ad, wk)
-                nfev += 6
-                if errn < 1.0:
-                    factor = MAX_FACTOR if errn == 0.0 else min(MAX_FACTOR, SAFETY * _error_factor(errn, order))
-                    if step_rejected:
-                        factor = min(1.0, factor)
-                    h_next = hh * factor
-                    break
-                shrink = SAFETY * _error_factor(errn, order) if math.isfinite(errn) else MIN_FACTOR
-                h = hh * max(MIN_FACTOR, shrink)
-                step_rejected = True
-                rejected += 1
-            if failed:
+            hh, t_new, h_next = _accepted_step(implicit, dop, order, t, y, h, tb, max_step, rtol, atol,
+                                               K, mats, piv, y_new, ytmp, modes, mems, ctx, sliding,
+                                               p, ad, wk, cnt)
+            if hh < 0.0:
                 status = STATUS_FAILED
                 _stop(r, res, status, t, y)
                 break
-            steps += 1
-            need_jac = True
+            cnt[D_STEPS] += 1
             short = short + 1 if hh < min_step else 0
-            if steps > max_steps or too_short(short):
-                status = STATUS_MAX_STEPS if steps > max_steps else STATUS_MIN_STEP
+            if cnt[D_STEPS] > max_steps or too_short(short):
+                status = STATUS_MAX_STEPS if cnt[D_STEPS] > max_steps else STATUS_MIN_STEP
                 _stop(r, res, status, t, y)
                 break
-            if signals[0] and steps % INTERRUPT_EVERY == 0 and signals[1]() != 0:
+            if signals[0] and cnt[D_STEPS] % INTERRUPT_EVERY == 0 and signals[1]() != 0:
                 signals[2]()  # the KeyboardInterrupt is raised again by the caller
                 status = STATUS_INTERRUPTED
                 _stop(r, res, status, t, y)
                 break
             # -- events: the earliest sign change in its direction, located on the dense output --
-            have_q = False
-            new_rates = n_guards == 0  # r_new likewise (it becomes r_old of the next step)
-            ie = -1
-            te = t_new
-            for e in range(ne):
-                g_new[e] = _event_value(e, evs, t_new, y_new, modes, mems, ctx, p, ad, wk, bound, scale)
-                d = evs[e, 3]
-                xa = t
-                xb = t_new
-                found_one = crossed(g_old[e], g_new[e], d)
-                if not found_one and evs[e, 2] == EV_GUARD and before_surface(g_old[e], g_new[e], d):
-                    # the guard's cubic model from its values and rates at the step ends: a bump
-                    # towards the surface is checked on the dense output at its top
-                    if not old_rates:
-                        _guard_rates(ne, evs, t, y, K[0], modes, mems, ctx, p, ad, wk, r_old)
-                        old_rates = True
-                    if not new_rates:
-                        _guard_rates(ne, evs, t_new, y_new, K[fsal], modes, mems, ctx, p, ad, wk,
-                                     r_new)
-                        new_rates = True
-                    if _bump(d * g_old[e], d * g_new[e], d * hh * r_old[e], d * hh * r_new[e]) > 0.0:
-                        if not have_q:
-                            nfev += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, hh, modes,
-                                                        mems, ctx, sliding, p, ad, wk)
-                            have_q = True
-                        found, xq, xr = _excursion(e, g_old[e], g_new[e], r_old[e], r_new[e], t, hh, y,
-                                                   Q, dop, evs, modes, mems, ctx, sliding, p, ad, wk,
-                                                   bound, scale)
-                        if found and xr < te:
-                            xa = xq
-                            xb = xr
-                            found_one = True
-                if not found_one and n_inside > 0 and evs[e, 2] == EV_GUARD:
-                    # an excursion across the surface and back within the step
-                    if not have_q:
-                        nfev += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, hh, modes,
-                                                    mems, ctx, sliding, p, ad, wk)
-                        have_q = True
-                    g_prev = g_old[e]
-                    for q in range(1, n_inside + 1):
-                        xq = t + hh * q / (n_inside + 1)
-                        if xq >= te:
-                            break
-                        gq = _event_on_dense(e, xq, t, hh, y, Q, dop, evs, modes, mems, ctx, p, ad,
-                                             wk, bound, scale)
-                        if crossed(g_prev, gq, d):
-                            xb = xq
-                            found_one = True
-                            break
-                        xa = xq
-                        g_prev = gq
-                if found_one:
-                    if not have_q:
-                        nfev += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, hh, modes,
-                                                    mems, ctx, sliding, p, ad, wk)
-                        have_q = True
-                    root = _brent(e, xa, xb, g_old[e] if xa == t else np.nan,
-                                  g_new[e] if xb == t_new else np.nan, t, hh, y, Q, dop, evs, modes,
-                                  mems, ctx, p, ad, wk, bound, scale)
-                    if ie < 0 or root < te:
-                        ie = e
-                        te = root
+            ie, te, have_q, new_rates = _earliest_event(ne, evs, gbuf, n_guards == 0, old_rates, n_inside,
+                                                        implicit, dop, fsal, t, t_new, hh, y, y_new, K,
+                                                        Q, modes, mems, ctx, sliding, p, ad, wk, bound,
+                                                        scale, cnt)
             if ie < 0:
                 if ks < ns and ts[ks] <= edge_above(t_new):
                     if not have_q:
-                        nfev += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, hh, modes,
-                                                    mems, ctx, sliding, p, ad, wk)
+                        cnt[D_NFEV] += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, hh,
+                                                           modes, mems, ctx, sliding, p, ad, wk)
                     ks = _record(r, ks, t_new, last and t_new == tb, t, hh, y, Q, dop, modes, mems,
                                  ctx, sliding, p, ad, wk, ts, out, res)
                 t = t_new
@@ -434,13 +330,13 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
             old = modes[i]
             entered, grazed = _switch(i, evs[ie, 1], evs[ie, 4], kind == EV_GUARD, t, y, modes,
                                       mems, ctx, p, ad, wk)
-            entries += entered
-            grazings += grazed
+            cnt[D_SLIDING] += entered
+            cnt[D_GRAZINGS] += grazed
             nev = _log_event(evlog, r, nev, cap, t, i, old, modes[i])
             # guards crossed at the same instant
             nev, entered, grazed = _fire_pending(False, r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap)
-            entries += entered
-            grazings += grazed
+            cnt[D_SLIDING] += entered
+            cnt[D_GRAZINGS] += grazed
             if same_instant(t, last_event_t):
                 same_time += 1
                 if is_zeno(same_time):
@@ -462,15 +358,7 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
             y[k] = y0[r, k]
         _store(r, 0, ts[0], y, modes, mems, ctx, fp[r, 0], ip[0, IP_ADAPTING], wk, ts[ts.shape[0] - 1],
                out, res)
-    diag[r, D_NFEV] = nfev
-    diag[r, D_NJEV] = njev
-    diag[r, D_NLU] = nlu
-    diag[r, D_STEPS] = steps
-    diag[r, D_EVENTS] = nev
-    diag[r, D_RESTARTS] = restarts
-    diag[r, D_SLIDING] = entries
-    diag[r, D_GRAZINGS] = grazings
-    diag[r, D_REJECTED] = rejected
+    cnt[D_EVENTS] = nev
 
 
 @njit(cache=True, error_model="numpy")

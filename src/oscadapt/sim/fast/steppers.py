@@ -1,7 +1,8 @@
 """The tableaux and the steppers of the compiled integrator: Dormand-Prince 5(4) (scipy's
 RK45), DOP853 (scipy's, with the three more stages of its dense output) and the Rosenbrock
 method Rodas4 (for stiff loops: a forward-difference Jacobian per step and its LU
-factorization). Each step returns its error norm (:mod:`.stepsize`)."""
+factorization). Each step returns its error norm (:mod:`.stepsize`); :func:`_accepted_step`
+takes the method's steps until error control accepts one."""
 
 from __future__ import annotations
 
@@ -12,7 +13,8 @@ from scipy.integrate._ivp import dop853_coefficients as _dop853
 
 from .kernel import _hot, _hot_sums, EPS
 from .field import _rhs
-from .stepsize import _error_norm
+from .codes import D_NFEV, D_NJEV, D_NLU, D_REJECTED
+from .stepsize import _error_factor, _error_norm, MAX_FACTOR, MIN_FACTOR, SAFETY
 
 
 # Dormand-Prince 5(4), as scipy.integrate.RK45. The stage, solution and error weights are module
@@ -349,3 +351,48 @@ def _rodas_step(t, y, h, K, J, G, piv, y_new, ytmp, rtol, atol, modes, mems, ctx
     return errn
 
 
+@_hot
+def _accepted_step(implicit, dop, order, t, y, h, tb, max_step, rtol, atol, K, mats, piv, y_new,
+                   ytmp, modes, mems, ctx, sliding, p, ad, wk, cnt):
+    """One step from (t, y) of at most ``h`` (and ``max_step``, and not past ``tb``) that
+    scipy's error control accepts, rejected tries retried smaller: the stages in ``K``, the end
+    in ``y_new``. Returns (its size, its end time, the next step's size), or a size of -1 when
+    the step fell below ten spacings of floats at t (the run fails there). Counts evaluations,
+    Jacobians, factorizations and rejected tries in ``cnt``."""
+    n = y.shape[0]
+    J = mats[0]
+    G = mats[1]
+    step_rejected = False
+    need_jac = implicit
+    while True:
+        if h < 10.0 * abs(np.nextafter(t, np.inf) - t):
+            return -1.0, t, h
+        h = min(h, max_step)
+        t_new = min(t + h, tb)
+        hh = t_new - t
+        if implicit:
+            if need_jac:
+                _jacobian(t, y, K, J, ytmp, modes, mems, ctx, sliding, p, ad, wk)
+                cnt[D_NJEV] += 1
+                cnt[D_NFEV] += n + 1
+                need_jac = False
+            errn = _rodas_step(t, y, hh, K, J, G, piv, y_new, ytmp, rtol, atol, modes, mems, ctx,
+                               sliding, p, ad, wk)
+            cnt[D_NLU] += 1
+        elif dop:
+            errn = _dop853_step(t, y, hh, K, y_new, ytmp, rtol, atol, modes, mems, ctx, sliding, p,
+                                ad, wk)
+            cnt[D_NFEV] += 6
+        else:
+            errn = _dp5_step(t, y, hh, K, y_new, ytmp, rtol, atol, modes, mems, ctx, sliding, p, ad,
+                             wk)
+        cnt[D_NFEV] += 6
+        if errn < 1.0:
+            factor = MAX_FACTOR if errn == 0.0 else min(MAX_FACTOR, SAFETY * _error_factor(errn, order))
+            if step_rejected:
+                factor = min(1.0, factor)
+            return hh, t_new, hh * factor
+        shrink = SAFETY * _error_factor(errn, order) if math.isfinite(errn) else MIN_FACTOR
+        h = hh * max(MIN_FACTOR, shrink)
+        step_rejected = True
+        cnt[D_REJECTED] += 1
