@@ -65,7 +65,7 @@ import numpy as np
 from numba import njit, types
 
 from .codes import (
-    D_EVENTS, D_GRAZINGS, D_NFEV, D_RESTARTS, D_SLIDING, D_STEPS,
+    D_EVENTS, D_NFEV, D_RESTARTS, D_STEPS,
     INTERRUPT_EVERY, IP_ADAPTING, IP_EVENTS, IP_RECONCILE, META_MAX_EV, META_NMEM, META_NSLOT,
     META_WIDTH, METHOD_DOP853, METHOD_RODAS4, N_ROWS, OPT_ATOL, OPT_BOUND, OPT_GUARD_SAMPLES,
     OPT_MAX_EVENTS, OPT_MAX_STEP, OPT_MAX_STEPS, OPT_METHOD, OPT_MIN_STEP, OPT_RTOL,
@@ -79,7 +79,7 @@ from .kernel import (
     root_at_start, same_instant, too_short,
 )
 from .field import _is_sliding, _rhs
-from .transitions import _fire_pending, _initial_discrete, _log_event, _reconcile, _switch
+from .transitions import _fire, _fire_pending, _initial_discrete, _reconcile
 from .stepsize import _initial_step
 from .steppers import _accepted_step, DOP_POWER
 from .dense import _dense, _dense_coefficients, _record, _store
@@ -94,7 +94,7 @@ from .events import _build_events, _earliest_event, _event_value, EV_DIVERGE, EV
 COMPILED_FROM = ("sim/fast/kernel.py", "sim/fast/field.py", "sim/fast/transitions.py",
                  "sim/fast/stepsize.py", "sim/fast/steppers.py", "sim/fast/dense.py",
                  "sim/fast/events.py", "sim/fast/codes.py", "sim/guard_model.py", "hybrid.py")
-COMPILED_FROM_DIGEST = "910eb44c76955fd0"
+COMPILED_FROM_DIGEST = "56929db93561d3c7"
 
 
 def compiled_from_digest() -> str:
@@ -139,6 +139,55 @@ def _stop(r, res, status, t, y):
     res[r, RES_T_STOP] = t
     res[r, RES_WORST] = worst
     res[r, RES_WORST_VALUE] = y[worst]
+
+
+@_hot
+def _enter_segment(seg, r, t, y, ip, modes, mems, ctx, p, ad, wk, evlog, nev, cap, bound, cnt):
+    """The discrete state at the start of segment ``seg`` > 0: reconciled with the segment's
+    loop where it changed, and at a sample instant after the jump of u and the controller's
+    states; then the guards that the change carried past fire. Returns (whether the jump put
+    the state beyond ``bound`` or made it not finite, the number of events logged)."""
+    if ip[seg, IP_RECONCILE]:
+        _reconcile(t, y, modes, mems, ctx, p, ad, wk)
+    if ip[seg, IP_EVENTS]:  # a sample instant: u and the controller's states jump
+        _sample(ctx[0], t, ip[seg, IP_EVENTS], y, p, ctx[2])
+        finite, big = _finite_and_size(y)
+        if not finite or big > bound:
+            return True, nev
+        _reconcile(t, y, modes, mems, ctx, p, ad, wk)
+    if ip[seg, IP_RECONCILE] or ip[seg, IP_EVENTS]:
+        nev = _fire_pending(True, r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap, cnt)
+    return False, nev
+
+
+@_hot
+def _start_piece(t, y, tb, h, retry_small, max_step, rtol, atol, order, evs, gbuf, modes, mems, ctx,
+                 p, ad, K, wk, bound, cnt):
+    """Start a piece of integration in the current discrete state at (t, y): the field there
+    (``K[0]``), the events of the state (``evs``) and their values (``gbuf[0]``). Returns
+    (whether a slot slides, the number of events, the scale of the divergence event, the number
+    of guards, the first step: ``h``, or the initial step's where ``h`` < 0, or a tiny one to
+    retry a root at the restart point)."""
+    sliding = _is_sliding(modes, ctx[1])
+    ne = _build_events(modes, ctx, p, evs)
+    big = 1.0
+    for k in range(y.shape[0]):
+        big = max(big, abs(y[k]))
+    _rhs(t, y, modes, mems, ctx, sliding, p, ad, K[0], wk)
+    cnt[D_NFEV] += 1
+    g_old = gbuf[0]
+    n_guards = 0
+    for e in range(ne):
+        g_old[e] = _event_value(e, evs, t, y, modes, mems, ctx, p, ad, wk, bound, big)
+        n_guards += evs[e, 2] == EV_GUARD
+    if h < 0.0:
+        h = _initial_step(t, y, K[0], tb, max_step, rtol, atol, order, modes, mems, ctx, sliding, p,
+                          ad, wk)
+        cnt[D_NFEV] += 1
+    if retry_small:
+        h = 1e-9 * max(1.0, abs(t))
+    cnt[D_RESTARTS] += 1
+    return sliding, ne, big, n_guards, h
 
 
 @_hot
@@ -210,59 +259,39 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
         _stop(r, res, status, t, y)
         nseg = 0
     h = -1.0
-    ks = 0
-    nev = 0
+    # the counters and the flag passed to helpers start as variables of their types, not as
+    # literals (a literal 0 or False types the first calls with Literal[int](0) or
+    # Literal[bool](False) and compiles each of those helpers twice)
+    ks = np.int64(0)
+    nev = np.int64(0)
     last_event_t = -np.inf
     same_time = 0
     sliding = False
     ne = 0
     scale = 0.0
     t_piece = t
-    retry_small = False
+    retry_small = np.bool_(False)
     for seg in range(nseg):
         p = fp[r, seg]
         ad = ip[seg, IP_ADAPTING]
-        if seg > 0 and ip[seg, IP_RECONCILE]:
-            _reconcile(t, y, modes, mems, ctx, p, ad, wk)
-        if seg > 0 and ip[seg, IP_EVENTS]:  # a sample instant: u and the controller's states jump
-            _sample(ctx[0], t, ip[seg, IP_EVENTS], y, p, ctx[2])
-            finite, big = _finite_and_size(y)
-            if not finite or big > bound:
+        if seg > 0:
+            diverged, nev = _enter_segment(seg, r, t, y, ip, modes, mems, ctx, p, ad, wk, evlog, nev,
+                                           cap, bound, cnt)
+            if diverged:
                 status = STATUS_DIVERGED
                 _stop(r, res, status, t, y)
                 break
-            _reconcile(t, y, modes, mems, ctx, p, ad, wk)
-        if seg > 0 and (ip[seg, IP_RECONCILE] or ip[seg, IP_EVENTS]):
-            nev, entered, grazed = _fire_pending(True, r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap)
-            cnt[D_SLIDING] += entered
-            cnt[D_GRAZINGS] += grazed
         tb = tseg[seg + 1]
         last = seg == nseg - 1
         restart = True
         retry_small = False
         while t < tb:
             if restart:
-                sliding = _is_sliding(modes, ctx[1])
-                ne = _build_events(modes, ctx, p, evs)
-                big = 1.0
-                for k in range(n):
-                    big = max(big, abs(y[k]))
-                scale = big
-                t_piece = t
-                _rhs(t, y, modes, mems, ctx, sliding, p, ad, K[0], wk)
-                cnt[D_NFEV] += 1
-                n_guards = 0
-                for e in range(ne):
-                    g_old[e] = _event_value(e, evs, t, y, modes, mems, ctx, p, ad, wk, bound, scale)
-                    n_guards += evs[e, 2] == EV_GUARD
+                sliding, ne, scale, n_guards, h = _start_piece(t, y, tb, h, retry_small, max_step, rtol,
+                                                               atol, order, evs, gbuf, modes, mems,
+                                                               ctx, p, ad, K, wk, bound, cnt)
                 old_rates = n_guards == 0  # r_old is computed when a bump check needs it
-                if h < 0.0:
-                    h = _initial_step(t, y, K[0], tb, max_step, rtol, atol, order, modes, mems,
-                                      ctx, sliding, p, ad, wk)
-                    cnt[D_NFEV] += 1
-                if retry_small:
-                    h = 1e-9 * max(1.0, abs(t))
-                cnt[D_RESTARTS] += 1
+                t_piece = t
                 restart = False
             # -- one accepted step (scipy's step-size control) --
             hh, t_new, h_next = _accepted_step(implicit, dop, order, t, y, h, tb, max_step, rtol, atol,
@@ -327,16 +356,10 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                 _stop(r, res, status, t, y)
                 break
             i = evs[ie, 0]
-            old = modes[i]
-            entered, grazed = _switch(i, evs[ie, 1], evs[ie, 4], kind == EV_GUARD, t, y, modes,
-                                      mems, ctx, p, ad, wk)
-            cnt[D_SLIDING] += entered
-            cnt[D_GRAZINGS] += grazed
-            nev = _log_event(evlog, r, nev, cap, t, i, old, modes[i])
+            nev = _fire(r, i, evs[ie, 1], evs[ie, 4], kind == EV_GUARD, t, y, modes, mems, ctx, p, ad,
+                        wk, evlog, nev, cap, cnt)
             # guards crossed at the same instant
-            nev, entered, grazed = _fire_pending(False, r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap)
-            cnt[D_SLIDING] += entered
-            cnt[D_GRAZINGS] += grazed
+            nev = _fire_pending(False, r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap, cnt)
             if same_instant(t, last_event_t):
                 same_time += 1
                 if is_zeno(same_time):

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from ...hybrid import SLIDE
 from .codes import (
-    META_NMEM, META_NSLOT, R_MO, R_V, R_VD, SL_MEM_HI, SL_MEM_LO, SL_MEMORY, SL_NGUARDS,
+    D_GRAZINGS, D_SLIDING, META_NMEM, META_NSLOT, R_MO, R_V, R_VD, SL_MEM_HI, SL_MEM_LO, SL_MEMORY, SL_NGUARDS,
     SL_PROVISIONAL, SL_RATE, SL_SLIDES,
 )
 from .kernel import (
@@ -110,13 +110,22 @@ def _jumped(t, y, modes, mems, ctx, p, ad, wk):
 
 
 @_hot
-def _fire_pending(jumps, r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap):
-    """Fire, one by one, the guards due at t without a crossing to locate, logging each: with
-    ``jumps``, those a jump at a time event carried past (:func:`_jumped`), else those another
-    switch put on their surface moving across (:func:`_coincident`). Returns (events logged so
-    far, sliding entries, grazings) (as reference._fire_pending)."""
-    entries = 0
-    grazings = 0
+def _fire(r, i, j, target, is_guard, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap, cnt):
+    """Slot ``i``'s event ``j`` fires at (t, y) (:func:`_switch`): the switch is logged and
+    its sliding entry or grazing counted in ``cnt``; returns the number of events logged."""
+    old = modes[i]
+    entered, grazed = _switch(i, j, target, is_guard, t, y, modes, mems, ctx, p, ad, wk)
+    cnt[D_SLIDING] += entered
+    cnt[D_GRAZINGS] += grazed
+    return _log_event(evlog, r, nev, cap, t, i, old, modes[i])
+
+
+@_hot
+def _fire_pending(jumps, r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap, cnt):
+    """Fire, one by one, the guards due at t without a crossing to locate (:func:`_fire`):
+    with ``jumps``, those a jump at a time event carried past (:func:`_jumped`), else those
+    another switch put on their surface moving across (:func:`_coincident`). Returns the number
+    of events logged (as reference._fire_pending)."""
     for _ in range(2 * ctx[1][0, META_NSLOT] + (1 if jumps else 0)):
         if jumps:
             i, j, target = _jumped(t, y, modes, mems, ctx, p, ad, wk)
@@ -124,12 +133,8 @@ def _fire_pending(jumps, r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap):
             i, j, target = _coincident(t, y, modes, mems, ctx, p, ad, wk)
         if i < 0:
             break
-        old = modes[i]
-        entered, grazed = _switch(i, j, target, True, t, y, modes, mems, ctx, p, ad, wk)
-        entries += entered
-        grazings += grazed
-        nev = _log_event(evlog, r, nev, cap, t, i, old, modes[i])
-    return nev, entries, grazings
+        nev = _fire(r, i, j, target, True, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap, cnt)
+    return nev
 
 
 @_hot
