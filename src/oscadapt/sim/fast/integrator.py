@@ -94,7 +94,7 @@ from .events import _build_events, _earliest_event, _event_value, EV_DIVERGE, EV
 COMPILED_FROM = ("sim/fast/kernel.py", "sim/fast/field.py", "sim/fast/transitions.py",
                  "sim/fast/stepsize.py", "sim/fast/steppers.py", "sim/fast/dense.py",
                  "sim/fast/events.py", "sim/fast/codes.py", "sim/guard_model.py", "hybrid.py")
-COMPILED_FROM_DIGEST = "56929db93561d3c7"
+COMPILED_FROM_DIGEST = "2a5fede8d37578cd"
 
 
 def compiled_from_digest() -> str:
@@ -190,7 +190,9 @@ def _start_piece(t, y, tb, h, retry_small, max_step, rtol, atol, order, evs, gbu
     return sliding, ne, big, n_guards, h
 
 
-@_hot
+# cached itself (its file's digest covers every part it compiles in): an entry point compiled
+# later in another process (run_released, on a first batch) loads it instead of compiling it
+@njit(cache=True, _nrt=False, error_model="numpy")
 def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, piv, evs,
          gbuf, modes, mems, wk, signals):
     """Integrate run ``r`` over all segments (see the module docstring).
@@ -384,24 +386,15 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
     cnt[D_EVENTS] = nev
 
 
-@njit(cache=True, error_model="numpy")
-def _run_with_work(r, fns, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, signals):
-    """:func:`_run` with freshly allocated work arrays."""
-    n = y0.shape[1]
+@njit(inline="always", error_model="numpy")
+def _work_arrays(n, slot):
+    """A run's work arrays for :func:`_run` (``vec`` to ``wk``, then the loop functions'
+    rows), fresh for each run."""
     max_ev = slot[0, META_MAX_EV]
-    vec = np.empty((3, n))
-    K = np.empty((16, n))
-    Q = np.empty((DOP_POWER, n))
-    mats = np.empty((2, n, n))
-    piv = np.empty(n, dtype=np.int64)
-    evs = np.zeros((max_ev, 6), dtype=np.int64)
-    gbuf = np.empty((4, max_ev))
-    modes = np.zeros(slot[0, META_NSLOT] + 1, dtype=np.int64)
-    mems = np.zeros(slot[0, META_NMEM] + 1)
-    wk = np.zeros((6, n))
-    s = np.zeros((N_ROWS, slot[0, META_WIDTH]))
-    _run(r, (fns, slot, s), ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, piv,
-         evs, gbuf, modes, mems, wk, signals)
+    return (np.empty((3, n)), np.empty((16, n)), np.empty((DOP_POWER, n)), np.empty((2, n, n)),
+            np.empty(n, dtype=np.int64), np.zeros((max_ev, 6), dtype=np.int64), np.empty((4, max_ev)),
+            np.zeros(slot[0, META_NSLOT] + 1, dtype=np.int64), np.zeros(slot[0, META_NMEM] + 1),
+            np.zeros((6, n)), np.zeros((N_ROWS, slot[0, META_WIDTH])))
 
 
 #: The entry points' signature: fixed, so every loop structure runs the same compiled code.
@@ -448,7 +441,9 @@ def run_serial(addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag
     fns = _functions(addresses)
     signals = (True, _check_signals_at(addresses[9, 0], 0), _clear_error_at(addresses[10, 0], 0))
     for r in range(fp.shape[0]):
-        _run_with_work(r, fns, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, signals)
+        vec, K, Q, mats, piv, evs, gbuf, modes, mems, wk, s = _work_arrays(y0.shape[1], slot)
+        _run(r, (fns, slot, s), ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, piv,
+             evs, gbuf, modes, mems, wk, signals)
 
 
 # compiled on its first call (a batch on several threads), with the types of run_serial's
@@ -463,4 +458,6 @@ def run_released(addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, di
     fns = _functions(addresses)
     signals = (False, _check_signals_at(addresses[9, 0], 0), _clear_error_at(addresses[10, 0], 0))
     for r in range(fp.shape[0]):
-        _run_with_work(r, fns, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, signals)
+        vec, K, Q, mats, piv, evs, gbuf, modes, mems, wk, s = _work_arrays(y0.shape[1], slot)
+        _run(r, (fns, slot, s), ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, piv,
+             evs, gbuf, modes, mems, wk, signals)

@@ -9,10 +9,10 @@ how it is compiled.
 * The compilation flags of the integrator's helpers (``_hot``, ``_hot_sums``, ``_inline``),
   and the decisions of the hybrid semantics (:mod:`oscadapt.hybrid`) compiled in.
 
-The helpers are compiled into the entry points of :mod:`.integrator` and are not cached on
+The helpers are compiled into the driver of :mod:`.integrator` and are not cached on
 their own: numba's cache of a function is invalidated by edits of its own file only, so a
-helper cached here would be stale inside a caller whose file did not change. The entry points
-are cached, with a digest of every file compiled into them (:data:`.integrator.COMPILED_FROM`).
+helper cached here would be stale inside a caller whose file did not change. The driver and
+the entry points are cached, with a digest of every file compiled into them (:data:`.integrator.COMPILED_FROM`).
 """
 
 from __future__ import annotations
