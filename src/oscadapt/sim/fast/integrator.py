@@ -439,7 +439,9 @@ def run_serial(addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag
         Counters (written).
     """
     fns = _functions(addresses)
-    signals = (True, _check_signals_at(addresses[9, 0], 0), _clear_error_at(addresses[10, 0], 0))
+    # np.bool_: a bool variable, not a literal, so that both entry points call the same _run
+    # (a literal True and False would type two, and a first batch would compile it again)
+    signals = (np.bool_(True), _check_signals_at(addresses[9, 0], 0), _clear_error_at(addresses[10, 0], 0))
     for r in range(fp.shape[0]):
         vec, K, Q, mats, piv, evs, gbuf, modes, mems, wk, s = _work_arrays(y0.shape[1], slot)
         _run(r, (fns, slot, s), ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, piv,
@@ -452,11 +454,12 @@ def run_serial(addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag
 def run_released(addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
     """:func:`run_serial` without the GIL, for batches: Python threads run disjoint slices of
     a batch at once (:func:`oscadapt.sim.fast.engine.call_entry`). It cannot look at signals;
-    callers run big batches in chunks and let Python handle Ctrl-C between them. It shares
-    most compiled functions with :func:`run_serial` (a ``prange`` entry recompiled the whole
-    integrator: 34 s; this one 14 s, on the first batch of an installation)."""
+    callers run big batches in chunks and let Python handle Ctrl-C between them. It calls the
+    same cached driver as :func:`run_serial` (a ``prange`` entry recompiled the whole
+    integrator), so a first batch after single runs compiles this entry alone: 8.1 s, against
+    80 to 86 s when the two entries typed the driver differently."""
     fns = _functions(addresses)
-    signals = (False, _check_signals_at(addresses[9, 0], 0), _clear_error_at(addresses[10, 0], 0))
+    signals = (np.bool_(False), _check_signals_at(addresses[9, 0], 0), _clear_error_at(addresses[10, 0], 0))
     for r in range(fp.shape[0]):
         vec, K, Q, mats, piv, evs, gbuf, modes, mems, wk, s = _work_arrays(y0.shape[1], slot)
         _run(r, (fns, slot, s), ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, piv,
