@@ -267,7 +267,7 @@ def _excursion(e, g0, g1, r0, r1, t0, h, y0, Q, dop, evs, modes, mems, ctx, slid
     return False, xa, xb
 
 
-@_hot
+@_inline
 def _earliest_event(ne, evs, gbuf, no_guards, old_rates, n_inside, implicit, dop, fsal, t, t_new, hh,
                     y, y_new, K, Q, modes, mems, ctx, sliding, p, ad, wk, bound, scale, cnt):
     """The earliest of the ``ne`` events ``evs`` in the accepted step from (t, y) to (t_new,

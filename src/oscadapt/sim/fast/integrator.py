@@ -75,8 +75,8 @@ from .codes import (
     STATUS_MIN_STEP, STATUS_OK, STATUS_ZENO,
 )
 from .kernel import (
-    _check_signals_at, _clear_error_at, _functions, _hot, _mat, _sample, _vec, edge_above, is_zeno,
-    root_at_start, same_instant, too_short,
+    _check_signals_at, _clear_error_at, _functions, _hot, _inline, _mat, _sample, _vec, edge_above,
+    is_zeno, root_at_start, same_instant, too_short,
 )
 from .field import _is_sliding, _rhs
 from .transitions import _fire, _fire_pending, _initial_discrete, _reconcile
@@ -94,7 +94,7 @@ from .events import _build_events, _earliest_event, _event_value, EV_DIVERGE, EV
 COMPILED_FROM = ("sim/fast/kernel.py", "sim/fast/field.py", "sim/fast/transitions.py",
                  "sim/fast/stepsize.py", "sim/fast/steppers.py", "sim/fast/dense.py",
                  "sim/fast/events.py", "sim/fast/codes.py", "sim/guard_model.py", "hybrid.py")
-COMPILED_FROM_DIGEST = "2a5fede8d37578cd"
+COMPILED_FROM_DIGEST = "eff273313c1b0110"
 
 
 def compiled_from_digest() -> str:
@@ -141,7 +141,11 @@ def _stop(r, res, status, t, y):
     res[r, RES_WORST_VALUE] = y[worst]
 
 
-@_hot
+# the driver's parts (_enter_segment, _start_piece, steppers._accepted_step,
+# events._earliest_event) are inlined into it: called, with their 20-odd array arguments,
+# input-relay's run (7240 pieces) took 18.3 ms against 15.6 ms for the one-function driver
+# (medians of 4 alternating children); inlined, 12.5 ms against 13.6 ms
+@_inline
 def _enter_segment(seg, r, t, y, ip, modes, mems, ctx, p, ad, wk, evlog, nev, cap, bound, cnt):
     """The discrete state at the start of segment ``seg`` > 0: reconciled with the segment's
     loop where it changed, and at a sample instant after the jump of u and the controller's
@@ -160,7 +164,7 @@ def _enter_segment(seg, r, t, y, ip, modes, mems, ctx, p, ad, wk, evlog, nev, ca
     return False, nev
 
 
-@_hot
+@_inline
 def _start_piece(t, y, tb, h, retry_small, max_step, rtol, atol, order, evs, gbuf, modes, mems, ctx,
                  p, ad, K, wk, bound, cnt):
     """Start a piece of integration in the current discrete state at (t, y): the field there

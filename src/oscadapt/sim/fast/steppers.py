@@ -11,7 +11,7 @@ import math
 import numpy as np
 from scipy.integrate._ivp import dop853_coefficients as _dop853
 
-from .kernel import _hot, _hot_sums, EPS
+from .kernel import _hot, _hot_sums, _inline, EPS
 from .field import _rhs
 from .codes import D_NFEV, D_NJEV, D_NLU, D_REJECTED
 from .stepsize import _error_factor, _error_norm, MAX_FACTOR, MIN_FACTOR, SAFETY
@@ -351,7 +351,7 @@ def _rodas_step(t, y, h, K, J, G, piv, y_new, ytmp, rtol, atol, modes, mems, ctx
     return errn
 
 
-@_hot
+@_inline
 def _accepted_step(implicit, dop, order, t, y, h, tb, max_step, rtol, atol, K, mats, piv, y_new,
                    ytmp, modes, mems, ctx, sliding, p, ad, wk, cnt):
     """One step from (t, y) of at most ``h`` (and ``max_step``, and not past ``tb``) that
