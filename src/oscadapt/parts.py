@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ParameterError, check_real
+from .jitable import helper, register_helpers  # noqa: F401 - the declarations' API
 
 #: The checks :func:`param` knows, with the keyword of :func:`~oscadapt.errors.check_real`
 #: that makes each (``negative`` is checked here).
@@ -66,44 +67,6 @@ def param(default: Any = dataclasses.MISSING, check: str = "real", shape: str = 
         value = tuple(default)
         return field(default_factory=lambda: value, metadata=meta)
     return field(default=default, metadata=meta)
-
-
-#: The helpers marked with :func:`helper`, not yet registered with numba (until the first
-#: compilation needs them: :func:`register_helpers`).
-_PENDING_HELPERS: list = []
-#: Whether numba has been given the helpers (then each new one is given at once).
-_HELPERS_REGISTERED = False
-
-
-def helper(fn):
-    """Mark ``fn`` as a helper that declared methods call (a law written once and used by
-    several parts, as :mod:`oscadapt.control.nussbaum` does).
-
-    The reference engine calls it as Python; the fast engine compiles it into the methods that
-    call it, as numba's ``register_jitable`` does. The registration waits until numba is first
-    needed (:func:`register_helpers`), so that a run, a check or a figure on the reference
-    engine does not import numba (0.3 to 0.4 s of every command's start). Code that compiles
-    declared methods with numba itself calls :func:`register_helpers` first.
-    """
-    if _HELPERS_REGISTERED:
-        from numba.extending import register_jitable
-
-        return register_jitable(fn)
-    _PENDING_HELPERS.append(fn)
-    return fn
-
-
-def register_helpers() -> None:
-    """Give numba every :func:`helper` (called before anything of oscadapt is compiled)."""
-    global _HELPERS_REGISTERED
-    if _HELPERS_REGISTERED:
-        return
-    from numba.extending import register_jitable
-
-    for fn in _PENDING_HELPERS:
-        register_jitable(fn)
-    _PENDING_HELPERS.clear()
-    _HELPERS_REGISTERED = True
 
 
 def _plain_default(value: Any) -> bool:

@@ -18,7 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import BudgetError, ParameterError, check_real
-from ..parts import Part, helper, param
+from ..jitable import helper
+from ..parts import Part, param
 
 
 @helper

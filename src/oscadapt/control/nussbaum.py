@@ -31,7 +31,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ParameterError, check_real
-from ..parts import helper, param
+from ..jitable import helper
+from ..parts import param
 from .adaptive import AdaptiveStateFeedback
 from .theorem1 import OutputFeedbackAdaptive, corollary2
 

@@ -32,9 +32,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ParameterError
+from ..jitable import helper
 from ..nonlinear.base import HybridElement
 from ..nonlinear.catalogue import Play, _SignSwitch
-from ..parts import Part, helper, param
+from ..parts import Part, param
 
 
 @dataclass(frozen=True)

@@ -292,7 +292,7 @@ def _compiled(source: str, names: tuple, form: Form):
     if fn is None:
         import numba  # here: only a compiled step needs it (the reference engine runs Python)
 
-        from ..parts import register_helpers
+        from ..jitable import register_helpers
 
         register_helpers()
         wrap = numba.njit(inline="always", error_model="numpy")

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 
-from ..parts import helper
+from ..jitable import helper
 
 
 #: The method codes, as the parameter vector holds them (floats).

@@ -14,8 +14,9 @@ import math
 from dataclasses import dataclass
 
 
+from ..jitable import helper
 from ..nonlinear import Saturation, Sign
-from ..parts import helper, param
+from ..parts import param
 from .base import Slot, SlotPlant
 
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-from ..parts import helper
+from ..jitable import helper
 
 
 #: The model is checked on the dense output where its bump towards the surface, grown by this

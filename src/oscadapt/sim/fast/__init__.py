@@ -8,7 +8,7 @@ parts' declarations (:mod:`oscadapt.sim.fast.codegen`); the integrator that runs
 treats a corrupt entry as a miss.
 """
 
-from ...parts import register_helpers
+from ...jitable import register_helpers
 from . import numba_cache
 
 numba_cache.install()  # before the integrator is compiled or loaded (on import of .batch)

@@ -93,8 +93,9 @@ from .events import _build_events, _earliest_event, _event_value, EV_DIVERGE, EV
 #: another digest is an error that says what to write here.
 COMPILED_FROM = ("sim/fast/kernel.py", "sim/fast/field.py", "sim/fast/transitions.py",
                  "sim/fast/stepsize.py", "sim/fast/steppers.py", "sim/fast/dense.py",
-                 "sim/fast/events.py", "sim/fast/codes.py", "sim/guard_model.py", "hybrid.py")
-COMPILED_FROM_DIGEST = "eff273313c1b0110"
+                 "sim/fast/events.py", "sim/fast/codes.py", "sim/guard_model.py", "hybrid.py",
+                 "jitable.py")
+COMPILED_FROM_DIGEST = "a0fd95a3cdd865ec"
 
 
 def compiled_from_digest() -> str:

@@ -1,0 +1,46 @@
+"""The helpers that declared methods call (a law written once and used by several parts):
+marked with :func:`helper`, given to numba when it is first needed (:func:`register_helpers`).
+
+The parts' API is :func:`oscadapt.parts.helper`. This module imports nothing of oscadapt, so the
+modules compiled into the fast engine's integrator (:mod:`oscadapt.sim.guard_model`) can mark
+their helpers without reaching the rest of the package.
+"""
+
+from __future__ import annotations
+
+#: The helpers marked with :func:`helper`, not yet registered with numba (until the first
+#: compilation needs them: :func:`register_helpers`).
+_PENDING_HELPERS: list = []
+#: Whether numba has been given the helpers (then each new one is given at once).
+_HELPERS_REGISTERED = False
+
+
+def helper(fn):
+    """Mark ``fn`` as a helper that declared methods call (a law written once and used by
+    several parts, as :mod:`oscadapt.control.nussbaum` does).
+
+    The reference engine calls it as Python; the fast engine compiles it into the methods that
+    call it, as numba's ``register_jitable`` does. The registration waits until numba is first
+    needed (:func:`register_helpers`), so that a run, a check or a figure on the reference
+    engine does not import numba (0.3 to 0.4 s of every command's start). Code that compiles
+    declared methods with numba itself calls :func:`register_helpers` first.
+    """
+    if _HELPERS_REGISTERED:
+        from numba.extending import register_jitable
+
+        return register_jitable(fn)
+    _PENDING_HELPERS.append(fn)
+    return fn
+
+
+def register_helpers() -> None:
+    """Give numba every :func:`helper` (called before anything of oscadapt is compiled)."""
+    global _HELPERS_REGISTERED
+    if _HELPERS_REGISTERED:
+        return
+    from numba.extending import register_jitable
+
+    for fn in _PENDING_HELPERS:
+        register_jitable(fn)
+    _PENDING_HELPERS.clear()
+    _HELPERS_REGISTERED = True
