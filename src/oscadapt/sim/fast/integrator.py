@@ -49,10 +49,11 @@ It mirrors the reference engine's hybrid loop:
 
 The discrete state is ``modes`` (one int per slot) and ``mems`` (the slots' memory values;
 for a sliding slot ``mems[MEM_LO]`` holds the equivalent value). ``wk`` (6 state-sized rows)
-is the integrator's scratch, ``s`` (rows ``R_*``) the loop functions'. :func:`run_serial` runs
-closed loops one after the other, each with its own steps, on the calling thread;
-:func:`run_released` does the same without the GIL, so threads run slices of a batch in
-parallel; runs share no state, so the results are bit-identical whatever the number of threads.
+is the integrator's scratch, ``s`` (rows ``R_*``) the loop functions'. The one entry point
+:func:`run_runs` runs closed loops one after the other, each with its own steps, without the
+GIL: a single run on the calling thread (taking the GIL every ``INTERRUPT_EVERY`` steps to let
+Ctrl-C through), a batch as slices on several threads at once; runs share no state, so the
+results are bit-identical whatever the number of threads.
 """
 
 from __future__ import annotations
@@ -75,7 +76,8 @@ from .codes import (
     STATUS_MIN_STEP, STATUS_OK, STATUS_ZENO,
 )
 from .kernel import (
-    _check_signals_at, _clear_error_at, _functions, _hot, _inline, _mat, _sample, _vec, edge_above,
+    _check_signals_at, _clear_error_at, _functions, _gil_ensure_at, _gil_release_at, _hot, _inline,
+    _interrupted, _ivec, _mat, _sample, _vec, edge_above,
     is_zeno, root_at_start, same_instant, too_short,
 )
 from .field import _is_sliding, _rhs
@@ -95,7 +97,7 @@ COMPILED_FROM = ("sim/fast/kernel.py", "sim/fast/field.py", "sim/fast/transition
                  "sim/fast/stepsize.py", "sim/fast/steppers.py", "sim/fast/dense.py",
                  "sim/fast/events.py", "sim/fast/codes.py", "sim/guard_model.py", "hybrid.py",
                  "jitable.py")
-COMPILED_FROM_DIGEST = "a0fd95a3cdd865ec"
+COMPILED_FROM_DIGEST = "73592eb38efc021b"
 
 
 def compiled_from_digest() -> str:
@@ -161,7 +163,7 @@ def _enter_segment(seg, r, t, y, ip, modes, mems, ctx, p, ad, wk, evlog, nev, ca
             return True, nev
         _reconcile(t, y, modes, mems, ctx, p, ad, wk)
     if ip[seg, IP_RECONCILE] or ip[seg, IP_EVENTS]:
-        nev = _fire_pending(True, r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap, cnt)
+        nev = _fire_pending(np.bool_(True), r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap, cnt)
     return False, nev
 
 
@@ -195,18 +197,29 @@ def _start_piece(t, y, tb, h, retry_small, max_step, rtol, atol, order, evs, gbu
     return sliding, ne, big, n_guards, h
 
 
-# cached itself (its file's digest covers every part it compiles in): an entry point compiled
-# later in another process (run_released, on a first batch) loads it instead of compiling it
-@njit(cache=True, _nrt=False, error_model="numpy")
-def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, piv, evs,
-         gbuf, modes, mems, wk, signals):
-    """Integrate run ``r`` over all segments (see the module docstring).
+#: The entry point's signature: fixed, so every loop structure runs the same compiled code.
+_WORK = types.Tuple((_mat, _mat, _mat, types.float64[:, :, ::1], _ivec, types.int64[:, ::1], _mat, _ivec,
+                     _vec, _mat, _mat))
+_ENTRY = types.void(types.int64, types.int64[:, ::1], types.int64[:, ::1], types.int64[:, ::1],
+                    types.float64[:, :, ::1], _vec, _vec, _mat, _mat, types.float64[:, :, ::1], _mat,
+                    types.float64[:, :, ::1], types.int64[:, ::1], _WORK, types.boolean)
 
-    ``vec`` (3, n), ``K`` (16, n), ``Q`` (DOP_POWER, n), ``mats`` (2, n, n), ``piv`` (n,), ``evs``
-    (MAX_EV, 6), ``gbuf`` (4, MAX_EV: values and rates of the events at both step ends), ``modes`` (NSLOT + 1,), ``mems`` (NMEM + 1,), ``wk``
-    (6, n) and the loop functions' ``ctx[2]`` (N_ROWS, WIDTH) are the run's work arrays,
-    allocated by the caller so that this loop runs without reference counting.
-    """
+
+# the one compiled entry, called from Python for each run (:func:`run_runs`): an entry calling a
+# separately compiled driver optimizes the driver's code again when it links it (9 s on a
+# cold start, and as much for a second entry)
+@njit(_ENTRY, cache=True, nogil=True, _nrt=False, error_model="numpy")
+def run_one(r, addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, work, interruptible):
+    """Integrate run ``r`` over all segments (see the module docstring) without the GIL, in
+    the work arrays ``work`` (:func:`work_arrays`); see :func:`run_runs` for the arguments.
+    With ``interruptible``, every ``INTERRUPT_EVERY`` steps it takes the GIL and lets Python
+    handle pending signals (``PyErr_CheckSignals``), so Ctrl-C stops the run with
+    ``STATUS_INTERRUPTED``."""
+    fns = _functions(addresses)
+    signals = (interruptible, _check_signals_at(addresses[9, 0], 0), _clear_error_at(addresses[10, 0], 0),
+               _gil_ensure_at(addresses[11, 0], 0), _gil_release_at(addresses[12, 0], 0))
+    vec, K, Q, mats, piv, evs, gbuf, modes, mems, wk, s = work
+    ctx = (fns, slot, s)
     n = y0.shape[1]
     nseg = ip.shape[0]
     rtol = opt[r, OPT_RTOL]
@@ -314,8 +327,7 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                 status = STATUS_MAX_STEPS if cnt[D_STEPS] > max_steps else STATUS_MIN_STEP
                 _stop(r, res, status, t, y)
                 break
-            if signals[0] and cnt[D_STEPS] % INTERRUPT_EVERY == 0 and signals[1]() != 0:
-                signals[2]()  # the KeyboardInterrupt is raised again by the caller
+            if signals[0] and cnt[D_STEPS] % INTERRUPT_EVERY == 0 and _interrupted(signals):
                 status = STATUS_INTERRUPTED
                 _stop(r, res, status, t, y)
                 break
@@ -341,7 +353,7 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                 old_rates = new_rates
                 h = h_next
                 continue
-            ks = _record(r, ks, te, False, t, hh, y, Q, dop, modes, mems, ctx, sliding, p, ad, wk, ts, out,
+            ks = _record(r, ks, te, np.bool_(False), t, hh, y, Q, dop, modes, mems, ctx, sliding, p, ad, wk, ts, out,
                          res)
             _dense(dop, te, t, hh, y, Q, ytmp)
             t = te
@@ -366,7 +378,7 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
             nev = _fire(r, i, evs[ie, 1], evs[ie, 4], kind == EV_GUARD, t, y, modes, mems, ctx, p, ad,
                         wk, evlog, nev, cap, cnt)
             # guards crossed at the same instant
-            nev = _fire_pending(False, r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap, cnt)
+            nev = _fire_pending(np.bool_(False), r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap, cnt)
             if same_instant(t, last_event_t):
                 same_time += 1
                 if is_zeno(same_time):
@@ -391,10 +403,14 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
     cnt[D_EVENTS] = nev
 
 
-@njit(inline="always", error_model="numpy")
-def _work_arrays(n, slot):
-    """A run's work arrays for :func:`_run` (``vec`` to ``wk``, then the loop functions'
-    rows), fresh for each run."""
+def work_arrays(n: int, slot: np.ndarray) -> tuple:
+    """The work arrays of :func:`run_runs` for states of size ``n`` and a loop's ``slot``
+    table: ``vec`` (3, n), ``K`` (16, n), ``Q`` (DOP_POWER, n), ``mats`` (2, n, n), ``piv``
+    (n,), ``evs`` (MAX_EV, 6), ``gbuf`` (4, MAX_EV: values and rates of the events at both step
+    ends), ``modes`` (NSLOT + 1,), ``mems`` (NMEM + 1,), ``wk`` (6, n) and the loop functions'
+    rows ``s`` (N_ROWS, WIDTH). Allocated by the caller, so that the entry runs without
+    reference counting; one set serves the runs of one call one after the other
+    (:func:`fresh`), and threads running at once need one each."""
     max_ev = slot[0, META_MAX_EV]
     return (np.empty((3, n)), np.empty((16, n)), np.empty((DOP_POWER, n)), np.empty((2, n, n)),
             np.empty(n, dtype=np.int64), np.zeros((max_ev, 6), dtype=np.int64), np.empty((4, max_ev)),
@@ -402,24 +418,29 @@ def _work_arrays(n, slot):
             np.zeros((6, n)), np.zeros((N_ROWS, slot[0, META_WIDTH])))
 
 
-#: The entry points' signature: fixed, so every loop structure runs the same compiled code.
-_ENTRY = types.void(types.int64[:, ::1], types.int64[:, ::1], types.int64[:, ::1], types.float64[:, :, ::1],
-                    _vec, _vec, _mat, _mat, types.float64[:, :, ::1], _mat,
-                    types.float64[:, :, ::1], types.int64[:, ::1])
+def fresh(work: tuple) -> None:
+    """Set the work arrays that a run expects to start at zero (``evs``, ``modes``, ``mems``,
+    ``wk``, ``s``; :func:`work_arrays` makes them so) back to zero for the next run."""
+    for k in (5, 7, 8, 9, 10):
+        work[k].fill(0)
 
 
-@njit(_ENTRY, cache=True, error_model="numpy")
-def run_serial(addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
-    """Integrate the runs ``r = 0 .. N-1`` one after the other on the calling thread, holding
-    the GIL: every ``INTERRUPT_EVERY`` steps it lets Python handle pending signals
-    (``PyErr_CheckSignals``), so Ctrl-C stops the run with ``STATUS_INTERRUPTED``.
+def run_runs(addresses: np.ndarray, slot: np.ndarray, ip: np.ndarray, fp: np.ndarray, tseg: np.ndarray,
+             ts: np.ndarray, y0: np.ndarray, opt: np.ndarray, out: np.ndarray, res: np.ndarray,
+             evlog: np.ndarray, diag: np.ndarray, interruptible: bool) -> None:
+    """Integrate the runs ``r = 0 .. N-1`` one after the other with :func:`run_one`, in one set
+    of work arrays. The runs go without the GIL, so Python threads can run disjoint slices of
+    a batch at once (:func:`oscadapt.sim.fast.engine.call_entry`). With ``interruptible``
+    (runs on the main thread), Ctrl-C stops the run it falls in with ``STATUS_INTERRUPTED``, and
+    the runs after it are not started.
 
     Parameters
     ----------
-    addresses : int64 (10, 2)
-        The addresses (C wrapper, native function) of the eight loop functions of the loop's
-        structure, in the order of :data:`SIGNATURES`, then of ``PyErr_CheckSignals`` and
-        ``PyErr_Clear`` (:attr:`LoopCode.addresses <oscadapt.sim.fast.codegen.LoopCode.addresses>`).
+    addresses : int64 (13, 2)
+        The addresses (C wrapper, native function) of the nine loop functions of the loop's
+        structure, in the order of :data:`SIGNATURES`, then of ``PyErr_CheckSignals``,
+        ``PyErr_Clear``, ``PyGILState_Ensure`` and ``PyGILState_Release``
+        (:attr:`LoopCode.addresses <oscadapt.sim.fast.codegen.LoopCode.addresses>`).
     slot : int64 (1 + NSLOT, N_SLOTCOL)
         The loop's sizes (row 0, ``META_*``) and per-slot flags (``SL_*``).
     ip : int64 (nseg, N_IP)
@@ -442,30 +463,13 @@ def run_serial(addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag
         Switching events (t, slot, mode before, mode after), the first ``cap`` of them.
     diag : int64 (N, N_DIAG)
         Counters (written).
+    interruptible : bool
+        Let Ctrl-C stop the runs (only the main thread receives it).
     """
-    fns = _functions(addresses)
-    # np.bool_: a bool variable, not a literal, so that both entry points call the same _run
-    # (a literal True and False would type two, and a first batch would compile it again)
-    signals = (np.bool_(True), _check_signals_at(addresses[9, 0], 0), _clear_error_at(addresses[10, 0], 0))
+    work = work_arrays(y0.shape[1], slot)
     for r in range(fp.shape[0]):
-        vec, K, Q, mats, piv, evs, gbuf, modes, mems, wk, s = _work_arrays(y0.shape[1], slot)
-        _run(r, (fns, slot, s), ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, piv,
-             evs, gbuf, modes, mems, wk, signals)
-
-
-# compiled on its first call (a batch on several threads), with the types of run_serial's
-# signature: a process that only runs single runs (reproduce, the CLI) never compiles it
-@njit(cache=True, nogil=True, error_model="numpy")
-def run_released(addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
-    """:func:`run_serial` without the GIL, for batches: Python threads run disjoint slices of
-    a batch at once (:func:`oscadapt.sim.fast.engine.call_entry`). It cannot look at signals;
-    callers run big batches in chunks and let Python handle Ctrl-C between them. It calls the
-    same cached driver as :func:`run_serial` (a ``prange`` entry recompiled the whole
-    integrator), so a first batch after single runs compiles this entry alone: 8.1 s, against
-    80 to 86 s when the two entries typed the driver differently."""
-    fns = _functions(addresses)
-    signals = (np.bool_(False), _check_signals_at(addresses[9, 0], 0), _clear_error_at(addresses[10, 0], 0))
-    for r in range(fp.shape[0]):
-        vec, K, Q, mats, piv, evs, gbuf, modes, mems, wk, s = _work_arrays(y0.shape[1], slot)
-        _run(r, (fns, slot, s), ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, piv,
-             evs, gbuf, modes, mems, wk, signals)
+        if r > 0:
+            fresh(work)
+        run_one(r, addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, work, interruptible)
+        if interruptible and res[r, RES_STATUS] == STATUS_INTERRUPTED:
+            break
