@@ -278,3 +278,17 @@ def test_the_stop_messages_are_written_once():
             if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docstrings:
                 found += [f"{path.relative_to(package)}: {p!r}" for p in phrases if p in node.value]
     assert not found, found
+
+
+@pytest.mark.parametrize("thing, why", [
+    (abs, "not a plain Python function"),
+    (np.sin, "not a plain Python function"),
+    (dict, "not a plain Python function"),
+    (lambda x, **kw: x, "takes \\*\\*kwargs"),
+])
+def test_helper_refuses_what_numba_cannot_compile_at_once(thing, why):
+    from oscadapt.parts import helper
+
+    with pytest.raises(TypeError, match=why) as err:
+        helper(thing)
+    assert str(err.value).startswith("helper: fn = ") and "\n" not in str(err.value)

@@ -8,6 +8,9 @@ their helpers without reaching the rest of the package.
 
 from __future__ import annotations
 
+import inspect
+import types
+
 #: The helpers marked with :func:`helper`, not yet registered with numba (until the first
 #: compilation needs them: :func:`register_helpers`).
 _PENDING_HELPERS: list = []
@@ -24,7 +27,20 @@ def helper(fn):
     needed (:func:`register_helpers`), so that a run, a check or a figure on the reference
     engine does not import numba (0.3 to 0.4 s of every command's start). Code that compiles
     declared methods with numba itself calls :func:`register_helpers` first.
+
+    Raises
+    ------
+    TypeError
+        When ``fn`` is not a function written with ``def`` (or ``lambda``) that numba can
+        compile: a class, a builtin, a method, an already compiled function, or one taking
+        ``**kwargs``.
     """
+    if not isinstance(fn, types.FunctionType):
+        raise TypeError(f"helper: fn = {fn!r} is not a plain Python function; mark the function "
+                        "itself (def ...), not a class, builtin, method or compiled function")
+    if any(p.kind is p.VAR_KEYWORD for p in inspect.signature(fn).parameters.values()):
+        raise TypeError(f"helper: fn = {fn.__qualname__} takes **kwargs, which numba cannot compile; "
+                        "give it positional parameters only")
     if _HELPERS_REGISTERED:
         from numba.extending import register_jitable
 

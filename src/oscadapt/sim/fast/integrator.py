@@ -70,8 +70,7 @@ from .codes import (
     INTERRUPT_EVERY, IP_ADAPTING, IP_EVENTS, IP_RECONCILE, META_MAX_EV, META_NMEM, META_NSLOT,
     META_WIDTH, METHOD_DOP853, METHOD_RODAS4, N_ROWS, OPT_ATOL, OPT_BOUND, OPT_GUARD_SAMPLES,
     OPT_MAX_EVENTS, OPT_MAX_STEP, OPT_MAX_STEPS, OPT_METHOD, OPT_MIN_STEP, OPT_RTOL,
-    RES_ERR_FINAL, RES_ERR_LAST, RES_FINAL_X1, RES_FINAL_X2, RES_LAST_ABOVE, RES_MAX_GAIN,
-    RES_MAX_U, RES_N_SAMPLES, RES_STATUS, RES_T_STOP, RES_WORST, RES_WORST_VALUE,
+    RES_STATUS, RES_T_STOP, RES_WORST, RES_WORST_VALUE,
     STATUS_DIVERGED, STATUS_FAILED, STATUS_INTERRUPTED, STATUS_MAX_EVENTS, STATUS_MAX_STEPS,
     STATUS_MIN_STEP, STATUS_OK, STATUS_ZENO,
 )
@@ -84,7 +83,7 @@ from .field import _is_sliding, _rhs
 from .transitions import _fire, _fire_pending, _initial_discrete, _reconcile
 from .stepsize import _initial_step
 from .steppers import _accepted_step, DOP_POWER
-from .dense import _dense, _dense_coefficients, _record, _store
+from .dense import _dense, _dense_coefficients, _record, _reset_results, _store
 from .events import _build_events, _earliest_event, _event_value, EV_DIVERGE, EV_GUARD
 
 
@@ -97,7 +96,7 @@ COMPILED_FROM = ("sim/fast/kernel.py", "sim/fast/field.py", "sim/fast/transition
                  "sim/fast/stepsize.py", "sim/fast/steppers.py", "sim/fast/dense.py",
                  "sim/fast/events.py", "sim/fast/codes.py", "sim/guard_model.py", "hybrid.py",
                  "jitable.py")
-COMPILED_FROM_DIGEST = "73592eb38efc021b"
+COMPILED_FROM_DIGEST = "14d2f5e53c30a1a1"
 
 
 def compiled_from_digest() -> str:
@@ -130,7 +129,9 @@ def _finite_and_size(y):
 
 @_hot
 def _stop(r, res, status, t, y):
-    """Record a stop with the offending state (the first non-finite one, else the largest)."""
+    """Record a stop with the offending state (the first non-finite one, else the largest).
+    Callers pass ``np.int64(status)``: a status just set to a constant is a literal, and each
+    literal would compile this function once more."""
     worst = 0
     for k in range(y.shape[0]):
         if not math.isfinite(y[k]):
@@ -148,6 +149,35 @@ def _stop(r, res, status, t, y):
 # events._earliest_event) are inlined into it: called, with their 20-odd array arguments,
 # input-relay's run (7240 pieces) took 18.3 ms against 15.6 ms for the one-function driver
 # (medians of 4 alternating children); inlined, 12.5 ms against 13.6 ms
+@_inline
+def _options(o):
+    """A run's budgets and tolerances from its row of ``opt``: rtol, atol, the divergence
+    bound, max events, max step, min step, max steps and the guard samples inside a step."""
+    return (o[OPT_RTOL], o[OPT_ATOL], o[OPT_BOUND], o[OPT_MAX_EVENTS], o[OPT_MAX_STEP],
+            o[OPT_MIN_STEP], o[OPT_MAX_STEPS], int(o[OPT_GUARD_SAMPLES]))
+
+
+@_inline
+def _method(o):
+    """(implicit: Rodas4, DOP853, the order of the error estimate, the stage that holds the
+    field at the step's end) of a run's method, from its row of ``opt``."""
+    implicit = o[OPT_METHOD] == METHOD_RODAS4
+    dop = o[OPT_METHOD] == METHOD_DOP853
+    return implicit, dop, 3 if implicit else (7 if dop else 4), 12 if dop else 6
+
+
+@_inline
+def _advance(ne, y, y_new, K, fsal, gbuf):
+    """Move to the end of an accepted step without an event: the state, the field there (first
+    same as last) and the events' values and rates (``gbuf`` rows 1 and 3 into rows 0 and 2)."""
+    for k in range(y.shape[0]):
+        y[k] = y_new[k]
+        K[0, k] = K[fsal, k]
+    for e in range(ne):
+        gbuf[0, e] = gbuf[1, e]
+        gbuf[2, e] = gbuf[3, e]
+
+
 @_inline
 def _enter_segment(seg, r, t, y, ip, modes, mems, ctx, p, ad, wk, evlog, nev, cap, bound, cnt):
     """The discrete state at the start of segment ``seg`` > 0: reconciled with the segment's
@@ -220,53 +250,21 @@ def run_one(r, addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag
                _gil_ensure_at(addresses[11, 0], 0), _gil_release_at(addresses[12, 0], 0))
     vec, K, Q, mats, piv, evs, gbuf, modes, mems, wk, s = work
     ctx = (fns, slot, s)
-    n = y0.shape[1]
     nseg = ip.shape[0]
-    rtol = opt[r, OPT_RTOL]
-    atol = opt[r, OPT_ATOL]
-    bound = opt[r, OPT_BOUND]
-    max_events = opt[r, OPT_MAX_EVENTS]
-    max_step = opt[r, OPT_MAX_STEP]
-    min_step = opt[r, OPT_MIN_STEP]
-    max_steps = opt[r, OPT_MAX_STEPS]
-    n_inside = int(opt[r, OPT_GUARD_SAMPLES])
-    short = 0
-    implicit = opt[r, OPT_METHOD] == METHOD_RODAS4
-    dop = opt[r, OPT_METHOD] == METHOD_DOP853
-    order = 3 if implicit else (7 if dop else 4)
-    fsal = 12 if dop else 6
+    rtol, atol, bound, max_events, max_step, min_step, max_steps, n_inside = _options(opt[r])
+    implicit, dop, order, fsal = _method(opt[r])
     cap = evlog.shape[1]
     ns = ts.shape[0]
-    y = vec[0]
-    y_new = vec[1]
-    ytmp = vec[2]
-    g_old = gbuf[0]
-    g_new = gbuf[1]
-    r_old = gbuf[2]
-    r_new = gbuf[3]
+    y, y_new, ytmp = vec[0], vec[1], vec[2]
     n_guards = 0
     old_rates = True
-    finite0 = True
-    big0 = 0.0
-    for k in range(n):
+    short = 0
+    for k in range(y.shape[0]):
         y[k] = y0[r, k]
-        finite0 = finite0 and math.isfinite(y[k])
-        big0 = max(big0, abs(y[k]))
-    res[r, RES_STATUS] = STATUS_OK
-    res[r, RES_T_STOP] = tseg[nseg]
-    res[r, RES_WORST] = -1
-    res[r, RES_WORST_VALUE] = np.nan
-    res[r, RES_FINAL_X1] = np.nan
-    res[r, RES_FINAL_X2] = np.nan
-    res[r, RES_ERR_FINAL] = 0.0
-    res[r, RES_MAX_U] = 0.0
-    res[r, RES_N_SAMPLES] = 0
-    res[r, RES_LAST_ABOVE] = -np.inf
-    res[r, RES_MAX_GAIN] = 0.0
-    res[r, RES_ERR_LAST] = np.nan
+    finite0, big0 = _finite_and_size(y)
+    _reset_results(r, res, tseg[nseg])
     cnt = diag[r]  # the run's counters (D_*), counted in place
-    for k in range(cnt.shape[0]):
-        cnt[k] = 0
+    cnt[:] = 0
 
     t = tseg[0]
     status = STATUS_OK
@@ -276,7 +274,7 @@ def run_one(r, addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag
     _initial_discrete(t, y, modes, mems, ctx, fp[r, 0], ip[0, IP_ADAPTING], wk)
     if not finite0 or big0 > bound:
         status = STATUS_DIVERGED
-        _stop(r, res, status, t, y)
+        _stop(r, res, np.int64(status), t, y)
         nseg = 0
     h = -1.0
     # the counters and the flag passed to helpers start as variables of their types, not as
@@ -299,7 +297,7 @@ def run_one(r, addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag
                                            cap, bound, cnt)
             if diverged:
                 status = STATUS_DIVERGED
-                _stop(r, res, status, t, y)
+                _stop(r, res, np.int64(status), t, y)
                 break
         tb = tseg[seg + 1]
         last = seg == nseg - 1
@@ -319,17 +317,17 @@ def run_one(r, addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag
                                                p, ad, wk, cnt)
             if hh < 0.0:
                 status = STATUS_FAILED
-                _stop(r, res, status, t, y)
+                _stop(r, res, np.int64(status), t, y)
                 break
             cnt[D_STEPS] += 1
             short = short + 1 if hh < min_step else 0
             if cnt[D_STEPS] > max_steps or too_short(short):
                 status = STATUS_MAX_STEPS if cnt[D_STEPS] > max_steps else STATUS_MIN_STEP
-                _stop(r, res, status, t, y)
+                _stop(r, res, np.int64(status), t, y)
                 break
             if signals[0] and cnt[D_STEPS] % INTERRUPT_EVERY == 0 and _interrupted(signals):
                 status = STATUS_INTERRUPTED
-                _stop(r, res, status, t, y)
+                _stop(r, res, np.int64(status), t, y)
                 break
             # -- events: the earliest sign change in its direction, located on the dense output --
             ie, te, have_q, new_rates = _earliest_event(ne, evs, gbuf, n_guards == 0, old_rates, n_inside,
@@ -343,26 +341,14 @@ def run_one(r, addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag
                                                            modes, mems, ctx, sliding, p, ad, wk)
                     ks = _record(r, ks, t_new, last and t_new == tb, t, hh, y, Q, dop, modes, mems,
                                  ctx, sliding, p, ad, wk, ts, out, res)
-                t = t_new
-                for k in range(n):
-                    y[k] = y_new[k]
-                    K[0, k] = K[fsal, k]
-                for e in range(ne):
-                    g_old[e] = g_new[e]
-                    r_old[e] = r_new[e]
-                old_rates = new_rates
-                h = h_next
+                _advance(ne, y, y_new, K, fsal, gbuf)
+                t, h, old_rates = t_new, h_next, new_rates
                 continue
             ks = _record(r, ks, te, np.bool_(False), t, hh, y, Q, dop, modes, mems, ctx, sliding, p, ad, wk, ts, out,
                          res)
-            _dense(dop, te, t, hh, y, Q, ytmp)
-            t = te
-            finite = True
-            for k in range(n):
-                y[k] = ytmp[k]
-                finite = finite and math.isfinite(y[k])
-            h = hh
-            restart = True
+            _dense(dop, te, t, hh, y, Q, y)
+            finite, _ = _finite_and_size(y)
+            t, h, restart = te, hh, True
             if root_at_start(te, t_piece) and not retry_small:
                 # a root at the restart point itself: a guard sits on its surface there and a
                 # large first step crossed it again later; retry with a tiny first step
@@ -372,31 +358,28 @@ def run_one(r, addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag
             kind = evs[ie, 2]
             if kind == EV_DIVERGE or not finite:
                 status = STATUS_DIVERGED if finite else STATUS_FAILED
-                _stop(r, res, status, t, y)
+                _stop(r, res, np.int64(status), t, y)
                 break
             i = evs[ie, 0]
             nev = _fire(r, i, evs[ie, 1], evs[ie, 4], kind == EV_GUARD, t, y, modes, mems, ctx, p, ad,
                         wk, evlog, nev, cap, cnt)
             # guards crossed at the same instant
             nev = _fire_pending(np.bool_(False), r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap, cnt)
-            if same_instant(t, last_event_t):
-                same_time += 1
-                if is_zeno(same_time):
-                    status = STATUS_ZENO
-            else:
-                same_time = 0
+            same_time = same_time + 1 if same_instant(t, last_event_t) else 0
             last_event_t = t
+            if is_zeno(same_time):
+                status = STATUS_ZENO
             if nev > max_events:
                 status = STATUS_MAX_EVENTS
             if status != STATUS_OK:
-                _stop(r, res, status, t, y)
+                _stop(r, res, np.int64(status), t, y)
                 res[r, RES_WORST] = i
                 break
         if status != STATUS_OK:
             break
     if ks == 0 and ts.shape[0] > 0 and ts[0] <= edge_above(tseg[0]):
         # stopped before the first step: keep the initial state as the one sample
-        for k in range(n):
+        for k in range(y.shape[0]):
             y[k] = y0[r, k]
         _store(r, 0, ts[0], y, modes, mems, ctx, fp[r, 0], ip[0, IP_ADAPTING], wk, ts[ts.shape[0] - 1],
                out, res)
