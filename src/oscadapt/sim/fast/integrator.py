@@ -235,15 +235,12 @@ _ENTRY = types.void(types.int64, types.int64[:, ::1], types.int64[:, ::1], types
                     types.float64[:, :, ::1], types.int64[:, ::1], _WORK, types.boolean)
 
 
-# the one compiled entry, called from Python for each run (:func:`run_runs`): an entry calling a
-# separately compiled driver optimizes the driver's code again when it links it (9 s on a
-# cold start, and as much for a second entry)
-@njit(_ENTRY, cache=True, nogil=True, _nrt=False, error_model="numpy")
-def run_one(r, addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, work, interruptible):
-    """Integrate run ``r`` over all segments (see the module docstring) without the GIL, in
-    the work arrays ``work`` (:func:`work_arrays`); see :func:`run_runs` for the arguments.
-    With ``interruptible``, every ``INTERRUPT_EVERY`` steps it takes the GIL and lets Python
-    handle pending signals (``PyErr_CheckSignals``), so Ctrl-C stops the run with
+@njit(_nrt=False, error_model="numpy")
+def _drive(r, addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, work, interruptible):
+    """Integrate run ``r`` over all segments (see the module docstring), in the work arrays
+    ``work`` (:func:`work_arrays`); see :func:`run_runs` for the arguments. With
+    ``interruptible``, every ``INTERRUPT_EVERY`` steps it takes the GIL and lets Python handle
+    pending signals (``PyErr_CheckSignals``), so Ctrl-C stops the run with
     ``STATUS_INTERRUPTED``."""
     fns = _functions(addresses)
     signals = (interruptible, _check_signals_at(addresses[9, 0], 0), _clear_error_at(addresses[10, 0], 0),
@@ -384,6 +381,16 @@ def run_one(r, addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag
         _store(r, 0, ts[0], y, modes, mems, ctx, fp[r, 0], ip[0, IP_ADAPTING], wk, ts[ts.shape[0] - 1],
                out, res)
     cnt[D_EVENTS] = nev
+
+
+# The one compiled entry, called from Python for each run (:func:`run_runs`) and cached. It links
+# the driver's optimized code and optimizes it once more: that costs about 9 s of a cold start,
+# and the machine code is 5 to 8% faster than the driver's optimized once (W1 and W3 measured
+# in one process, alternating). No other entry may call _drive: each would compile it again.
+@njit(_ENTRY, cache=True, nogil=True, _nrt=False, error_model="numpy")
+def run_one(r, addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, work, interruptible):
+    """:func:`_drive` without the GIL (see :func:`run_runs`)."""
+    _drive(r, addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, work, interruptible)
 
 
 def work_arrays(n: int, slot: np.ndarray) -> tuple:
