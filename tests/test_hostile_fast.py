@@ -176,38 +176,28 @@ def test_sigint_stops_a_batch_within_a_second():
     assert time.monotonic() - t0 < 2.0 and "KeyboardInterrupt" in err
 
 
-def test_single_runs_and_threaded_batches_run_one_compiled_entry(monkeypatch):
-    """Single runs and a batch on threads call the same compiled entry with the same types:
-    a second entry, or the same one typed twice, compiled the whole integrator again on a
-    first batch (80 to 86 s). Each thread runs its slices in work arrays of its own, and the
-    batch's runs equal the same runs made one at a time."""
+def test_a_threaded_batch_compiles_its_entry_on_the_calling_thread(monkeypatch):
+    """The batch entry is compiled lazily (about 15 s, once per installation). That must happen
+    on the calling thread, where Ctrl-C stops it at once: in a worker, the pool would wait for
+    the compile to end before the KeyboardInterrupt got out (13 s measured, over 30 s on a
+    loaded machine)."""
     import threading
 
-    from oscadapt.sim.fast import engine, integrator
+    from oscadapt.sim.fast import engine
 
     calls = []
-    real = integrator.run_one
+    real = engine.run_released
 
     def recorded(*args):
-        calls.append((threading.current_thread().name, args[13]))  # kept: ids stay distinct
+        calls.append((threading.current_thread() is threading.main_thread(), args[3].shape[0]))
         return real(*args)
 
-    oa.simulate(oa.load_scenario("hardening-spring"), engine="fast")
-    monkeypatch.setattr(integrator, "run_one", recorded)
+    monkeypatch.setattr(engine, "run_released", recorded)
     monkeypatch.setattr(engine.numba, "get_num_threads", lambda: 2)
-    values = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]
-    summary = oa.simulate_many("hardening-spring", {"controller.lambda3": values}, summary=True)
-    assert len(calls) == len(values) and summary.status.tolist() == ["ok"] * len(values)
-    assert {name for name, _ in calls} != {threading.main_thread().name}
-    by_thread = {}
-    for name, work in calls:
-        by_thread.setdefault(id(work), set()).add(name)
-    assert all(len(names) == 1 for names in by_thread.values())  # no work arrays shared
-    assert len(real.signatures) == 1 and len(real.overloads) == 1
-    one = oa.simulate(oa.load_scenario("hardening-spring").with_overrides({"controller.lambda3": 3.0}),
-                      engine="fast")
-    assert summary.steps[2] == one.diagnostics["steps"]
-    assert summary.final_abs_x1[2] == abs(one["x1"][-1])
+    summary = oa.simulate_many("hardening-spring", {"controller.lambda3": [1.0, 2.0, 3.0, 4.0]},
+                               summary=True)
+    assert calls[0] == (True, 0)  # first: no runs, on this thread
+    assert sum(n for _, n in calls) == 4 and summary.status.tolist() == ["ok"] * 4
 
 
 def test_sigint_stops_a_long_fast_run_exit_130(tmp_path):

@@ -106,10 +106,9 @@ class LoopCode:
 
     @property
     def addresses(self) -> np.ndarray:
-        """The addresses (numba's C wrapper, native function) of the nine compiled loop
+        """The addresses (numba's C wrapper, native function) of the eight compiled loop
         functions, in the order the integrator takes them (the module stays loaded, so they
-        stay valid), then of Python's ``PyErr_CheckSignals``, ``PyErr_Clear``,
-        ``PyGILState_Ensure`` and ``PyGILState_Release``."""
+        stay valid), then of Python's ``PyErr_CheckSignals`` and ``PyErr_Clear``."""
         key = self.key
         if key not in _ADDRESSES:
             module = self.module()
@@ -117,8 +116,7 @@ class LoopCode:
                      _get_jit_address(getattr(module, name), sig))
                     for name, sig in zip(_DECORATORS, SIGNATURES)]
             rows += [(ctypes.cast(fn, ctypes.c_void_p).value, 0)
-                     for fn in (ctypes.pythonapi.PyErr_CheckSignals, ctypes.pythonapi.PyErr_Clear,
-                               ctypes.pythonapi.PyGILState_Ensure, ctypes.pythonapi.PyGILState_Release)]
+                     for fn in (ctypes.pythonapi.PyErr_CheckSignals, ctypes.pythonapi.PyErr_Clear)]
             _ADDRESSES[key] = np.array(rows, dtype=np.int64)
         return _ADDRESSES[key]
 

@@ -5,12 +5,9 @@ with the run's summary metrics)."""
 
 from __future__ import annotations
 
-import numpy as np
-
 from .codes import (
     META_GAIN_HI, META_GAIN_LO, META_NCOL, R_MS, R_ROW, RES_ERR_FINAL, RES_ERR_LAST,
     RES_FINAL_X1, RES_FINAL_X2, RES_LAST_ABOVE, RES_MAX_GAIN, RES_MAX_U, RES_N_SAMPLES,
-    RES_STATUS, RES_T_STOP, RES_WORST, RES_WORST_VALUE, STATUS_OK,
 )
 from .kernel import _hot_sums, _inline, _record_row, edge_above, edge_below
 from .field import _with_sliding
@@ -103,24 +100,6 @@ def _dense(dop, tt, t0, h, y0, Q, out):
         return
     for k in range(y0.shape[0]):
         out[k] = y0[k] + h * x * (Q[0, k] + x * (Q[1, k] + x * (Q[2, k] + x * Q[3, k])))
-
-@_inline
-def _reset_results(r, res, t_end):
-    """Run ``r``'s row of ``res`` before its first sample: status ok at ``t_end``, no worst
-    state, and the summary metrics that :func:`_store` updates at their starting values."""
-    res[r, RES_STATUS] = STATUS_OK
-    res[r, RES_T_STOP] = t_end
-    res[r, RES_WORST] = -1
-    res[r, RES_WORST_VALUE] = np.nan
-    res[r, RES_FINAL_X1] = np.nan
-    res[r, RES_FINAL_X2] = np.nan
-    res[r, RES_ERR_FINAL] = 0.0
-    res[r, RES_MAX_U] = 0.0
-    res[r, RES_N_SAMPLES] = 0
-    res[r, RES_LAST_ABOVE] = -np.inf
-    res[r, RES_MAX_GAIN] = 0.0
-    res[r, RES_ERR_LAST] = np.nan
-
 
 @_inline
 def _store(r, ks, tk, yk, modes, mems, ctx, p, ad, wk, t_final, out, res):

@@ -15,7 +15,7 @@ from ..schedule import Schedule
 from ..trajectory import EventLog, Trajectory
 from . import codes as C
 from .encode import Encoded, encode_schedule
-from .integrator import run_runs
+from .integrator import run_released, run_serial
 
 #: The most runs per call of the batch entry, and the time a call should take: Ctrl-C is
 #: handled between calls (results do not depend on the chunking: runs are independent).
@@ -46,14 +46,14 @@ def allocate(n_runs: int, enc: Encoded, samples: bool, event_capacity: int):
 
 
 def call_entry(enc: Encoded, fp, y0, opt, out, res, evlog, diag, parallel: bool) -> None:
-    """Run the integrator (:func:`~.integrator.run_runs`) on every run.
+    """Run the integrator on every run.
 
     A single run, or a batch on one thread (``numba.get_num_threads()``), runs on the calling
-    thread, and Ctrl-C stops it within ``INTERRUPT_EVERY`` steps. A ``parallel`` batch on
-    several threads goes in chunks sized to take about :data:`CHUNK_SECONDS` each, every chunk
-    split into slices that a pool of that many threads runs at once (the runs go without the
-    GIL); Python handles Ctrl-C between chunks.
-    Results do not depend on the chunking: runs are independent.
+    thread with :func:`~.integrator.run_serial`, which lets Ctrl-C through every
+    ``INTERRUPT_EVERY`` steps. A ``parallel`` batch on several threads goes in chunks sized to
+    take about :data:`CHUNK_SECONDS` each, every chunk split into slices that a pool of that
+    many threads runs with :func:`~.integrator.run_released` (without the GIL); Python handles
+    Ctrl-C between chunks. Results do not depend on the chunking: runs are independent.
 
     Raises
     ------
@@ -64,15 +64,18 @@ def call_entry(enc: Encoded, fp, y0, opt, out, res, evlog, diag, parallel: bool)
     threads = numba.get_num_threads() if parallel else 1
     args = (enc.code.addresses, enc.code.slot, enc.ip)
     if threads == 1 or n == 1:
-        run_runs(*args, fp, enc.tseg, enc.ts, y0, opt, out, res, evlog, diag, True)
+        run_serial(*args, fp, enc.tseg, enc.ts, y0, opt, out, res, evlog, diag)
         if np.any(res[:, C.RES_STATUS] == C.STATUS_INTERRUPTED):
             raise KeyboardInterrupt
         return
 
     def piece(lo: int, hi: int) -> None:
-        run_runs(*args, fp[lo:hi], enc.tseg, enc.ts, y0[lo:hi], opt[lo:hi], out[lo:hi], res[lo:hi],
-                 evlog[lo:hi], diag[lo:hi], False)
+        run_released(*args, fp[lo:hi], enc.tseg, enc.ts, y0[lo:hi], opt[lo:hi], out[lo:hi],
+                     res[lo:hi], evlog[lo:hi], diag[lo:hi])
 
+    # no runs, on this thread: run_released is compiled (once per installation, about 15 s) or
+    # loaded here, where Ctrl-C stops it at once, not in a worker the pool would wait for
+    piece(0, 0)
     step, lo = threads, 0
     with ThreadPoolExecutor(max_workers=threads) as pool:
         while lo < n:

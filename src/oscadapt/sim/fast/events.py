@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from ...hybrid import SLIDE
 from .. import guard_model
 from ..guard_model import EXCURSION_ITERATIONS
@@ -78,7 +76,7 @@ def _event_value(e, evs, t, y, modes, mems, ctx, p, ad, wk, bound, scale):
         # through 0 (alpha reaches -1); these rates have no pole, alpha = -1 + 2a/(a - b) has
         mode = modes[i]
         modes[i] = evs[e, 4]
-        rate = _rate_along_flow(i, np.int64(-1), t, y, modes, mems, ctx, p, ad, wk)
+        rate = _rate_along_flow(i, -1, t, y, modes, mems, ctx, p, ad, wk)
         modes[i] = mode
         return rate
     g = _guard_value(i, evs[e, 1], modes[i], evs[e, 5] != 0, t, y, modes, mems, ctx, p, ad, wk[3])

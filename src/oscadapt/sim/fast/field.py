@@ -6,8 +6,6 @@ engine)."""
 
 from __future__ import annotations
 
-import numpy as np
-
 from ...hybrid import SLIDE
 from .codes import META_NMEM, META_NSLOT, R_MS, R_V, R_VD, SL_MEM_LO, SL_RATE, SL_SLIDES
 from .kernel import (
@@ -76,9 +74,9 @@ def _equivalent_unit(i, t, y, modes, mems, ctx, p, ad, wk):
     """Filippov's equivalent value of sliding slot ``i``."""
     mode = modes[i]
     modes[i] = -1
-    a = _rate_along_flow(i, np.int64(-1), t, y, modes, mems, ctx, p, ad, wk)
+    a = _rate_along_flow(i, -1, t, y, modes, mems, ctx, p, ad, wk)
     modes[i] = 1
-    b = _rate_along_flow(i, np.int64(-1), t, y, modes, mems, ctx, p, ad, wk)
+    b = _rate_along_flow(i, -1, t, y, modes, mems, ctx, p, ad, wk)
     modes[i] = mode
     return equivalent_value(a, b)
 

@@ -49,11 +49,10 @@ It mirrors the reference engine's hybrid loop:
 
 The discrete state is ``modes`` (one int per slot) and ``mems`` (the slots' memory values;
 for a sliding slot ``mems[MEM_LO]`` holds the equivalent value). ``wk`` (6 state-sized rows)
-is the integrator's scratch, ``s`` (rows ``R_*``) the loop functions'. The one entry point
-:func:`run_runs` runs closed loops one after the other, each with its own steps, without the
-GIL: a single run on the calling thread (taking the GIL every ``INTERRUPT_EVERY`` steps to let
-Ctrl-C through), a batch as slices on several threads at once; runs share no state, so the
-results are bit-identical whatever the number of threads.
+is the integrator's scratch, ``s`` (rows ``R_*``) the loop functions'. :func:`run_serial` runs
+closed loops one after the other, each with its own steps, on the calling thread;
+:func:`run_released` does the same without the GIL, so threads run slices of a batch in
+parallel; runs share no state, so the results are bit-identical whatever the number of threads.
 """
 
 from __future__ import annotations
@@ -70,20 +69,20 @@ from .codes import (
     INTERRUPT_EVERY, IP_ADAPTING, IP_EVENTS, IP_RECONCILE, META_MAX_EV, META_NMEM, META_NSLOT,
     META_WIDTH, METHOD_DOP853, METHOD_RODAS4, N_ROWS, OPT_ATOL, OPT_BOUND, OPT_GUARD_SAMPLES,
     OPT_MAX_EVENTS, OPT_MAX_STEP, OPT_MAX_STEPS, OPT_METHOD, OPT_MIN_STEP, OPT_RTOL,
-    RES_STATUS, RES_T_STOP, RES_WORST, RES_WORST_VALUE,
+    RES_ERR_FINAL, RES_ERR_LAST, RES_FINAL_X1, RES_FINAL_X2, RES_LAST_ABOVE, RES_MAX_GAIN,
+    RES_MAX_U, RES_N_SAMPLES, RES_STATUS, RES_T_STOP, RES_WORST, RES_WORST_VALUE,
     STATUS_DIVERGED, STATUS_FAILED, STATUS_INTERRUPTED, STATUS_MAX_EVENTS, STATUS_MAX_STEPS,
     STATUS_MIN_STEP, STATUS_OK, STATUS_ZENO,
 )
 from .kernel import (
-    _check_signals_at, _clear_error_at, _functions, _gil_ensure_at, _gil_release_at, _hot, _inline,
-    _interrupted, _ivec, _mat, _sample, _vec, edge_above,
+    _check_signals_at, _clear_error_at, _functions, _hot, _inline, _mat, _sample, _vec, edge_above,
     is_zeno, root_at_start, same_instant, too_short,
 )
 from .field import _is_sliding, _rhs
 from .transitions import _fire, _fire_pending, _initial_discrete, _reconcile
 from .stepsize import _initial_step
 from .steppers import _accepted_step, DOP_POWER
-from .dense import _dense, _dense_coefficients, _record, _reset_results, _store
+from .dense import _dense, _dense_coefficients, _record, _store
 from .events import _build_events, _earliest_event, _event_value, EV_DIVERGE, EV_GUARD
 
 
@@ -96,7 +95,7 @@ COMPILED_FROM = ("sim/fast/kernel.py", "sim/fast/field.py", "sim/fast/transition
                  "sim/fast/stepsize.py", "sim/fast/steppers.py", "sim/fast/dense.py",
                  "sim/fast/events.py", "sim/fast/codes.py", "sim/guard_model.py", "hybrid.py",
                  "jitable.py")
-COMPILED_FROM_DIGEST = "14d2f5e53c30a1a1"
+COMPILED_FROM_DIGEST = "6aea820d9653811c"
 
 
 def compiled_from_digest() -> str:
@@ -129,9 +128,7 @@ def _finite_and_size(y):
 
 @_hot
 def _stop(r, res, status, t, y):
-    """Record a stop with the offending state (the first non-finite one, else the largest).
-    Callers pass ``np.int64(status)``: a status just set to a constant is a literal, and each
-    literal would compile this function once more."""
+    """Record a stop with the offending state (the first non-finite one, else the largest)."""
     worst = 0
     for k in range(y.shape[0]):
         if not math.isfinite(y[k]):
@@ -150,35 +147,6 @@ def _stop(r, res, status, t, y):
 # input-relay's run (7240 pieces) took 18.3 ms against 15.6 ms for the one-function driver
 # (medians of 4 alternating children); inlined, 12.5 ms against 13.6 ms
 @_inline
-def _options(o):
-    """A run's budgets and tolerances from its row of ``opt``: rtol, atol, the divergence
-    bound, max events, max step, min step, max steps and the guard samples inside a step."""
-    return (o[OPT_RTOL], o[OPT_ATOL], o[OPT_BOUND], o[OPT_MAX_EVENTS], o[OPT_MAX_STEP],
-            o[OPT_MIN_STEP], o[OPT_MAX_STEPS], int(o[OPT_GUARD_SAMPLES]))
-
-
-@_inline
-def _method(o):
-    """(implicit: Rodas4, DOP853, the order of the error estimate, the stage that holds the
-    field at the step's end) of a run's method, from its row of ``opt``."""
-    implicit = o[OPT_METHOD] == METHOD_RODAS4
-    dop = o[OPT_METHOD] == METHOD_DOP853
-    return implicit, dop, 3 if implicit else (7 if dop else 4), 12 if dop else 6
-
-
-@_inline
-def _advance(ne, y, y_new, K, fsal, gbuf):
-    """Move to the end of an accepted step without an event: the state, the field there (first
-    same as last) and the events' values and rates (``gbuf`` rows 1 and 3 into rows 0 and 2)."""
-    for k in range(y.shape[0]):
-        y[k] = y_new[k]
-        K[0, k] = K[fsal, k]
-    for e in range(ne):
-        gbuf[0, e] = gbuf[1, e]
-        gbuf[2, e] = gbuf[3, e]
-
-
-@_inline
 def _enter_segment(seg, r, t, y, ip, modes, mems, ctx, p, ad, wk, evlog, nev, cap, bound, cnt):
     """The discrete state at the start of segment ``seg`` > 0: reconciled with the segment's
     loop where it changed, and at a sample instant after the jump of u and the controller's
@@ -193,7 +161,7 @@ def _enter_segment(seg, r, t, y, ip, modes, mems, ctx, p, ad, wk, evlog, nev, ca
             return True, nev
         _reconcile(t, y, modes, mems, ctx, p, ad, wk)
     if ip[seg, IP_RECONCILE] or ip[seg, IP_EVENTS]:
-        nev = _fire_pending(np.bool_(True), r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap, cnt)
+        nev = _fire_pending(True, r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap, cnt)
     return False, nev
 
 
@@ -227,41 +195,65 @@ def _start_piece(t, y, tb, h, retry_small, max_step, rtol, atol, order, evs, gbu
     return sliding, ne, big, n_guards, h
 
 
-#: The entry point's signature: fixed, so every loop structure runs the same compiled code.
-_WORK = types.Tuple((_mat, _mat, _mat, types.float64[:, :, ::1], _ivec, types.int64[:, ::1], _mat, _ivec,
-                     _vec, _mat, _mat))
-_ENTRY = types.void(types.int64, types.int64[:, ::1], types.int64[:, ::1], types.int64[:, ::1],
-                    types.float64[:, :, ::1], _vec, _vec, _mat, _mat, types.float64[:, :, ::1], _mat,
-                    types.float64[:, :, ::1], types.int64[:, ::1], _WORK, types.boolean)
+# cached itself (its file's digest covers every part it compiles in): an entry point compiled
+# later in another process (run_released, on a first batch) loads it instead of compiling it
+@njit(cache=True, _nrt=False, error_model="numpy")
+def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, piv, evs,
+         gbuf, modes, mems, wk, signals):
+    """Integrate run ``r`` over all segments (see the module docstring).
 
-
-@njit(_nrt=False, error_model="numpy")
-def _drive(r, addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, work, interruptible):
-    """Integrate run ``r`` over all segments (see the module docstring), in the work arrays
-    ``work`` (:func:`work_arrays`); see :func:`run_runs` for the arguments. With
-    ``interruptible``, every ``INTERRUPT_EVERY`` steps it takes the GIL and lets Python handle
-    pending signals (``PyErr_CheckSignals``), so Ctrl-C stops the run with
-    ``STATUS_INTERRUPTED``."""
-    fns = _functions(addresses)
-    signals = (interruptible, _check_signals_at(addresses[9, 0], 0), _clear_error_at(addresses[10, 0], 0),
-               _gil_ensure_at(addresses[11, 0], 0), _gil_release_at(addresses[12, 0], 0))
-    vec, K, Q, mats, piv, evs, gbuf, modes, mems, wk, s = work
-    ctx = (fns, slot, s)
+    ``vec`` (3, n), ``K`` (16, n), ``Q`` (DOP_POWER, n), ``mats`` (2, n, n), ``piv`` (n,), ``evs``
+    (MAX_EV, 6), ``gbuf`` (4, MAX_EV: values and rates of the events at both step ends), ``modes`` (NSLOT + 1,), ``mems`` (NMEM + 1,), ``wk``
+    (6, n) and the loop functions' ``ctx[2]`` (N_ROWS, WIDTH) are the run's work arrays,
+    allocated by the caller so that this loop runs without reference counting.
+    """
+    n = y0.shape[1]
     nseg = ip.shape[0]
-    rtol, atol, bound, max_events, max_step, min_step, max_steps, n_inside = _options(opt[r])
-    implicit, dop, order, fsal = _method(opt[r])
+    rtol = opt[r, OPT_RTOL]
+    atol = opt[r, OPT_ATOL]
+    bound = opt[r, OPT_BOUND]
+    max_events = opt[r, OPT_MAX_EVENTS]
+    max_step = opt[r, OPT_MAX_STEP]
+    min_step = opt[r, OPT_MIN_STEP]
+    max_steps = opt[r, OPT_MAX_STEPS]
+    n_inside = int(opt[r, OPT_GUARD_SAMPLES])
+    short = 0
+    implicit = opt[r, OPT_METHOD] == METHOD_RODAS4
+    dop = opt[r, OPT_METHOD] == METHOD_DOP853
+    order = 3 if implicit else (7 if dop else 4)
+    fsal = 12 if dop else 6
     cap = evlog.shape[1]
     ns = ts.shape[0]
-    y, y_new, ytmp = vec[0], vec[1], vec[2]
+    y = vec[0]
+    y_new = vec[1]
+    ytmp = vec[2]
+    g_old = gbuf[0]
+    g_new = gbuf[1]
+    r_old = gbuf[2]
+    r_new = gbuf[3]
     n_guards = 0
     old_rates = True
-    short = 0
-    for k in range(y.shape[0]):
+    finite0 = True
+    big0 = 0.0
+    for k in range(n):
         y[k] = y0[r, k]
-    finite0, big0 = _finite_and_size(y)
-    _reset_results(r, res, tseg[nseg])
+        finite0 = finite0 and math.isfinite(y[k])
+        big0 = max(big0, abs(y[k]))
+    res[r, RES_STATUS] = STATUS_OK
+    res[r, RES_T_STOP] = tseg[nseg]
+    res[r, RES_WORST] = -1
+    res[r, RES_WORST_VALUE] = np.nan
+    res[r, RES_FINAL_X1] = np.nan
+    res[r, RES_FINAL_X2] = np.nan
+    res[r, RES_ERR_FINAL] = 0.0
+    res[r, RES_MAX_U] = 0.0
+    res[r, RES_N_SAMPLES] = 0
+    res[r, RES_LAST_ABOVE] = -np.inf
+    res[r, RES_MAX_GAIN] = 0.0
+    res[r, RES_ERR_LAST] = np.nan
     cnt = diag[r]  # the run's counters (D_*), counted in place
-    cnt[:] = 0
+    for k in range(cnt.shape[0]):
+        cnt[k] = 0
 
     t = tseg[0]
     status = STATUS_OK
@@ -271,7 +263,7 @@ def _drive(r, addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag,
     _initial_discrete(t, y, modes, mems, ctx, fp[r, 0], ip[0, IP_ADAPTING], wk)
     if not finite0 or big0 > bound:
         status = STATUS_DIVERGED
-        _stop(r, res, np.int64(status), t, y)
+        _stop(r, res, status, t, y)
         nseg = 0
     h = -1.0
     # the counters and the flag passed to helpers start as variables of their types, not as
@@ -294,7 +286,7 @@ def _drive(r, addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag,
                                            cap, bound, cnt)
             if diverged:
                 status = STATUS_DIVERGED
-                _stop(r, res, np.int64(status), t, y)
+                _stop(r, res, status, t, y)
                 break
         tb = tseg[seg + 1]
         last = seg == nseg - 1
@@ -314,17 +306,18 @@ def _drive(r, addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag,
                                                p, ad, wk, cnt)
             if hh < 0.0:
                 status = STATUS_FAILED
-                _stop(r, res, np.int64(status), t, y)
+                _stop(r, res, status, t, y)
                 break
             cnt[D_STEPS] += 1
             short = short + 1 if hh < min_step else 0
             if cnt[D_STEPS] > max_steps or too_short(short):
                 status = STATUS_MAX_STEPS if cnt[D_STEPS] > max_steps else STATUS_MIN_STEP
-                _stop(r, res, np.int64(status), t, y)
+                _stop(r, res, status, t, y)
                 break
-            if signals[0] and cnt[D_STEPS] % INTERRUPT_EVERY == 0 and _interrupted(signals):
+            if signals[0] and cnt[D_STEPS] % INTERRUPT_EVERY == 0 and signals[1]() != 0:
+                signals[2]()  # the KeyboardInterrupt is raised again by the caller
                 status = STATUS_INTERRUPTED
-                _stop(r, res, np.int64(status), t, y)
+                _stop(r, res, status, t, y)
                 break
             # -- events: the earliest sign change in its direction, located on the dense output --
             ie, te, have_q, new_rates = _earliest_event(ne, evs, gbuf, n_guards == 0, old_rates, n_inside,
@@ -338,14 +331,26 @@ def _drive(r, addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag,
                                                            modes, mems, ctx, sliding, p, ad, wk)
                     ks = _record(r, ks, t_new, last and t_new == tb, t, hh, y, Q, dop, modes, mems,
                                  ctx, sliding, p, ad, wk, ts, out, res)
-                _advance(ne, y, y_new, K, fsal, gbuf)
-                t, h, old_rates = t_new, h_next, new_rates
+                t = t_new
+                for k in range(n):
+                    y[k] = y_new[k]
+                    K[0, k] = K[fsal, k]
+                for e in range(ne):
+                    g_old[e] = g_new[e]
+                    r_old[e] = r_new[e]
+                old_rates = new_rates
+                h = h_next
                 continue
-            ks = _record(r, ks, te, np.bool_(False), t, hh, y, Q, dop, modes, mems, ctx, sliding, p, ad, wk, ts, out,
+            ks = _record(r, ks, te, False, t, hh, y, Q, dop, modes, mems, ctx, sliding, p, ad, wk, ts, out,
                          res)
-            _dense(dop, te, t, hh, y, Q, y)
-            finite, _ = _finite_and_size(y)
-            t, h, restart = te, hh, True
+            _dense(dop, te, t, hh, y, Q, ytmp)
+            t = te
+            finite = True
+            for k in range(n):
+                y[k] = ytmp[k]
+                finite = finite and math.isfinite(y[k])
+            h = hh
+            restart = True
             if root_at_start(te, t_piece) and not retry_small:
                 # a root at the restart point itself: a guard sits on its surface there and a
                 # large first step crossed it again later; retry with a tiny first step
@@ -355,52 +360,41 @@ def _drive(r, addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag,
             kind = evs[ie, 2]
             if kind == EV_DIVERGE or not finite:
                 status = STATUS_DIVERGED if finite else STATUS_FAILED
-                _stop(r, res, np.int64(status), t, y)
+                _stop(r, res, status, t, y)
                 break
             i = evs[ie, 0]
             nev = _fire(r, i, evs[ie, 1], evs[ie, 4], kind == EV_GUARD, t, y, modes, mems, ctx, p, ad,
                         wk, evlog, nev, cap, cnt)
             # guards crossed at the same instant
-            nev = _fire_pending(np.bool_(False), r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap, cnt)
-            same_time = same_time + 1 if same_instant(t, last_event_t) else 0
+            nev = _fire_pending(False, r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap, cnt)
+            if same_instant(t, last_event_t):
+                same_time += 1
+                if is_zeno(same_time):
+                    status = STATUS_ZENO
+            else:
+                same_time = 0
             last_event_t = t
-            if is_zeno(same_time):
-                status = STATUS_ZENO
             if nev > max_events:
                 status = STATUS_MAX_EVENTS
             if status != STATUS_OK:
-                _stop(r, res, np.int64(status), t, y)
+                _stop(r, res, status, t, y)
                 res[r, RES_WORST] = i
                 break
         if status != STATUS_OK:
             break
     if ks == 0 and ts.shape[0] > 0 and ts[0] <= edge_above(tseg[0]):
         # stopped before the first step: keep the initial state as the one sample
-        for k in range(y.shape[0]):
+        for k in range(n):
             y[k] = y0[r, k]
         _store(r, 0, ts[0], y, modes, mems, ctx, fp[r, 0], ip[0, IP_ADAPTING], wk, ts[ts.shape[0] - 1],
                out, res)
     cnt[D_EVENTS] = nev
 
 
-# The one compiled entry, called from Python for each run (:func:`run_runs`) and cached. It links
-# the driver's optimized code and optimizes it once more: that costs about 9 s of a cold start,
-# and the machine code is 5 to 8% faster than the driver's optimized once (W1 and W3 measured
-# in one process, alternating). No other entry may call _drive: each would compile it again.
-@njit(_ENTRY, cache=True, nogil=True, _nrt=False, error_model="numpy")
-def run_one(r, addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, work, interruptible):
-    """:func:`_drive` without the GIL (see :func:`run_runs`)."""
-    _drive(r, addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, work, interruptible)
-
-
-def work_arrays(n: int, slot: np.ndarray) -> tuple:
-    """The work arrays of :func:`run_runs` for states of size ``n`` and a loop's ``slot``
-    table: ``vec`` (3, n), ``K`` (16, n), ``Q`` (DOP_POWER, n), ``mats`` (2, n, n), ``piv``
-    (n,), ``evs`` (MAX_EV, 6), ``gbuf`` (4, MAX_EV: values and rates of the events at both step
-    ends), ``modes`` (NSLOT + 1,), ``mems`` (NMEM + 1,), ``wk`` (6, n) and the loop functions'
-    rows ``s`` (N_ROWS, WIDTH). Allocated by the caller, so that the entry runs without
-    reference counting; one set serves the runs of one call one after the other
-    (:func:`fresh`), and threads running at once need one each."""
+@njit(inline="always", error_model="numpy")
+def _work_arrays(n, slot):
+    """A run's work arrays for :func:`_run` (``vec`` to ``wk``, then the loop functions'
+    rows), fresh for each run."""
     max_ev = slot[0, META_MAX_EV]
     return (np.empty((3, n)), np.empty((16, n)), np.empty((DOP_POWER, n)), np.empty((2, n, n)),
             np.empty(n, dtype=np.int64), np.zeros((max_ev, 6), dtype=np.int64), np.empty((4, max_ev)),
@@ -408,29 +402,24 @@ def work_arrays(n: int, slot: np.ndarray) -> tuple:
             np.zeros((6, n)), np.zeros((N_ROWS, slot[0, META_WIDTH])))
 
 
-def fresh(work: tuple) -> None:
-    """Set the work arrays that a run expects to start at zero (``evs``, ``modes``, ``mems``,
-    ``wk``, ``s``; :func:`work_arrays` makes them so) back to zero for the next run."""
-    for k in (5, 7, 8, 9, 10):
-        work[k].fill(0)
+#: The entry points' signature: fixed, so every loop structure runs the same compiled code.
+_ENTRY = types.void(types.int64[:, ::1], types.int64[:, ::1], types.int64[:, ::1], types.float64[:, :, ::1],
+                    _vec, _vec, _mat, _mat, types.float64[:, :, ::1], _mat,
+                    types.float64[:, :, ::1], types.int64[:, ::1])
 
 
-def run_runs(addresses: np.ndarray, slot: np.ndarray, ip: np.ndarray, fp: np.ndarray, tseg: np.ndarray,
-             ts: np.ndarray, y0: np.ndarray, opt: np.ndarray, out: np.ndarray, res: np.ndarray,
-             evlog: np.ndarray, diag: np.ndarray, interruptible: bool) -> None:
-    """Integrate the runs ``r = 0 .. N-1`` one after the other with :func:`run_one`, in one set
-    of work arrays. The runs go without the GIL, so Python threads can run disjoint slices of
-    a batch at once (:func:`oscadapt.sim.fast.engine.call_entry`). With ``interruptible``
-    (runs on the main thread), Ctrl-C stops the run it falls in with ``STATUS_INTERRUPTED``, and
-    the runs after it are not started.
+@njit(_ENTRY, cache=True, error_model="numpy")
+def run_serial(addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
+    """Integrate the runs ``r = 0 .. N-1`` one after the other on the calling thread, holding
+    the GIL: every ``INTERRUPT_EVERY`` steps it lets Python handle pending signals
+    (``PyErr_CheckSignals``), so Ctrl-C stops the run with ``STATUS_INTERRUPTED``.
 
     Parameters
     ----------
-    addresses : int64 (13, 2)
-        The addresses (C wrapper, native function) of the nine loop functions of the loop's
-        structure, in the order of :data:`SIGNATURES`, then of ``PyErr_CheckSignals``,
-        ``PyErr_Clear``, ``PyGILState_Ensure`` and ``PyGILState_Release``
-        (:attr:`LoopCode.addresses <oscadapt.sim.fast.codegen.LoopCode.addresses>`).
+    addresses : int64 (10, 2)
+        The addresses (C wrapper, native function) of the eight loop functions of the loop's
+        structure, in the order of :data:`SIGNATURES`, then of ``PyErr_CheckSignals`` and
+        ``PyErr_Clear`` (:attr:`LoopCode.addresses <oscadapt.sim.fast.codegen.LoopCode.addresses>`).
     slot : int64 (1 + NSLOT, N_SLOTCOL)
         The loop's sizes (row 0, ``META_*``) and per-slot flags (``SL_*``).
     ip : int64 (nseg, N_IP)
@@ -453,13 +442,30 @@ def run_runs(addresses: np.ndarray, slot: np.ndarray, ip: np.ndarray, fp: np.nda
         Switching events (t, slot, mode before, mode after), the first ``cap`` of them.
     diag : int64 (N, N_DIAG)
         Counters (written).
-    interruptible : bool
-        Let Ctrl-C stop the runs (only the main thread receives it).
     """
-    work = work_arrays(y0.shape[1], slot)
+    fns = _functions(addresses)
+    # np.bool_: a bool variable, not a literal, so that both entry points call the same _run
+    # (a literal True and False would type two, and a first batch would compile it again)
+    signals = (np.bool_(True), _check_signals_at(addresses[9, 0], 0), _clear_error_at(addresses[10, 0], 0))
     for r in range(fp.shape[0]):
-        if r > 0:
-            fresh(work)
-        run_one(r, addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, work, interruptible)
-        if interruptible and res[r, RES_STATUS] == STATUS_INTERRUPTED:
-            break
+        vec, K, Q, mats, piv, evs, gbuf, modes, mems, wk, s = _work_arrays(y0.shape[1], slot)
+        _run(r, (fns, slot, s), ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, piv,
+             evs, gbuf, modes, mems, wk, signals)
+
+
+# compiled on its first call (a batch on several threads), with the types of run_serial's
+# signature: a process that only runs single runs (reproduce, the CLI) never compiles it
+@njit(cache=True, nogil=True, error_model="numpy")
+def run_released(addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag):
+    """:func:`run_serial` without the GIL, for batches: Python threads run disjoint slices of
+    a batch at once (:func:`oscadapt.sim.fast.engine.call_entry`). It cannot look at signals;
+    callers run big batches in chunks and let Python handle Ctrl-C between them. It calls the
+    same cached driver as :func:`run_serial` (a ``prange`` entry recompiled the whole
+    integrator), so a first batch after single runs compiles this entry alone: 8.1 s, against
+    80 to 86 s when the two entries typed the driver differently."""
+    fns = _functions(addresses)
+    signals = (np.bool_(False), _check_signals_at(addresses[9, 0], 0), _clear_error_at(addresses[10, 0], 0))
+    for r in range(fp.shape[0]):
+        vec, K, Q, mats, piv, evs, gbuf, modes, mems, wk, s = _work_arrays(y0.shape[1], slot)
+        _run(r, (fns, slot, s), ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, piv,
+             evs, gbuf, modes, mems, wk, signals)

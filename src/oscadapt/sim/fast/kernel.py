@@ -130,11 +130,9 @@ def _function_at(sig):
 
 (_eval_at, _values_at, _inputs_at, _record_at, _switch_at, _surface_at, _latch_at,
  _start_at, _sample_at) = (_function_at(sig) for sig in SIGNATURES)
-#: Python's C API functions the entry calls to let Ctrl-C through (:func:`_interrupted`).
+#: Python's C API functions the single-run entry calls to let Ctrl-C through.
 _check_signals_at = _function_at(types.int32())
 _clear_error_at = _function_at(types.void())
-_gil_ensure_at = _function_at(types.int32())
-_gil_release_at = _function_at(types.void(types.int32))
 
 
 @njit(error_model="numpy")
@@ -206,21 +204,6 @@ _hot = njit(_nrt=False, error_model="numpy")
 #: error estimate), the interpolants' coefficients, the sampling on them and Brent's method on
 #: them carry these flags: nothing in them depends on the order of additions.
 _hot_sums = njit(_nrt=False, error_model="numpy", fastmath={"reassoc", "contract"})
-
-
-@_hot
-def _interrupted(signals):
-    """Whether Ctrl-C was pressed: with the GIL taken (``PyGILState_Ensure``: the entry runs
-    without it), Python runs its pending signal handlers (``PyErr_CheckSignals``); the
-    KeyboardInterrupt that SIGINT's raises is cleared (the caller raises it again) and the GIL
-    given back. ``signals``: (interruptible, check, clear, ensure, release)."""
-    state = signals[3]()
-    hit = signals[1]() != 0
-    if hit:
-        signals[2]()
-    signals[4](state)
-    return hit
-
 
 #: The hybrid semantics' decisions, written once in :mod:`oscadapt.hybrid` (the reference engine
 #: calls the same functions as Python), compiled in here.

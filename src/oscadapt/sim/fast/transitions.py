@@ -6,8 +6,6 @@ another switch) and the event log. Each decision is one of :mod:`oscadapt.hybrid
 
 from __future__ import annotations
 
-import numpy as np
-
 from ...hybrid import SLIDE
 from .codes import (
     D_GRAZINGS, D_SLIDING, META_NMEM, META_NSLOT, R_MO, R_V, R_VD, SL_MEM_HI, SL_MEM_LO, SL_MEMORY, SL_NGUARDS,
@@ -135,7 +133,7 @@ def _fire_pending(jumps, r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap, 
             i, j, target = _coincident(t, y, modes, mems, ctx, p, ad, wk)
         if i < 0:
             break
-        nev = _fire(r, i, j, target, np.bool_(True), t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap, cnt)
+        nev = _fire(r, i, j, target, True, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap, cnt)
     return nev
 
 
