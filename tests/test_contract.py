@@ -284,6 +284,8 @@ def test_the_stop_messages_are_written_once():
     (abs, "not a plain Python function"),
     (np.sin, "not a plain Python function"),
     (dict, "not a plain Python function"),
+    (np.zeros((400, 400)), "not a plain Python function"),
+    ("x" * 100_000, "not a plain Python function"),
     (lambda x, **kw: x, "takes \\*\\*kwargs"),
 ])
 def test_helper_refuses_what_numba_cannot_compile_at_once(thing, why):
@@ -292,3 +294,4 @@ def test_helper_refuses_what_numba_cannot_compile_at_once(thing, why):
     with pytest.raises(TypeError, match=why) as err:
         helper(thing)
     assert str(err.value).startswith("helper: fn = ") and "\n" not in str(err.value)
+    assert len(str(err.value)) < 300

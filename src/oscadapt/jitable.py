@@ -9,6 +9,7 @@ their helpers without reaching the rest of the package.
 from __future__ import annotations
 
 import inspect
+import reprlib
 import types
 
 #: The helpers marked with :func:`helper`, not yet registered with numba (until the first
@@ -36,8 +37,9 @@ def helper(fn):
         ``**kwargs``.
     """
     if not isinstance(fn, types.FunctionType):
-        raise TypeError(f"helper: fn = {fn!r} is not a plain Python function; mark the function "
-                        "itself (def ...), not a class, builtin, method or compiled function")
+        shown = " ".join(reprlib.repr(fn).split())  # bounded, one line (an array's repr is neither)
+        raise TypeError(f"helper: fn = {shown} ({type(fn).__name__}) is not a plain Python function; "
+                        "mark the function itself (def ...), not a class, builtin, method or compiled function")
     if any(p.kind is p.VAR_KEYWORD for p in inspect.signature(fn).parameters.values()):
         raise TypeError(f"helper: fn = {fn.__qualname__} takes **kwargs, which numba cannot compile; "
                         "give it positional parameters only")

@@ -95,7 +95,7 @@ COMPILED_FROM = ("sim/fast/kernel.py", "sim/fast/field.py", "sim/fast/transition
                  "sim/fast/stepsize.py", "sim/fast/steppers.py", "sim/fast/dense.py",
                  "sim/fast/events.py", "sim/fast/codes.py", "sim/guard_model.py", "hybrid.py",
                  "jitable.py")
-COMPILED_FROM_DIGEST = "6aea820d9653811c"
+COMPILED_FROM_DIGEST = "8eab58829291b836"
 
 
 def compiled_from_digest() -> str:
