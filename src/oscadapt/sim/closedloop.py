@@ -13,6 +13,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,9 +25,23 @@ from ..nonlinear import SLIDE, Saturation
 from ..plants.base import Slot
 
 
+#: Up to this many states (a vector) :func:`magnitude` reduces a Python list: numpy's reduction costs about
+#: 2.5 us whatever the size, four times the list's for a loop's few states.
+_SMALL = 32
+
+
 def magnitude(y: np.ndarray) -> float:
-    """max |y_i| of a float array (the scale of the hybrid tolerances)."""
-    return float(np.abs(y).max())
+    """max |y_i| of a float array (the scale of the hybrid tolerances; nan where any y_i is).
+
+    Evaluated at every step end and on every guard's dense output, so a small state is reduced
+    as a list."""
+    if y.ndim != 1 or y.size > _SMALL:
+        return float(np.abs(y).max())
+    values = y.tolist()
+    m = max(map(abs, values))
+    if math.isnan(sum(values)) and any(map(math.isnan, values)):  # max() skips a nan
+        return math.nan
+    return m
 
 
 def rate_along(fn, t: float, y: np.ndarray, f: np.ndarray) -> float:
@@ -412,7 +427,8 @@ class _Wiring:
     def _error(self, t, y):
         """(r_des, r_des', x as the controller measures it, its controller states c)."""
         r0, r1 = float(self.level(t, 0)), float(self.level(t, 1))
-        return r0, r1, self._measured(t, 0, y[0] - r0, y[1] - r1), y[self.npl:self.npl + self.nc]
+        y0, y1 = y[:2].tolist()  # Python floats: cheaper to subtract and to make an array of
+        return r0, r1, self._measured(t, 0, y0 - r0, y1 - r1), y[self.npl:self.npl + self.nc]
 
     def _values(self, t, y, x, c):
         """(u, the plant's input, the slots' inputs v)."""

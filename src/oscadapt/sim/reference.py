@@ -195,7 +195,7 @@ def dop853_at(interp, t: float) -> np.ndarray:
     w3 = w2 * a
     w4 = w3 * x
     w5 = w4 * a
-    return interp.y_old + np.array((x, w1, w2, w3, w4, w5, w5 * x)) @ interp.F
+    return interp.y_old + np.dot((x, w1, w2, w3, w4, w5, w5 * x), interp.F)
 
 
 class _Budget:
