@@ -14,7 +14,13 @@ in the same process and alternating rounds:
   method, tolerances and samples): its run time, its evaluations and its cost per evaluation,
   the peer the engine's end-to-end time is compared with.
 
-Both are CPU times of the process (``time.process_time``): on a shared machine they are less
+And for W1 (hardening-spring, one run with its 4001 samples, as benchmarks/run.py defines
+it), the reference engine's end-to-end run against ``solve_ivp`` on the plain right-hand side of
+``peers.py`` (per segment, the same method and tolerances): once with the same samples
+(``t_eval``), the same work, and once without them (the final state only), each with its error
+against ``peers.reference_solution`` (DOP853 at rtol 1e-12).
+
+All are CPU times of the process (``time.process_time``): on a shared machine they are less
 disturbed by other processes than wall time.
 
 Their ratio does not depend on how fast the machine is at that hour. With ``--baseline DIR``
@@ -95,8 +101,30 @@ def by_hand():
         t, y, mode, switches = float(sol.t_events[0][0]), sol.y_events[0][0], -mode, switches + 1
 
 
+sys.path.insert(0, sys.argv[2])  # benchmarks/: peers.py
+import peers
+
+w1 = oa.load_scenario("hardening-spring").schedule()
+w1_segs, w1_y0, w1_t = peers.hardening_segments()
+w1_exact = peers.reference_solution(w1_segs, w1_y0, w1_t)
+
+
+def w1_by_hand(samples):
+    # solve_ivp per segment on the plain right-hand side: the samples by t_eval, or none
+    y, rows, nfev = w1_y0.copy(), [], 0
+    for seg in w1_segs:
+        inside = w1_t[(w1_t >= seg["t0"]) & (w1_t <= seg["t1"])] if samples else None
+        sol = solve_ivp(peers.plain_rhs, (seg["t0"], seg["t1"]), y, method=w1.options.method,
+                        rtol=w1.options.rtol, atol=w1.options.atol, max_step=w1.options.max_step,
+                        t_eval=inside, args=(seg,))
+        nfev += sol.nfev
+        y = sol.y[:, -1]
+        rows.append(sol.y.T[:-1] if samples and seg is not w1_segs[-1] else sol.y.T)
+    return nfev, (np.concatenate(rows) if samples else y)
+
+
 rounds = int(sys.argv[1])
-runs, plains, hands = [], [], []
+runs, plains, hands, w1_runs, w1_hands, w1_finals = [], [], [], [], [], []
 for _ in range(rounds):
     t0 = time.process_time()
     traj = simulate_reference(schedule)
@@ -107,18 +135,38 @@ for _ in range(rounds):
     n = 20000
     plains.append(min(timeit.repeat(lambda: plain(0.3, y0), number=n, repeat=5,
                                     timer=time.process_time)) / n)
+    t0 = time.process_time()
+    w1_traj = simulate_reference(w1)
+    w1_runs.append(time.process_time() - t0)
+    t0 = time.process_time()
+    w1_hand = w1_by_hand(True)
+    w1_hands.append(time.process_time() - t0)
+    t0 = time.process_time()
+    w1_final = w1_by_hand(False)
+    w1_finals.append(time.process_time() - t0)
 d = traj.diagnostics
+w1_states = np.column_stack([w1_traj[name] for name in ("r", "rdot", "K1", "K2", "phi")])
 print(json.dumps({"run_s": min(runs), "nfev": d["nfev"], "steps": d["steps"],
                   "events": d["events"], "plain_s": min(plains), "status": traj.status,
                   "hand_s": min(hands), "hand_nfev": hand[0], "hand_switches": hand[1],
                   "hand_r_end": hand[2], "hand_K1_end": hand[3],
-                  "r_end": float(traj["r"][-1]), "K1_end": float(traj["K1"][-1])}))
+                  "r_end": float(traj["r"][-1]), "K1_end": float(traj["K1"][-1]),
+                  "w1_s": min(w1_runs), "w1_nfev": w1_traj.diagnostics["nfev"],
+                  "w1_samples": int(w1_traj.t.size),
+                  "w1_err": float(abs(w1_states[-1, 0] - w1_exact[-1, 0])),
+                  "w1_err_max": float(np.max(np.abs(w1_states - w1_exact))),
+                  "w1_hand_s": min(w1_hands), "w1_hand_nfev": w1_hand[0],
+                  "w1_hand_samples": int(len(w1_hand[1])),
+                  "w1_hand_err": float(abs(w1_hand[1][-1, 0] - w1_exact[-1, 0])),
+                  "w1_hand_err_max": float(np.max(np.abs(w1_hand[1] - w1_exact))),
+                  "w1_final_s": min(w1_finals), "w1_final_nfev": w1_final[0],
+                  "w1_final_err": float(abs(w1_final[1][0] - w1_exact[-1, 0]))}))
 '''
 
 
 def child(src: Path, rounds: int) -> dict:
     env = {**os.environ, "PYTHONPATH": str(src)}
-    out = subprocess.run([sys.executable, "-c", CHILD, str(rounds)], env=env, check=True,
+    out = subprocess.run([sys.executable, "-c", CHILD, str(rounds), str(HERE)], env=env, check=True,
                          capture_output=True, text=True).stdout
     return json.loads(out.strip().splitlines()[-1])
 
@@ -180,6 +228,19 @@ def main(argv=None) -> int:
               "of the band edge inside it and takes its samples from the dense output; solve_ivp by hand "
               "does none of that and starts each restart with a new solver and an initial-step search "
               f"({here['hand_nfev'] / here['nfev']:.2f} times the evaluations)."]
+    lines += ["", "W1 (hardening-spring, one run with its 4001 samples), in the same child: the reference "
+                  "engine against `solve_ivp` on the plain right-hand side of `peers.py`, per segment, "
+                  f"{here['w1_hand_samples']} samples by `t_eval` (the same work) or none; errors in r "
+                  "against DOP853 at rtol 1e-12:", "",
+              "| | run | nfev | samples | error at t = 40 | max error over the samples | reference engine / this |",
+              "|---|---|---|---|---|---|---|",
+              f"| reference engine | {here['w1_s'] * 1e3:.1f} ms | {here['w1_nfev']} | {here['w1_samples']} | "
+              f"{here['w1_err']:.1e} | {here['w1_err_max']:.1e} | |",
+              f"| solve_ivp, the samples by t_eval | {here['w1_hand_s'] * 1e3:.1f} ms | {here['w1_hand_nfev']} | "
+              f"{here['w1_hand_samples']} | {here['w1_hand_err']:.1e} | {here['w1_hand_err_max']:.1e} | "
+              f"{here['w1_s'] / here['w1_hand_s']:.2f}x |",
+              f"| solve_ivp, the final state only | {here['w1_final_s'] * 1e3:.1f} ms | {here['w1_final_nfev']} | "
+              f"1 | {here['w1_final_err']:.1e} | | {here['w1_s'] / here['w1_final_s']:.2f}x |"]
     if args.baseline is not None:
         a, b = summary["this checkout"], summary["baseline"]
         lines += ["", f"Run time, this checkout / baseline: {a['run_s'] / b['run_s']:.2f} "
