@@ -5,9 +5,12 @@ with the run's summary metrics)."""
 
 from __future__ import annotations
 
+import numpy as np
+
 from .codes import (
     META_GAIN_HI, META_GAIN_LO, META_NCOL, R_MS, R_ROW, RES_ERR_FINAL, RES_ERR_LAST,
     RES_FINAL_X1, RES_FINAL_X2, RES_LAST_ABOVE, RES_MAX_GAIN, RES_MAX_U, RES_N_SAMPLES,
+    RES_STATUS, RES_T_STOP, RES_WORST, RES_WORST_VALUE, STATUS_OK,
 )
 from .kernel import _hot_sums, _inline, _record_row, edge_above, edge_below
 from .field import _with_sliding
@@ -122,6 +125,25 @@ def _store(r, ks, tk, yk, modes, mems, ctx, p, ad, wk, t_final, out, res):
     for k in range(slot[0, META_GAIN_LO], slot[0, META_GAIN_HI]):
         res[r, RES_MAX_GAIN] = max(res[r, RES_MAX_GAIN], abs(row[k]))
     res[r, RES_N_SAMPLES] = ks + 1
+
+
+@_inline
+def _reset_results(r, res, t_stop):
+    """Run ``r``'s row of ``res`` before its first step: no stop yet (status ok at ``t_stop``,
+    the last segment's end, no offending state) and the summary of its samples (:func:`_store`)
+    empty."""
+    res[r, RES_STATUS] = STATUS_OK
+    res[r, RES_T_STOP] = t_stop
+    res[r, RES_WORST] = -1
+    res[r, RES_WORST_VALUE] = np.nan
+    res[r, RES_FINAL_X1] = np.nan
+    res[r, RES_FINAL_X2] = np.nan
+    res[r, RES_ERR_FINAL] = 0.0
+    res[r, RES_MAX_U] = 0.0
+    res[r, RES_N_SAMPLES] = 0
+    res[r, RES_LAST_ABOVE] = -np.inf
+    res[r, RES_MAX_GAIN] = 0.0
+    res[r, RES_ERR_LAST] = np.nan
 
 
 @_hot_sums

@@ -69,8 +69,7 @@ from .codes import (
     INTERRUPT_EVERY, IP_ADAPTING, IP_EVENTS, IP_RECONCILE, META_MAX_EV, META_NMEM, META_NSLOT,
     META_WIDTH, METHOD_DOP853, METHOD_RODAS4, N_ROWS, OPT_ATOL, OPT_BOUND, OPT_GUARD_SAMPLES,
     OPT_MAX_EVENTS, OPT_MAX_STEP, OPT_MAX_STEPS, OPT_METHOD, OPT_MIN_STEP, OPT_RTOL,
-    RES_ERR_FINAL, RES_ERR_LAST, RES_FINAL_X1, RES_FINAL_X2, RES_LAST_ABOVE, RES_MAX_GAIN,
-    RES_MAX_U, RES_N_SAMPLES, RES_STATUS, RES_T_STOP, RES_WORST, RES_WORST_VALUE,
+    RES_STATUS, RES_T_STOP, RES_WORST, RES_WORST_VALUE,
     STATUS_DIVERGED, STATUS_FAILED, STATUS_INTERRUPTED, STATUS_MAX_EVENTS, STATUS_MAX_STEPS,
     STATUS_MIN_STEP, STATUS_OK, STATUS_ZENO,
 )
@@ -82,7 +81,7 @@ from .field import _is_sliding, _rhs
 from .transitions import _fire, _fire_pending, _initial_discrete, _reconcile
 from .stepsize import _initial_step
 from .steppers import _accepted_step, DOP_POWER
-from .dense import _dense, _dense_coefficients, _record, _store
+from .dense import _dense, _dense_coefficients, _record, _reset_results, _store
 from .events import _build_events, _earliest_event, _event_value, EV_DIVERGE, EV_GUARD
 
 
@@ -95,7 +94,7 @@ COMPILED_FROM = ("sim/fast/kernel.py", "sim/fast/field.py", "sim/fast/transition
                  "sim/fast/stepsize.py", "sim/fast/steppers.py", "sim/fast/dense.py",
                  "sim/fast/events.py", "sim/fast/codes.py", "sim/guard_model.py", "hybrid.py",
                  "jitable.py")
-COMPILED_FROM_DIGEST = "8eab58829291b836"
+COMPILED_FROM_DIGEST = "c2a33a21f91872d3"
 
 
 def compiled_from_digest() -> str:
@@ -142,10 +141,61 @@ def _stop(r, res, status, t, y):
     res[r, RES_WORST_VALUE] = y[worst]
 
 
-# the driver's parts (_enter_segment, _start_piece, steppers._accepted_step,
-# events._earliest_event) are inlined into it: called, with their 20-odd array arguments,
-# input-relay's run (7240 pieces) took 18.3 ms against 15.6 ms for the one-function driver
-# (medians of 4 alternating children); inlined, 12.5 ms against 13.6 ms
+# the driver's parts (these, steppers._accepted_step, events._earliest_event) are inlined into
+# it: called, with their 20-odd array arguments, input-relay's run (7240 pieces) took 18.3 ms
+# against 15.6 ms for the one-function driver (medians of 4 alternating children); inlined,
+# 12.5 ms against 13.6 ms
+@_inline
+def _options(o):
+    """A run's tolerances and budgets from its row of ``opt``: rtol, atol, the divergence
+    bound, max events, max step, min step, max steps and the guard samples inside a step."""
+    return (o[OPT_RTOL], o[OPT_ATOL], o[OPT_BOUND], o[OPT_MAX_EVENTS], o[OPT_MAX_STEP],
+            o[OPT_MIN_STEP], o[OPT_MAX_STEPS], int(o[OPT_GUARD_SAMPLES]))
+
+
+@_inline
+def _method(o):
+    """(implicit: Rodas4, DOP853, the order of the error estimate, the stage that holds the
+    field at the step's end) of a run's method, from its row of ``opt``."""
+    implicit = o[OPT_METHOD] == METHOD_RODAS4
+    dop = o[OPT_METHOD] == METHOD_DOP853
+    return implicit, dop, 3 if implicit else (7 if dop else 4), 12 if dop else 6
+
+
+@_inline
+def _advance(ne, y, y_new, K, fsal, gbuf):
+    """Move to the end of an accepted step without an event: the state, the field there (first
+    same as last) and the events' values and rates (``gbuf`` rows 1 and 3 into rows 0 and 2)."""
+    for k in range(y.shape[0]):
+        y[k] = y_new[k]
+        K[0, k] = K[fsal, k]
+    for e in range(ne):
+        gbuf[0, e] = gbuf[1, e]
+        gbuf[2, e] = gbuf[3, e]
+
+
+@_inline
+def _switch_at(r, ie, evs, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap, cnt, same_time,
+               last_event_t, max_events):
+    """Fire event ``ie`` (a guard or a switching rate) at (t, y), then the guards it put on
+    their surface crossing at once. Returns (the status: ok, Zeno switching or too many events,
+    the number of events logged, the run of switches at the same instant)."""
+    status = STATUS_OK
+    nev = _fire(r, evs[ie, 0], evs[ie, 1], evs[ie, 4], evs[ie, 2] == EV_GUARD, t, y, modes, mems,
+                ctx, p, ad, wk, evlog, nev, cap, cnt)
+    # guards crossed at the same instant
+    nev = _fire_pending(False, r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap, cnt)
+    if same_instant(t, last_event_t):
+        same_time += 1
+        if is_zeno(same_time):
+            status = STATUS_ZENO
+    else:
+        same_time = 0
+    if nev > max_events:
+        status = STATUS_MAX_EVENTS
+    return status, nev, same_time
+
+
 @_inline
 def _enter_segment(seg, r, t, y, ip, modes, mems, ctx, p, ad, wk, evlog, nev, cap, bound, cnt):
     """The discrete state at the start of segment ``seg`` > 0: reconciled with the segment's
@@ -209,48 +259,18 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
     """
     n = y0.shape[1]
     nseg = ip.shape[0]
-    rtol = opt[r, OPT_RTOL]
-    atol = opt[r, OPT_ATOL]
-    bound = opt[r, OPT_BOUND]
-    max_events = opt[r, OPT_MAX_EVENTS]
-    max_step = opt[r, OPT_MAX_STEP]
-    min_step = opt[r, OPT_MIN_STEP]
-    max_steps = opt[r, OPT_MAX_STEPS]
-    n_inside = int(opt[r, OPT_GUARD_SAMPLES])
+    rtol, atol, bound, max_events, max_step, min_step, max_steps, n_inside = _options(opt[r])
+    implicit, dop, order, fsal = _method(opt[r])
     short = 0
-    implicit = opt[r, OPT_METHOD] == METHOD_RODAS4
-    dop = opt[r, OPT_METHOD] == METHOD_DOP853
-    order = 3 if implicit else (7 if dop else 4)
-    fsal = 12 if dop else 6
     cap = evlog.shape[1]
     ns = ts.shape[0]
-    y = vec[0]
-    y_new = vec[1]
-    ytmp = vec[2]
-    g_old = gbuf[0]
-    g_new = gbuf[1]
-    r_old = gbuf[2]
-    r_new = gbuf[3]
+    y, y_new, ytmp = vec[0], vec[1], vec[2]
     n_guards = 0
     old_rates = True
-    finite0 = True
-    big0 = 0.0
     for k in range(n):
         y[k] = y0[r, k]
-        finite0 = finite0 and math.isfinite(y[k])
-        big0 = max(big0, abs(y[k]))
-    res[r, RES_STATUS] = STATUS_OK
-    res[r, RES_T_STOP] = tseg[nseg]
-    res[r, RES_WORST] = -1
-    res[r, RES_WORST_VALUE] = np.nan
-    res[r, RES_FINAL_X1] = np.nan
-    res[r, RES_FINAL_X2] = np.nan
-    res[r, RES_ERR_FINAL] = 0.0
-    res[r, RES_MAX_U] = 0.0
-    res[r, RES_N_SAMPLES] = 0
-    res[r, RES_LAST_ABOVE] = -np.inf
-    res[r, RES_MAX_GAIN] = 0.0
-    res[r, RES_ERR_LAST] = np.nan
+    finite0, big0 = _finite_and_size(y)
+    _reset_results(r, res, tseg[nseg])
     cnt = diag[r]  # the run's counters (D_*), counted in place
     for k in range(cnt.shape[0]):
         cnt[k] = 0
@@ -332,12 +352,7 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                     ks = _record(r, ks, t_new, last and t_new == tb, t, hh, y, Q, dop, modes, mems,
                                  ctx, sliding, p, ad, wk, ts, out, res)
                 t = t_new
-                for k in range(n):
-                    y[k] = y_new[k]
-                    K[0, k] = K[fsal, k]
-                for e in range(ne):
-                    g_old[e] = g_new[e]
-                    r_old[e] = r_new[e]
+                _advance(ne, y, y_new, K, fsal, gbuf)
                 old_rates = new_rates
                 h = h_next
                 continue
@@ -357,28 +372,16 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                 retry_small = True
                 continue
             retry_small = False
-            kind = evs[ie, 2]
-            if kind == EV_DIVERGE or not finite:
+            if evs[ie, 2] == EV_DIVERGE or not finite:
                 status = STATUS_DIVERGED if finite else STATUS_FAILED
                 _stop(r, res, status, t, y)
                 break
-            i = evs[ie, 0]
-            nev = _fire(r, i, evs[ie, 1], evs[ie, 4], kind == EV_GUARD, t, y, modes, mems, ctx, p, ad,
-                        wk, evlog, nev, cap, cnt)
-            # guards crossed at the same instant
-            nev = _fire_pending(False, r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap, cnt)
-            if same_instant(t, last_event_t):
-                same_time += 1
-                if is_zeno(same_time):
-                    status = STATUS_ZENO
-            else:
-                same_time = 0
+            status, nev, same_time = _switch_at(r, ie, evs, t, y, modes, mems, ctx, p, ad, wk, evlog,
+                                                nev, cap, cnt, same_time, last_event_t, max_events)
             last_event_t = t
-            if nev > max_events:
-                status = STATUS_MAX_EVENTS
             if status != STATUS_OK:
                 _stop(r, res, status, t, y)
-                res[r, RES_WORST] = i
+                res[r, RES_WORST] = evs[ie, 0]
                 break
         if status != STATUS_OK:
             break
