@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from .codes import (
-    META_GAIN_HI, META_GAIN_LO, META_NCOL, R_MS, R_ROW, RES_ERR_FINAL, RES_ERR_LAST,
+    D_NFEV, META_GAIN_HI, META_GAIN_LO, META_NCOL, R_MS, R_ROW, RES_ERR_FINAL, RES_ERR_LAST,
     RES_FINAL_X1, RES_FINAL_X2, RES_LAST_ABOVE, RES_MAX_GAIN, RES_MAX_U, RES_N_SAMPLES,
     RES_STATUS, RES_T_STOP, RES_WORST, RES_WORST_VALUE, STATUS_OK,
 )
@@ -128,10 +128,12 @@ def _store(r, ks, tk, yk, modes, mems, ctx, p, ad, wk, t_final, out, res):
 
 
 @_inline
-def _reset_results(r, res, t_stop):
-    """Run ``r``'s row of ``res`` before its first step: no stop yet (status ok at ``t_stop``,
-    the last segment's end, no offending state) and the summary of its samples (:func:`_store`)
-    empty."""
+def _reset_results(r, res, diag, t_stop):
+    """Run ``r``'s rows of ``res`` and ``diag`` before its first step: no stop yet (status ok
+    at ``t_stop``, the last segment's end, no offending state), the summary of its samples
+    (:func:`_store`) empty and its counters at 0."""
+    for k in range(diag.shape[1]):
+        diag[r, k] = 0
     res[r, RES_STATUS] = STATUS_OK
     res[r, RES_T_STOP] = t_stop
     res[r, RES_WORST] = -1
@@ -166,3 +168,27 @@ def _record(r, ks, tb, include_end, t0, h, y0, Q, dop, modes, mems, ctx, sliding
         ks += 1
     return ks
 
+
+@_inline
+def _step_samples(r, ks, t_new, include_end, have_q, implicit, dop, K, Q, t, y, y_new, h, modes,
+                  mems, ctx, sliding, p, ad, wk, ts, out, res, cnt):
+    """The samples of an accepted step [t, t_new] without an event (:func:`_record`), its
+    dense output made first where the event search did not make it (``have_q``); returns the
+    index of the next sample."""
+    if ks < ts.shape[0] and ts[ks] <= edge_above(t_new):
+        if not have_q:
+            cnt[D_NFEV] += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, h, modes, mems,
+                                               ctx, sliding, p, ad, wk)
+        ks = _record(r, ks, t_new, include_end, t, h, y, Q, dop, modes, mems, ctx, sliding, p, ad,
+                     wk, ts, out, res)
+    return ks
+
+
+@_inline
+def _keep_initial(r, ks, ts, t0, y, y0, modes, mems, ctx, p, ad, wk, out, res):
+    """A run stopped before its first step (no sample taken, ``ks`` = 0) keeps its initial
+    state ``y0`` as its one sample, where the grid starts at ``t0``."""
+    if ks == 0 and ts.shape[0] > 0 and ts[0] <= edge_above(t0):
+        for k in range(y.shape[0]):
+            y[k] = y0[k]
+        _store(r, 0, ts[0], y, modes, mems, ctx, p, ad, wk, ts[ts.shape[0] - 1], out, res)

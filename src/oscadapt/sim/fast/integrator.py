@@ -74,14 +74,14 @@ from .codes import (
     STATUS_MIN_STEP, STATUS_OK, STATUS_ZENO,
 )
 from .kernel import (
-    _check_signals_at, _clear_error_at, _functions, _hot, _inline, _mat, _sample, _vec, edge_above,
+    _check_signals_at, _clear_error_at, _functions, _hot, _inline, _mat, _sample, _vec,
     is_zeno, root_at_start, same_instant, too_short,
 )
 from .field import _is_sliding, _rhs
 from .transitions import _fire, _fire_pending, _initial_discrete, _reconcile
 from .stepsize import _initial_step
 from .steppers import _accepted_step, DOP_POWER
-from .dense import _dense, _dense_coefficients, _record, _reset_results, _store
+from .dense import _dense, _keep_initial, _record, _reset_results, _step_samples
 from .events import _build_events, _earliest_event, _event_value, EV_DIVERGE, EV_GUARD
 
 
@@ -94,7 +94,7 @@ COMPILED_FROM = ("sim/fast/kernel.py", "sim/fast/field.py", "sim/fast/transition
                  "sim/fast/stepsize.py", "sim/fast/steppers.py", "sim/fast/dense.py",
                  "sim/fast/events.py", "sim/fast/codes.py", "sim/guard_model.py", "hybrid.py",
                  "jitable.py")
-COMPILED_FROM_DIGEST = "c2a33a21f91872d3"
+COMPILED_FROM_DIGEST = "80cfbc058d92b97f"
 
 
 def compiled_from_digest() -> str:
@@ -172,6 +172,49 @@ def _advance(ne, y, y_new, K, fsal, gbuf):
     for e in range(ne):
         gbuf[0, e] = gbuf[1, e]
         gbuf[2, e] = gbuf[3, e]
+
+
+@_inline
+def _start_run(r, t, y, y0, ip, p, modes, mems, ctx, wk, bound):
+    """Run ``r`` at its start ``t``: ``y`` = y0 (at a sampled controller's first instant, after
+    its jump), the discrete state of its first segment (parameters ``p``). Returns whether the
+    state is finite and within ``bound``."""
+    for k in range(y.shape[0]):
+        y[k] = y0[r, k]
+    finite, big = _finite_and_size(y)
+    if ip[0, IP_EVENTS] and finite and big <= bound:  # a sampled controller's first instant
+        _sample(ctx[0], t, ip[0, IP_EVENTS], y, p, ctx[2])
+        finite, big = _finite_and_size(y)
+    _initial_discrete(t, y, modes, mems, ctx, p, ip[0, IP_ADAPTING], wk)
+    return finite and big <= bound
+
+
+@_inline
+def _budget(h, min_step, max_steps, short, cnt, signals):
+    """Count an accepted step of size ``h`` (``short``: the steps shorter than ``min_step`` in a
+    row before it) and let Python handle a pending Ctrl-C every ``INTERRUPT_EVERY`` steps.
+    Returns (the status: ok, too many steps, too many short steps or interrupted, the short
+    steps in a row)."""
+    cnt[D_STEPS] += 1
+    short = short + 1 if h < min_step else 0
+    if cnt[D_STEPS] > max_steps:
+        return STATUS_MAX_STEPS, short
+    if too_short(short):
+        return STATUS_MIN_STEP, short
+    if signals[0] and cnt[D_STEPS] % INTERRUPT_EVERY == 0 and signals[1]() != 0:
+        signals[2]()  # the KeyboardInterrupt is raised again by the caller
+        return STATUS_INTERRUPTED, short
+    return STATUS_OK, short
+
+
+@_inline
+def _copy_finite(src, dst):
+    """Copy ``src`` into ``dst``; whether every entry is finite."""
+    finite = True
+    for k in range(src.shape[0]):
+        dst[k] = src[k]
+        finite = finite and math.isfinite(dst[k])
+    return finite
 
 
 @_inline
@@ -257,35 +300,23 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
     (6, n) and the loop functions' ``ctx[2]`` (N_ROWS, WIDTH) are the run's work arrays,
     allocated by the caller so that this loop runs without reference counting.
     """
-    n = y0.shape[1]
     nseg = ip.shape[0]
     rtol, atol, bound, max_events, max_step, min_step, max_steps, n_inside = _options(opt[r])
     implicit, dop, order, fsal = _method(opt[r])
-    short = 0
     cap = evlog.shape[1]
-    ns = ts.shape[0]
     y, y_new, ytmp = vec[0], vec[1], vec[2]
-    n_guards = 0
-    old_rates = True
-    for k in range(n):
-        y[k] = y0[r, k]
-    finite0, big0 = _finite_and_size(y)
-    _reset_results(r, res, tseg[nseg])
+    _reset_results(r, res, diag, tseg[nseg])
     cnt = diag[r]  # the run's counters (D_*), counted in place
-    for k in range(cnt.shape[0]):
-        cnt[k] = 0
-
     t = tseg[0]
     status = STATUS_OK
-    if ip[0, IP_EVENTS] and finite0 and big0 <= bound:  # a sampled controller's first instant
-        _sample(ctx[0], t, ip[0, IP_EVENTS], y, fp[r, 0], ctx[2])
-        finite0, big0 = _finite_and_size(y)
-    _initial_discrete(t, y, modes, mems, ctx, fp[r, 0], ip[0, IP_ADAPTING], wk)
-    if not finite0 or big0 > bound:
+    if not _start_run(r, t, y, y0, ip, fp[r, 0], modes, mems, ctx, wk, bound):
         status = STATUS_DIVERGED
         _stop(r, res, status, t, y)
         nseg = 0
     h = -1.0
+    short = 0
+    n_guards = 0
+    old_rates = True
     # the counters and the flag passed to helpers start as variables of their types, not as
     # literals (a literal 0 or False types the first calls with Literal[int](0) or
     # Literal[bool](False) and compiles each of those helpers twice)
@@ -328,15 +359,8 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                 status = STATUS_FAILED
                 _stop(r, res, status, t, y)
                 break
-            cnt[D_STEPS] += 1
-            short = short + 1 if hh < min_step else 0
-            if cnt[D_STEPS] > max_steps or too_short(short):
-                status = STATUS_MAX_STEPS if cnt[D_STEPS] > max_steps else STATUS_MIN_STEP
-                _stop(r, res, status, t, y)
-                break
-            if signals[0] and cnt[D_STEPS] % INTERRUPT_EVERY == 0 and signals[1]() != 0:
-                signals[2]()  # the KeyboardInterrupt is raised again by the caller
-                status = STATUS_INTERRUPTED
+            status, short = _budget(hh, min_step, max_steps, short, cnt, signals)
+            if status != STATUS_OK:
                 _stop(r, res, status, t, y)
                 break
             # -- events: the earliest sign change in its direction, located on the dense output --
@@ -345,12 +369,8 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                                                         Q, modes, mems, ctx, sliding, p, ad, wk, bound,
                                                         scale, cnt)
             if ie < 0:
-                if ks < ns and ts[ks] <= edge_above(t_new):
-                    if not have_q:
-                        cnt[D_NFEV] += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, hh,
-                                                           modes, mems, ctx, sliding, p, ad, wk)
-                    ks = _record(r, ks, t_new, last and t_new == tb, t, hh, y, Q, dop, modes, mems,
-                                 ctx, sliding, p, ad, wk, ts, out, res)
+                ks = _step_samples(r, ks, t_new, last and t_new == tb, have_q, implicit, dop, K, Q, t,
+                                   y, y_new, hh, modes, mems, ctx, sliding, p, ad, wk, ts, out, res, cnt)
                 t = t_new
                 _advance(ne, y, y_new, K, fsal, gbuf)
                 old_rates = new_rates
@@ -360,10 +380,7 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                          res)
             _dense(dop, te, t, hh, y, Q, ytmp)
             t = te
-            finite = True
-            for k in range(n):
-                y[k] = ytmp[k]
-                finite = finite and math.isfinite(y[k])
+            finite = _copy_finite(ytmp, y)
             h = hh
             restart = True
             if root_at_start(te, t_piece) and not retry_small:
@@ -385,12 +402,8 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                 break
         if status != STATUS_OK:
             break
-    if ks == 0 and ts.shape[0] > 0 and ts[0] <= edge_above(tseg[0]):
-        # stopped before the first step: keep the initial state as the one sample
-        for k in range(n):
-            y[k] = y0[r, k]
-        _store(r, 0, ts[0], y, modes, mems, ctx, fp[r, 0], ip[0, IP_ADAPTING], wk, ts[ts.shape[0] - 1],
-               out, res)
+    _keep_initial(r, ks, ts, tseg[0], y, y0[r], modes, mems, ctx, fp[r, 0], ip[0, IP_ADAPTING], wk,
+                  out, res)
     cnt[D_EVENTS] = nev
 
 
