@@ -99,6 +99,19 @@ def test_closed_loop_derivative_by_hand():
                                atol=1e-15)
 
 
+@pytest.mark.parametrize("y", [
+    [1.0, -3.0, 2.0], [-0.0], [math.nan, 1.0], [1.0, math.nan], [math.inf, -math.inf],
+    [-math.inf, 2.0], [1e308, 1e308, -1e308], [[1.0, -2.0], [3.0, 4.0]], list(np.arange(100.0) - 50.5),
+])
+def test_magnitude_is_max_abs_with_nan(y):
+    # the hybrid tolerances' scale: a small state is reduced as a list, where max() alone
+    # would skip a nan that is not first
+    from oscadapt.sim.closedloop import magnitude
+
+    y = np.array(y)
+    assert magnitude(y) == pytest.approx(float(np.abs(y).max()), nan_ok=True, rel=0.0)
+
+
 def test_closed_loop_rejects_controller_of_wrong_order():
     with pytest.raises(oa.ParameterError) as info:
         ClosedLoop(Oscillator(stiffness=Linear()), LinearStateFeedback((1.0, 2.0, 3.0)), Constant())
