@@ -472,6 +472,65 @@ def test_a_restart_in_place_that_is_not_exact_makes_new_solvers(monkeypatch):
         assert np.array_equal(got[key], want[key])
 
 
+@pytest.mark.parametrize("method", ["Radau", "BDF"])
+def test_an_implicit_solver_factoring_directly_steps_as_scipy_bit_for_bit(method):
+    """The engine gives scipy's implicit solvers LAPACK's getrf and getrs themselves instead
+    of scipy.linalg's lu_factor and lu_solve wrappers (reference._factor_directly): the solver
+    must take exactly the steps, dense output and counts of one left as scipy made it, on a
+    stiff non-linear field."""
+    from oscadapt.sim.reference import _METHODS, _factor_directly, _factors_exactly
+
+    def field(t, y):
+        return np.array([y[1], -2e3 * (y[0] + y[0] ** 3) - 60.0 * y[1] + np.cos(3 * t), -50.0 * y[2] + y[0]])
+
+    cls = _METHODS[method]
+    assert _factors_exactly(cls)  # the installed scipy
+    plain = cls(field, 0.0, np.array([0.5, 0.0, 1.0]), 3.0, rtol=1e-9, atol=1e-11)
+    direct = cls(field, 0.0, np.array([0.5, 0.0, 1.0]), 3.0, rtol=1e-9, atol=1e-11)
+    _factor_directly(direct)
+    assert direct.solve_lu is not plain.solve_lu
+    while plain.status == "running":
+        assert plain.step() == direct.step()
+        assert (plain.t, plain.status) == (direct.t, direct.status)
+        assert np.array_equal(plain.y, direct.y)
+        ts = np.linspace(plain.t_old, plain.t, 4)
+        assert np.array_equal(plain.dense_output()(ts), direct.dense_output()(ts))
+    assert plain.status == "finished" and plain.nlu > 10
+    assert (plain.nfev, plain.njev, plain.nlu) == (direct.nfev, direct.njev, direct.nlu)
+
+
+def test_direct_factoring_that_is_not_exact_keeps_scipys(monkeypatch):
+    """The engine checks once per process that the direct factorizations step as scipy's own;
+    where they do not (here: a solve that rounds its result), the solvers keep scipy.linalg's
+    lu_factor and lu_solve, and stick-slip (Radau) runs as before."""
+    from scipy.integrate import Radau
+
+    from oscadapt.sim import reference
+
+    schedule = oa.load_scenario("stick-slip").with_overrides({"t_end": 3.0}).schedule()
+    want = simulate_reference(schedule)
+    exact = reference._factor_directly
+
+    def rounding(solver):
+        exact(solver)
+        solve = solver.solve_lu
+        solver.solve_lu = lambda LU, b: np.round(solve(LU, b), 6)
+
+    monkeypatch.setattr(reference, "_factor_directly", rounding)
+    reference._factors_exactly.cache_clear()
+    try:
+        assert not reference._factors_exactly(Radau)
+        integrator = reference._Integrator(SolverOptions(method="Radau"))
+        solver = integrator.start(lambda t, y: -y, 0.0, np.ones(2), 1.0, None)
+        assert solver.solve_lu.__module__.startswith("scipy")
+        got = simulate_reference(schedule)
+    finally:
+        reference._factors_exactly.cache_clear()
+    assert got.diagnostics["nlu"] == want.diagnostics["nlu"] > 0
+    for key in ("r", "K1", "eta"):
+        assert np.array_equal(got[key], want[key])
+
+
 @pytest.mark.parametrize("as_log", [False, True])
 def test_excursions_are_found_per_slot_in_the_order_of_the_log(as_log):
     """note_excursions: an event that takes a slot back to the mode its previous event left ends

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, Radau
 from scipy.integrate._ivp.rk import Dop853DenseOutput  # its coefficients F: dop853_at
+from scipy.linalg.lapack import get_lapack_funcs
 from scipy.optimize import brentq
 
 from ..errors import DivergenceWarning
@@ -266,6 +267,8 @@ class _Integrator:
             kwargs = {} if first_step is None else {"first_step": first_step}
             self.solver = cls(self._field, t, y, t_bound, rtol=opts.rtol, atol=opts.atol,
                               max_step=opts.max_step, **kwargs)
+            if cls not in _FSAL and _factors_exactly(cls):
+                _factor_directly(self.solver)
             return self.solver
         _restart_in_place(solver, t, y, t_bound, first_step)
         return solver
@@ -309,6 +312,63 @@ def _restarts_exactly(cls) -> bool:
                 return False
         return solver.nfev == new.nfev
     except Exception:  # noqa: BLE001 - any failure of the restart: make new solvers instead
+        return False
+
+
+@functools.lru_cache(maxsize=None)
+def _lapack_lu(lu_type, b_type):
+    """LAPACK's (getrf, getrs) for a matrix of type ``lu_type`` and right-hand sides of
+    ``b_type`` (as scipy.linalg's lu_factor and lu_solve choose them)."""
+    return get_lapack_funcs(("getrf", "getrs"), (np.zeros(1, lu_type), np.zeros(1, b_type)))
+
+
+def _factor_directly(solver) -> None:
+    """Let an implicit solver of scipy's with a dense Jacobian (Radau, BDF) factor and solve
+    its Newton systems with LAPACK's getrf and getrs themselves, the routines under
+    scipy.linalg's ``lu_factor`` and ``lu_solve``: those wrappers (their checks and batching)
+    cost about 10 us a call, against 1 to 2 us of the routines on a state of a few components,
+    and stick-slip makes 19 000 solves a run. The results are the routines', so the same
+    (:func:`_factors_exactly`). A matrix that is not finite is not refused with a ValueError
+    here: the Newton iteration does not converge, and the solver shortens its step as for any
+    other failure (down to its own "step size too small" stop)."""
+    if not callable(getattr(solver, "solve_lu", None)) or not isinstance(getattr(solver, "J", None), np.ndarray):
+        return
+
+    def lu(A):
+        solver.nlu += 1
+        factors, pivots, _ = _lapack_lu(A.dtype.char, A.dtype.char)[0](A, overwrite_a=True)
+        return factors, pivots
+
+    def solve_lu(LU, b):
+        return _lapack_lu(LU[0].dtype.char, b.dtype.char)[1](LU[0], LU[1], b, overwrite_b=True)[0]
+
+    solver.lu, solver.solve_lu = lu, solve_lu
+
+
+@functools.lru_cache(maxsize=None)
+def _factors_exactly(cls) -> bool:
+    """Whether scipy's implicit solver class ``cls`` with :func:`_factor_directly` takes the
+    steps, dense output and counts of the solver as made, bit for bit (checked once per
+    process on a small stiff non-linear field: the solver's ``lu`` and ``solve_lu`` are
+    scipy's attributes, which a later scipy may rename or use otherwise)."""
+    def field(t, y):
+        return np.array([y[1], -1e3 * (y[0] ** 3 + y[0]) - 40.0 * y[1] + np.sin(t)])
+
+    try:
+        plain = cls(field, 0.0, np.array([1.0, 0.0]), 2.0, rtol=1e-8, atol=1e-10)
+        direct = cls(field, 0.0, np.array([1.0, 0.0]), 2.0, rtol=1e-8, atol=1e-10)
+        _factor_directly(direct)
+        if direct.solve_lu is plain.solve_lu:
+            return False
+        for _ in range(8):
+            plain.step()
+            direct.step()
+            ts = np.linspace(plain.t_old, plain.t, 5)
+            if not (plain.t == direct.t and np.array_equal(plain.y, direct.y)
+                    and np.array_equal(plain.dense_output()(ts), direct.dense_output()(ts))):
+                return False
+        return (plain.nfev, plain.njev, plain.nlu) == (direct.nfev, direct.njev, direct.nlu)
+    except Exception:  # noqa: BLE001 - any failure: keep scipy's own factorizations
         return False
 
 
