@@ -280,6 +280,86 @@ def test_the_stop_messages_are_written_once():
     assert not found, found
 
 
+def test_both_engines_take_the_hybrid_transitions_written_once():
+    """The discrete state at a start and a scheduled change, a guard firing (latch, slide,
+    graze) and the guards due at once are oscadapt.sim.transitions' functions in both engines:
+    the reference engine runs them as Python and the compiled integrator compiles the same code
+    (the same code objects), and no other module of the simulator defines a transition."""
+    import ast
+    from pathlib import Path
+
+    import oscadapt.sim as sim
+    from oscadapt.sim import reference, transitions
+    from oscadapt.sim.fast import transitions as fast
+
+    for name in transitions.TRANSITIONS:
+        shared = getattr(transitions, name).__code__
+        assert getattr(reference._transitions, name).__code__ is shared, name
+        assert getattr(fast._bound, name).py_func.__code__ is shared, name
+    root = Path(sim.__file__).parent
+    defined = [f"{path.relative_to(root)}: {node.name}"
+               for path in root.rglob("*.py") if path != root / "transitions.py"
+               for node in ast.parse(path.read_text(encoding="utf-8")).body
+               if isinstance(node, ast.FunctionDef) and node.name.lstrip("_") in transitions.TRANSITIONS]
+    assert not defined, defined
+
+
+def test_binding_the_transitions_refuses_a_primitive_missing_or_unknown():
+    from oscadapt.sim import transitions
+
+    some = {name: (lambda *a: 0) for name in transitions.PRIMITIVES}
+    assert callable(transitions.bind(some).fire)
+    with pytest.raises(TypeError, match=r"missing \['scale'\]"):
+        transitions.bind({k: v for k, v in some.items() if k != "scale"})
+    with pytest.raises(TypeError, match=r"not among them \['slot_values'\]"):
+        transitions.bind({**some, "slot_values": len})
+    with pytest.raises(TypeError, match="decisions: missing"):
+        transitions.bind(some, decisions={"on_surface": abs})
+
+
+def _one_slot(slides: bool, fires_back: bool):
+    """The transitions bound to a loop of one slot in mode 0 (the sliding mode's number) with
+    guard 0 to mode 1, whose guard back to 0 is on its surface and, with ``fires_back``,
+    crossing it at once; the log counts (events, sliding entries, grazings)."""
+    from oscadapt.hybrid import SLIDE
+    from oscadapt.sim import transitions
+
+    def switch_of(m, i, j, mode):
+        return (1, 1, False) if mode == SLIDE else (-1, SLIDE, False)
+
+    def log_switch(m, log, nev, t, i, old, new, entered, grazed):
+        log.append((old, new, entered, grazed))
+        return nev + 1
+
+    prims = dict(n_slots=lambda m: 1, slides=lambda m, i: slides, has_memory=lambda m, i: False,
+                 uses_rate=lambda m, i: False, n_guards=lambda m, i: 1, provisional=lambda m, i: 1,
+                 clear_memories=lambda m, mems: None, slot_inputs=lambda m, *a: ([0.0], [0.0]),
+                 switch_of=switch_of, guard_value=lambda m, *a: 0.0,
+                 rate_along_flow=lambda m, *a: -1.0 if fires_back else 0.0,
+                 start=lambda m, i, v, vd, mems: 1, latch=lambda m, *a: None,
+                 equivalent_unit=lambda m, *a: 0.25, save_memory=lambda m, i, mems: mems[i],
+                 restore_memory=lambda m, i, mems, saved: mems.__setitem__(i, saved),
+                 set_slide_value=lambda m, i, mems, a: mems.__setitem__(i, a),
+                 scale=lambda y: 1.0, log_switch=log_switch)
+    return transitions.bind(prims)
+
+
+@pytest.mark.parametrize("slides, fires_back, want", [
+    (False, True, (0, 0.5, 0, 1)),                  # a kink only grazed: mode and memory kept
+    (False, False, (1, 0.5, 0, 0)),                 # crossed: the new mode
+    (True, False, (1, 0.5, 0, 0)),                  # a slide left
+])
+def test_a_switch_from_mode_0_grazes_unless_the_element_slides(slides, fires_back, want):
+    """Leaving mode 0 skips the check of the guard back only for an element that slides (mode 0
+    is then its slide); for any other element mode 0 is an ordinary mode, and a guard back that
+    fires at once means the surface was only grazed. (The reference engine once skipped the
+    check for every element in mode 0, and the compiled engine did not.)"""
+    tr = _one_slot(slides, fires_back)
+    modes, mems, log = [0], [0.5], []
+    assert tr.fire(None, 0, 0, 1, True, 1.0, [0.0], modes, mems, log, 0) == 1
+    assert (modes[0], mems[0], log[0][2], log[0][3]) == want
+
+
 @pytest.mark.parametrize("thing, why", [
     (abs, "not a plain Python function"),
     (np.sin, "not a plain Python function"),

@@ -43,7 +43,7 @@ from typing import Callable, ClassVar
 
 import numpy as np
 
-from ..hybrid import SLIDE, slide_kept
+from ..hybrid import SLIDE
 from ..parts import Part
 
 
@@ -199,22 +199,6 @@ class HybridElement(Part):
     def mode_of(self, v: float, vdot: float = 0.0) -> int:
         """The mode at input ``v`` of a memoryless element."""
         return self.initial_state(v, vdot)[0]
-
-    def reconcile(self, mode: int, memory, v: float, vdot: float) -> tuple[int, object]:
-        """The state after the element's parameters change at a scheduled time.
-
-        Memoryless elements recompute their mode from the input; elements with memory keep it.
-        A slide is kept while its switching value stays on the surface
-        (:func:`oscadapt.hybrid.slide_kept`); a change that moves it off (a step of the command under
-        a gate on u) leaves the slide to the side the value is on.
-        """
-        if self.slides and mode == SLIDE:
-            if slide_kept(self.switching_value(v, vdot), v):
-                return mode, memory
-            return self.initial_state(v, vdot)
-        if self.has_memory:
-            return mode, memory
-        return self.initial_state(v, vdot)
 
     def switching_value(self, v: float, vdot: float) -> float:
         """The quantity whose sign a sliding element switches on (``v``, or ``vdot``)."""

@@ -24,15 +24,15 @@ from scipy.optimize import brentq
 
 from ..errors import DivergenceWarning
 from ..hybrid import (
-    before_surface, carried_past, crossed, crosses_at_once, edge_above, edge_below, guard_offset,
-    is_zeno, on_surface, root_at_start, same_instant, too_short, diverged_message, failed_message,
-    max_events_message, max_steps_message,
-    min_step_message, state_text, zeno_message,
+    before_surface, crossed, edge_above, edge_below, guard_offset, is_zeno, root_at_start,
+    same_instant, too_short, diverged_message, failed_message, max_events_message,
+    max_steps_message, min_step_message, state_text, zeno_message,
 )
 from ..nonlinear import SLIDE
-from .closedloop import ClosedLoop, magnitude, rate_along
+from .closedloop import magnitude, rate_along
 from .guard_model import EXCURSION_ITERATIONS, bump
 from .sampling import SAMPLE
+from . import transitions
 from .schedule import Schedule
 from .trajectory import Trajectory
 
@@ -46,27 +46,102 @@ class _Stop(Exception):
         self.status = status
 
 
-def _initial_discrete(loop: ClosedLoop, t, y):
-    """Modes and memories at the start, from the elements' inputs and rates."""
-    slots = loop.slots
-    modes = [s.element.provisional_mode() for s in slots]
-    mems = [s.element.memory_value(s.element.memory_array(0.0)) for s in slots]
-    v, vdot = loop.slot_inputs(t, y, modes, mems)
-    for i, s in enumerate(slots):
-        modes[i], mems[i] = s.element.initial_state(v[i], 0.0)
-    v, vdot = loop.slot_inputs(t, y, modes, mems)
-    for i, s in enumerate(slots):
-        modes[i], mems[i] = s.element.initial_state(v[i], vdot[i])
-    return modes, mems
+class _Slots:
+    """The reference engine's model of a loop's slots for the hybrid transitions of
+    :mod:`oscadapt.sim.transitions` (their primitives below): the slots' elements, and each
+    mode's guards by index (made once per loop and mode). The memories are a list, one entry a
+    slot (a float, or a tuple for several values), and a switch is logged into ``(event_log,
+    diag)``."""
+
+    def __init__(self, loop):
+        self.loop = loop
+        self.elements = [s.element for s in loop.slots]
+        self.slides = [el.slides for el in self.elements]
+        self.memory = [el.has_memory for el in self.elements]
+        self.rate = [el.uses_rate for el in self.elements]
+        self.n_guards = [el.guard_count() for el in self.elements]
+        self._guards: dict[tuple[int, int], list] = {}
+
+    def guards(self, i: int, mode: int) -> list:
+        """Slot ``i``'s guards of ``mode`` by index ``j`` (None where the mode has none)."""
+        key = (i, int(mode))
+        table = self._guards.get(key)
+        if table is None:
+            table = [None] * self.n_guards[i]
+            for guard in self.elements[i].guards(mode):
+                table[guard.index] = guard
+            self._guards[key] = table
+        return table
 
 
-def _reconcile(loop: ClosedLoop, t, y, modes, mems):
-    """Discrete state after a scheduled change of the closed loop's parameters."""
-    v, vdot = loop.slot_inputs(t, y, modes, mems)
-    out_m, out_mem = list(modes), list(mems)
-    for i, s in enumerate(loop.slots):
-        out_m[i], out_mem[i] = s.element.reconcile(modes[i], mems[i], v[i], vdot[i])
-    return out_m, out_mem
+def _switch_of(m: _Slots, i, j, mode):
+    guard = m.guards(i, mode)[j]
+    return (0, mode, False) if guard is None else (guard.direction, guard.target, guard.on_rate)
+
+
+def _guard_value(m: _Slots, i, j, mode, on_rate, t, y, modes, mems):
+    return m.loop.guard_value(i, m.guards(i, mode)[j], t, y, modes, mems)
+
+
+def _rate_along_flow(m: _Slots, i, j, t, y, modes, mems):
+    loop = m.loop
+    if j < 0:
+        return loop.switching_rate(i, t, y, modes, mems)
+    guard = m.guards(i, modes[i])[j]
+    return loop.rate_along_flow(lambda tt, yy: loop.guard_value(i, guard, tt, yy, modes, mems),
+                                t, y, modes, mems)
+
+
+def _start(m: _Slots, i, v, vd, mems):
+    mode, mems[i] = m.elements[i].initial_state(v, vd)
+    return mode
+
+
+def _latch(m: _Slots, i, j, mode, y, v, vd, mems):
+    guard = m.guards(i, mode)[j]
+    if guard.latch is not None:
+        mems[i] = guard.latch(v, vd, mems[i], m.loop.element_states(y)[i])
+
+
+def _clear_memories(m: _Slots, mems):
+    for i, el in enumerate(m.elements):
+        mems[i] = el.memory_value(el.memory_array(0.0))
+
+
+def _restore_memory(m: _Slots, i, mems, saved):
+    mems[i] = saved
+
+
+def _log_switch(m: _Slots, log, nev, t, i, old, new, entered, grazed):
+    event_log, diag = log
+    event_log.append((t, m.loop.slots[i].name, old, new))
+    diag["events"] += 1
+    diag["sliding_entries"] += entered
+    diag["grazings"] += grazed
+    return nev + 1
+
+
+_transitions = transitions.bind({
+    "n_slots": lambda m: len(m.elements),
+    "slides": lambda m, i: m.slides[i],
+    "has_memory": lambda m, i: m.memory[i],
+    "uses_rate": lambda m, i: m.rate[i],
+    "n_guards": lambda m, i: m.n_guards[i],
+    "provisional": lambda m, i: m.elements[i].provisional_mode(),
+    "clear_memories": _clear_memories,
+    "slot_inputs": lambda m, t, y, modes, mems: m.loop.slot_inputs(t, y, modes, mems),
+    "switch_of": _switch_of,
+    "guard_value": _guard_value,
+    "rate_along_flow": _rate_along_flow,
+    "start": _start,
+    "latch": _latch,
+    "equivalent_unit": lambda m, i, t, y, modes, mems: m.loop.equivalent_unit(i, t, y, modes, mems),
+    "save_memory": lambda m, i, mems: mems[i],
+    "restore_memory": _restore_memory,
+    "set_slide_value": _restore_memory,
+    "scale": lambda y: max(1.0, magnitude(y)),
+    "log_switch": _log_switch,
+})
 
 
 class _Events:
@@ -455,11 +530,14 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
     if first_events and np.all(np.isfinite(y)) and magnitude(y) <= opts.divergence_bound:
         y = loop.at_event(t, y, first_events)  # a sampled controller's first instant, before any mode
         samples += first_events.count(SAMPLE)
-    modes, mems = _initial_discrete(loop, t, y)
+    slots = _Slots(loop)
+    modes, mems = [0] * len(loop.slots), [0.0] * len(loop.slots)
+    _transitions.initial_discrete(slots, t, y, modes, mems)
 
     sample_t, sample_y, sample_rows = [], [], []
     diag = {"nfev": 0, "njev": 0, "nlu": 0, "steps": 0, "events": 0, "restarts": 0, "sliding_entries": 0, "grazings": 0}
     event_log: list[tuple[float, str, int, int]] = []
+    log = (event_log, diag)
     status, message, t_stop = "ok", "", schedule.t_end
     budget = _Budget(opts.max_steps, opts.min_step)
     integrator = _Integrator(opts)
@@ -482,15 +560,16 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
             changed = seg.loop is not loop
             if changed:
                 loop = seg.loop
-                modes, mems = _reconcile(loop, t, y, modes, mems)
+                slots = _Slots(loop)
+                _transitions.reconcile(slots, t, y, modes, mems)
             if seg.events and k > 0:  # a sample instant: u and the controller's states jump
                 y = loop.at_event(t, y, seg.events)
                 samples += seg.events.count(SAMPLE)
                 if not np.all(np.isfinite(y)) or magnitude(y) > opts.divergence_bound:
                     raise _Stop(t, diverged_message(t, _worst_state(names, y), opts.divergence_bound))
-                modes, mems = _reconcile(loop, t, y, modes, mems)
+                _transitions.reconcile(slots, t, y, modes, mems)
             if changed or (seg.events and k > 0):
-                modes, mems = _fire_pending(True, loop, t, y, modes, mems, diag, event_log)
+                _transitions.fire_pending(True, slots, t, y, modes, mems, log, 0)
             last_segment = k == len(schedule.segments) - 1
             while t < seg.t_end:
                 events = _Events(loop, modes, mems, opts.divergence_bound, max(1.0, magnitude(y)))
@@ -531,11 +610,10 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                     if action is None:
                         raise _Stop(t, diverged_message(t, _worst_state(names, y), opts.divergence_bound))
                     i, target, guard = action
-                    modes, mems = _switch(loop, t, y, cur_modes, cur_mems, i, target, guard, diag)
-                    event_log.append((t, loop.slots[i].name, cur_modes[i], modes[i]))
-                    diag["events"] += 1
+                    _transitions.fire(slots, i, 0 if guard is None else guard.index, target,
+                                      guard is not None, t, y, modes, mems, log, 0)
                     # guards crossed at the same instant
-                    modes, mems = _fire_pending(False, loop, t, y, modes, mems, diag, event_log)
+                    _transitions.fire_pending(False, slots, t, y, modes, mems, log, 0)
                     if same_instant(t, last_event_t):
                         same_time_events += 1
                         if is_zeno(same_time_events):
@@ -656,103 +734,6 @@ def _inside_crossing(events: _Events, interp, fun, n_inside: int, a: _StepEnd, b
         if t_piece < tc < tb and (best is None or tc < best[0]):
             best = (float(tc), j)
     return best
-
-
-def _switch(loop, t, y, modes, mems, i, target, guard, diag):
-    """The discrete state after slot ``i``'s guard fires at (t, y).
-
-    If the entered mode's guard back to the old mode would fire at once (the entered mode's
-    field points back across the same surface), the surface was reached from both sides: a sign switch slides on
-    it; for any other element (continuous across the surface) the trajectory only grazed it,
-    and the old mode stays.
-    """
-    el = loop.slots[i].element
-    new_modes, new_mems = list(modes), list(mems)
-    if guard is not None and guard.latch is not None:
-        v, vdot = loop.slot_inputs(t, y, modes, mems)
-        new_mems[i] = guard.latch(v[i], vdot[i], mems[i], loop.element_states(y)[i])
-    new_modes[i] = target
-    if modes[i] == SLIDE or not _fires_at_once(loop, i, t, y, new_modes, new_mems, modes[i]):
-        return new_modes, new_mems
-    if el.slides:
-        new_modes[i] = SLIDE
-        new_mems[i] = min(1.0, max(-1.0, loop.equivalent_unit(i, t, y, new_modes, new_mems)))
-        diag["sliding_entries"] += 1
-        return new_modes, new_mems
-    diag["grazings"] = diag.get("grazings", 0) + 1
-    return list(modes), list(mems)
-
-
-def _jumped(loop, t, y, modes, mems):
-    """(slot, guard) of a guard of an element with memory that a jump of its input at a time
-    event (a command's jump, a sampled controller's u) carried across its surface, or None.
-    Memoryless elements take their mode from the input at the event (:func:`_reconcile`); an
-    element with memory would otherwise keep a mode its input has left, and the guard, already
-    past, would never fire."""
-    big = max(1.0, magnitude(y))
-    for k, slot in enumerate(loop.slots):
-        el = slot.element
-        if not el.has_memory or (el.slides and modes[k] == SLIDE):
-            continue
-        for guard in el.guards(modes[k]):
-            if guard.on_rate:
-                continue
-            if carried_past(loop.guard_value(k, guard, t, y, modes, mems), guard.direction, big):
-                return k, guard
-    return None
-
-
-def _fire_pending(jumps: bool, loop, t, y, modes, mems, diag, event_log):
-    """The discrete state after firing, one by one, the guards due at t without a crossing to
-    locate, each logged: with ``jumps``, those a jump at a time event carried past
-    (:func:`_jumped`), else those another switch put on their surface moving across
-    (:func:`_coincident`)."""
-    for _ in range(2 * len(loop.slots) + (1 if jumps else 0)):
-        found = (_jumped if jumps else _coincident)(loop, t, y, modes, mems)
-        if found is None:
-            break
-        k, guard = found
-        before = modes[k]
-        modes, mems = _switch(loop, t, y, modes, mems, k, guard.target, guard, diag)
-        event_log.append((t, loop.slots[k].name, before, modes[k]))
-        diag["events"] += 1
-    return modes, mems
-
-
-def _coincident(loop, t, y, modes, mems):
-    """(slot, guard) of a guard that another switch at (t, y) put on its surface and that
-    crosses it at once (two gains whose updates change sign together), or None. The solver
-    would find it only as a root at the restart point, on whichever side rounding put it."""
-    big = max(1.0, magnitude(y))
-    for k, slot in enumerate(loop.slots):
-        if slot.element.slides and modes[k] == SLIDE:
-            continue
-        for guard in slot.element.guards(modes[k]):
-            def g(tt, yy, k=k, guard=guard):
-                return loop.guard_value(k, guard, tt, yy, modes, mems)
-            if not on_surface(g(t, y), big):
-                continue
-            if crosses_at_once(loop.rate_along_flow(g, t, y, modes, mems), guard.direction, big):
-                return k, guard
-    return None
-
-
-def _fires_at_once(loop, i, t, y, modes, mems, back_to) -> bool:
-    """True when slot ``i``'s guard back to mode ``back_to`` is on its surface at (t, y) and
-    moving across it (guards to other modes, e.g. of another play of a Prandtl-Ishlinskii
-    operator that turns at the same instant, fire on their own)."""
-    for guard in loop.slots[i].element.guards(modes[i]):
-        if guard.target != back_to:
-            continue
-        def g(tt, yy, guard=guard):
-            return loop.guard_value(i, guard, tt, yy, modes, mems)
-        value = g(t, y)
-        big = max(1.0, magnitude(y))
-        if not on_surface(value, big):
-            continue
-        if crosses_at_once(loop.rate_along_flow(g, t, y, modes, mems), guard.direction, big):
-            return True
-    return False
 
 
 def _worst_state(names, y) -> str:

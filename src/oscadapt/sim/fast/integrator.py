@@ -78,7 +78,7 @@ from .kernel import (
     is_zeno, root_at_start, same_instant, too_short,
 )
 from .field import _is_sliding, _rhs
-from .transitions import _fire, _fire_pending, _initial_discrete, _reconcile
+from .transitions import fire, fire_pending, initial_discrete, reconcile
 from .stepsize import _initial_step
 from .steppers import _accepted_step, DOP_POWER
 from .dense import _dense, _keep_initial, _record, _reset_results, _step_samples
@@ -90,11 +90,11 @@ from .events import _build_events, _earliest_event, _event_value, EV_DIVERGE, EV
 #: into it), and their digest. numba's on-disk cache is invalidated when this file changes,
 #: not when they do: an edit of one of them must change this file too, so importing with
 #: another digest is an error that says what to write here.
-COMPILED_FROM = ("sim/fast/kernel.py", "sim/fast/field.py", "sim/fast/transitions.py",
+COMPILED_FROM = ("sim/fast/kernel.py", "sim/fast/field.py", "sim/transitions.py", "sim/fast/transitions.py",
                  "sim/fast/stepsize.py", "sim/fast/steppers.py", "sim/fast/dense.py",
                  "sim/fast/events.py", "sim/fast/codes.py", "sim/guard_model.py", "hybrid.py",
                  "jitable.py")
-COMPILED_FROM_DIGEST = "80cfbc058d92b97f"
+COMPILED_FROM_DIGEST = "682bfc8306f5734f"
 
 
 def compiled_from_digest() -> str:
@@ -185,7 +185,7 @@ def _start_run(r, t, y, y0, ip, p, modes, mems, ctx, wk, bound):
     if ip[0, IP_EVENTS] and finite and big <= bound:  # a sampled controller's first instant
         _sample(ctx[0], t, ip[0, IP_EVENTS], y, p, ctx[2])
         finite, big = _finite_and_size(y)
-    _initial_discrete(t, y, modes, mems, ctx, p, ip[0, IP_ADAPTING], wk)
+    initial_discrete((ctx, p, ip[0, IP_ADAPTING], wk), t, y, modes, mems)
     return finite and big <= bound
 
 
@@ -224,10 +224,11 @@ def _switch_at(r, ie, evs, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap, c
     their surface crossing at once. Returns (the status: ok, Zeno switching or too many events,
     the number of events logged, the run of switches at the same instant)."""
     status = STATUS_OK
-    nev = _fire(r, evs[ie, 0], evs[ie, 1], evs[ie, 4], evs[ie, 2] == EV_GUARD, t, y, modes, mems,
-                ctx, p, ad, wk, evlog, nev, cap, cnt)
+    m, log = (ctx, p, ad, wk), (r, evlog, cap, cnt)
+    nev = fire(m, evs[ie, 0], evs[ie, 1], evs[ie, 4], evs[ie, 2] == EV_GUARD, t, y, modes, mems,
+               log, nev)
     # guards crossed at the same instant
-    nev = _fire_pending(False, r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap, cnt)
+    nev = fire_pending(False, m, t, y, modes, mems, log, nev)
     if same_instant(t, last_event_t):
         same_time += 1
         if is_zeno(same_time):
@@ -245,16 +246,17 @@ def _enter_segment(seg, r, t, y, ip, modes, mems, ctx, p, ad, wk, evlog, nev, ca
     loop where it changed, and at a sample instant after the jump of u and the controller's
     states; then the guards that the change carried past fire. Returns (whether the jump put
     the state beyond ``bound`` or made it not finite, the number of events logged)."""
+    m = (ctx, p, ad, wk)
     if ip[seg, IP_RECONCILE]:
-        _reconcile(t, y, modes, mems, ctx, p, ad, wk)
+        reconcile(m, t, y, modes, mems)
     if ip[seg, IP_EVENTS]:  # a sample instant: u and the controller's states jump
         _sample(ctx[0], t, ip[seg, IP_EVENTS], y, p, ctx[2])
         finite, big = _finite_and_size(y)
         if not finite or big > bound:
             return True, nev
-        _reconcile(t, y, modes, mems, ctx, p, ad, wk)
+        reconcile(m, t, y, modes, mems)
     if ip[seg, IP_RECONCILE] or ip[seg, IP_EVENTS]:
-        nev = _fire_pending(True, r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap, cnt)
+        nev = fire_pending(True, m, t, y, modes, mems, (r, evlog, cap, cnt), nev)
     return False, nev
 
 

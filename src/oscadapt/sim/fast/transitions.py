@@ -1,82 +1,139 @@
-"""The hybrid transitions of the compiled integrator: the discrete state at the start and
-after a scheduled change, a guard firing (latching, sliding, grazing), the guards due at once
-without a crossing to locate (carried past by a time event's jump, or put on their surface by
-another switch) and the event log. Each decision is one of :mod:`oscadapt.hybrid`'s (as
-:mod:`oscadapt.sim.reference` takes them)."""
+"""The hybrid transitions of the compiled integrator: those of :mod:`oscadapt.sim.transitions`
+(written once for both engines), bound to the primitives below and compiled in.
+
+The model of the loop ``m`` is ``(ctx, p, ad, wk)``: the loop functions and the slot array with
+the loop functions' work rows ``ctx = (fns, slot, s)``, the segment's parameters and adaptation
+flag, and the integrator's scratch rows. The memories are the flat array ``mems`` (slot ``i``'s
+in ``mems[SL_MEM_LO:SL_MEM_HI]``, a sliding slot's equivalent value first), and a switch is
+logged into ``log = (r, evlog, cap, cnt)``: run ``r``'s rows of the event log, their number,
+and the run's counters.
+"""
 
 from __future__ import annotations
 
-from ...hybrid import SLIDE
+from .. import transitions as _shared
 from .codes import (
-    D_GRAZINGS, D_SLIDING, META_NMEM, META_NSLOT, R_MO, R_V, R_VD, SL_MEM_HI, SL_MEM_LO, SL_MEMORY, SL_NGUARDS,
-    SL_PROVISIONAL, SL_RATE, SL_SLIDES,
+    D_GRAZINGS, D_SLIDING, META_NMEM, META_NSLOT, R_MO, R_V, R_VD, SL_MEM_HI, SL_MEM_LO, SL_MEMORY,
+    SL_NGUARDS, SL_PROVISIONAL, SL_RATE, SL_SLIDES,
 )
 from .kernel import (
-    _hot, _inputs, _latch, _start, _switch_of, carried_past, crosses_at_once, on_surface,
+    _hot, _inline, _inputs, _latch, _start, _switch_of, carried_past, crosses_at_once, on_surface,
     slide_kept,
 )
 from .field import _equivalent_unit, _guard_value, _rate_along_flow
 
 
-@_hot
-def _initial_discrete(t, y, modes, mems, ctx, p, ad, wk):
-    """Modes and memories at the start, from the elements' inputs and rates (two passes)."""
-    fns, slot, s = ctx
-    nslot = slot[0, META_NSLOT]
-    for i in range(nslot):
-        modes[i] = slot[1 + i, SL_PROVISIONAL]
-    for k in range(slot[0, META_NMEM]):
+@_inline
+def _n_slots(m):
+    return m[0][1][0, META_NSLOT]
+
+
+@_inline
+def _slides(m, i):
+    return m[0][1][1 + i, SL_SLIDES] != 0
+
+
+@_inline
+def _has_memory(m, i):
+    return m[0][1][1 + i, SL_MEMORY] != 0
+
+
+@_inline
+def _uses_rate(m, i):
+    return m[0][1][1 + i, SL_RATE] != 0
+
+
+@_inline
+def _n_guards(m, i):
+    return m[0][1][1 + i, SL_NGUARDS]
+
+
+@_inline
+def _provisional(m, i):
+    return m[0][1][1 + i, SL_PROVISIONAL]
+
+
+@_inline
+def _clear_memories(m, mems):
+    for k in range(m[0][1][0, META_NMEM]):
         mems[k] = 0.0
-    _inputs(fns, t, y, modes, mems, p, ad, wk[3], s)
-    for i in range(nslot):
-        modes[i] = _start(fns, i, s[R_V, i], 0.0, mems, p)
-    _inputs(fns, t, y, modes, mems, p, ad, wk[3], s)
-    for i in range(nslot):
-        modes[i] = _start(fns, i, s[R_V, i], s[R_VD, i], mems, p)
 
 
-@_hot
-def _reconcile(t, y, modes, mems, ctx, p, ad, wk):
-    """The discrete state after a scheduled change: memory is kept, and a slide while its
-    surface is still reached (a change that moves the switching value off it, e.g. a step of
-    the command under a gate on u, leaves the slide; see HybridElement.reconcile)."""
+@_inline
+def _slot_inputs(m, t, y, modes, mems):
+    ctx, p, ad, wk = m
     fns, slot, s = ctx
     _inputs(fns, t, y, modes, mems, p, ad, wk[3], s)
-    for i in range(slot[0, META_NSLOT]):
-        if slot[1 + i, SL_SLIDES] and modes[i] == SLIDE:
-            value = s[R_VD, i] if slot[1 + i, SL_RATE] else s[R_V, i]
-            if slide_kept(value, s[R_V, i]):
-                continue
-        elif slot[1 + i, SL_MEMORY]:
-            continue
-        modes[i] = _start(fns, i, s[R_V, i], s[R_VD, i], mems, p)
+    return s[R_V], s[R_VD]
 
 
+@_inline
+def _switch_of_slot(m, i, j, mode):
+    return _switch_of(m[0][0], i, j, mode, m[1])
 
-@_hot
-def _fires_at_once(i, back_to, t, y, modes, mems, ctx, p, ad, wk):
-    """True when slot ``i``'s guard back to mode ``back_to`` is on its surface at (t, y) and
-    moving across it (as reference._fires_at_once)."""
-    fns, slot, s = ctx
+
+@_inline
+def _guard_value_of(m, i, j, mode, on_rate, t, y, modes, mems):
+    ctx, p, ad, wk = m
+    return _guard_value(i, j, mode, on_rate, t, y, modes, mems, ctx, p, ad, wk[3])
+
+
+@_inline
+def _rate_of(m, i, j, t, y, modes, mems):
+    ctx, p, ad, wk = m
+    return _rate_along_flow(i, j, t, y, modes, mems, ctx, p, ad, wk)
+
+
+@_inline
+def _start_slot(m, i, v, vd, mems):
+    return _start(m[0][0], i, v, vd, mems, m[1])
+
+
+@_inline
+def _latch_slot(m, i, j, mode, y, v, vd, mems):
+    _latch(m[0][0], i, j, mode, mems, y, v, vd, m[1])
+
+
+@_inline
+def _equivalent_of(m, i, t, y, modes, mems):
+    ctx, p, ad, wk = m
+    return _equivalent_unit(i, t, y, modes, mems, ctx, p, ad, wk)
+
+
+@_inline
+def _save_memory(m, i, mems):
+    slot, s = m[0][1], m[0][2]
+    saved = s[R_MO]
+    for k in range(slot[1 + i, SL_MEM_LO], slot[1 + i, SL_MEM_HI]):
+        saved[k] = mems[k]
+    return saved
+
+
+@_inline
+def _restore_memory(m, i, mems, saved):
+    slot = m[0][1]
+    for k in range(slot[1 + i, SL_MEM_LO], slot[1 + i, SL_MEM_HI]):
+        mems[k] = saved[k]
+
+
+@_inline
+def _set_slide_value(m, i, mems, alpha):
+    mems[m[0][1][1 + i, SL_MEM_LO]] = alpha
+
+
+@_inline
+def _scale(y):
     big = 1.0
     for k in range(y.shape[0]):
         big = max(big, abs(y[k]))
-    for j in range(slot[1 + i, SL_NGUARDS]):
-        direction, target, on_rate = _switch_of(fns, i, j, modes[i], p)
-        if direction == 0 or target != back_to:
-            continue
-        value = _guard_value(i, j, modes[i], on_rate, t, y, modes, mems, ctx, p, ad, wk[3])
-        if not on_surface(value, big):
-            continue
-        if crosses_at_once(_rate_along_flow(i, j, t, y, modes, mems, ctx, p, ad, wk), direction, big):
-            return True
-    return False
+    return big
 
 
-@_hot
-def _log_event(evlog, r, nev, cap, t, i, old, new):
-    """Event ``nev`` of run ``r`` (slot ``i`` from mode ``old`` to ``new`` at t) into the log,
-    while it has room; returns the number of events."""
+@_inline
+def _log_switch(m, log, nev, t, i, old, new, entered, grazed):
+    r, evlog, cap, cnt = log
+    cnt[D_SLIDING] += entered
+    cnt[D_GRAZINGS] += grazed
     if nev < cap:
         evlog[r, nev, 0] = t
         evlog[r, nev, 1] = i
@@ -85,106 +142,17 @@ def _log_event(evlog, r, nev, cap, t, i, old, new):
     return nev + 1
 
 
-@_hot
-def _jumped(t, y, modes, mems, ctx, p, ad, wk):
-    """(slot, guard, target) of a guard of an element with memory that a jump of its input at a
-    time event (a command's jump, a sampled controller's u) carried across its surface, or
-    (-1, 0, 0) (as reference._jumped). Memoryless elements take their mode from the input at
-    the event (:func:`_reconcile`); an element with memory would otherwise keep a mode its
-    input has left, and the guard, already past, would never fire."""
-    fns, slot, s = ctx
-    big = 1.0
-    for k in range(y.shape[0]):
-        big = max(big, abs(y[k]))
-    for i in range(slot[0, META_NSLOT]):
-        if not slot[1 + i, SL_MEMORY] or (slot[1 + i, SL_SLIDES] and modes[i] == SLIDE):
-            continue
-        for j in range(slot[1 + i, SL_NGUARDS]):
-            direction, target, on_rate = _switch_of(fns, i, j, modes[i], p)
-            if direction == 0 or on_rate:
-                continue
-            value = _guard_value(i, j, modes[i], on_rate, t, y, modes, mems, ctx, p, ad, wk[3])
-            if carried_past(value, direction, big):
-                return i, j, target
-    return -1, 0, 0
-
-
-@_hot
-def _fire(r, i, j, target, is_guard, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap, cnt):
-    """Slot ``i``'s event ``j`` fires at (t, y) (:func:`_switch`): the switch is logged and
-    its sliding entry or grazing counted in ``cnt``; returns the number of events logged."""
-    old = modes[i]
-    entered, grazed = _switch(i, j, target, is_guard, t, y, modes, mems, ctx, p, ad, wk)
-    cnt[D_SLIDING] += entered
-    cnt[D_GRAZINGS] += grazed
-    return _log_event(evlog, r, nev, cap, t, i, old, modes[i])
-
-
-@_hot
-def _fire_pending(jumps, r, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap, cnt):
-    """Fire, one by one, the guards due at t without a crossing to locate (:func:`_fire`):
-    with ``jumps``, those a jump at a time event carried past (:func:`_jumped`), else those
-    another switch put on their surface moving across (:func:`_coincident`). Returns the number
-    of events logged (as reference._fire_pending)."""
-    for _ in range(2 * ctx[1][0, META_NSLOT] + (1 if jumps else 0)):
-        if jumps:
-            i, j, target = _jumped(t, y, modes, mems, ctx, p, ad, wk)
-        else:
-            i, j, target = _coincident(t, y, modes, mems, ctx, p, ad, wk)
-        if i < 0:
-            break
-        nev = _fire(r, i, j, target, True, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap, cnt)
-    return nev
-
-
-@_hot
-def _coincident(t, y, modes, mems, ctx, p, ad, wk):
-    """(slot, guard, target) of a guard that another switch at (t, y) put on its surface and
-    that crosses it at once (two gains whose updates change sign together), or (-1, 0, 0)
-    (as reference._coincident)."""
-    fns, slot, s = ctx
-    big = 1.0
-    for k in range(y.shape[0]):
-        big = max(big, abs(y[k]))
-    for i in range(slot[0, META_NSLOT]):
-        if slot[1 + i, SL_SLIDES] and modes[i] == SLIDE:
-            continue
-        for j in range(slot[1 + i, SL_NGUARDS]):
-            direction, target, on_rate = _switch_of(fns, i, j, modes[i], p)
-            if direction == 0:
-                continue
-            value = _guard_value(i, j, modes[i], on_rate, t, y, modes, mems, ctx, p, ad, wk[3])
-            if not on_surface(value, big):
-                continue
-            if crosses_at_once(_rate_along_flow(i, j, t, y, modes, mems, ctx, p, ad, wk), direction, big):
-                return i, j, target
-    return -1, 0, 0
-
-
-@_hot
-def _switch(i, j, target, is_guard, t, y, modes, mems, ctx, p, ad, wk):
-    """Slot ``i``'s event fires at (t, y): the discrete state changes in place; returns
-    (sliding entered, surface only grazed), as reference._switch."""
-    fns, slot, s = ctx
-    old = modes[i]
-    lo = slot[1 + i, SL_MEM_LO]
-    hi = slot[1 + i, SL_MEM_HI]
-    saved = s[R_MO]
-    for k in range(lo, hi):
-        saved[k] = mems[k]
-    if is_guard and slot[1 + i, SL_MEMORY]:
-        _inputs(fns, t, y, modes, mems, p, ad, wk[3], s)
-        _latch(fns, i, j, old, mems, y, s[R_V, i], s[R_VD, i], p)
-    modes[i] = target
-    if (slot[1 + i, SL_SLIDES] and old == SLIDE) or not _fires_at_once(i, old, t, y, modes, mems,
-                                                                       ctx, p, ad, wk):
-        return 0, 0
-    if not slot[1 + i, SL_SLIDES]:
-        modes[i] = old
-        for k in range(lo, hi):
-            mems[k] = saved[k]
-        return 0, 1
-    modes[i] = SLIDE
-    mems[lo] = min(1.0, max(-1.0, _equivalent_unit(i, t, y, modes, mems, ctx, p, ad, wk)))
-    return 1, 0
-
+_bound = _shared.bind({
+    "n_slots": _n_slots, "slides": _slides, "has_memory": _has_memory, "uses_rate": _uses_rate,
+    "n_guards": _n_guards, "provisional": _provisional, "clear_memories": _clear_memories,
+    "slot_inputs": _slot_inputs, "switch_of": _switch_of_slot, "guard_value": _guard_value_of,
+    "rate_along_flow": _rate_of, "start": _start_slot, "latch": _latch_slot,
+    "equivalent_unit": _equivalent_of, "save_memory": _save_memory,
+    "restore_memory": _restore_memory, "set_slide_value": _set_slide_value, "scale": _scale,
+    "log_switch": _log_switch,
+}, jit=_hot, decisions={"carried_past": carried_past, "crosses_at_once": crosses_at_once,
+                         "on_surface": on_surface, "slide_kept": slide_kept})
+initial_discrete = _bound.initial_discrete
+reconcile = _bound.reconcile
+fire = _bound.fire
+fire_pending = _bound.fire_pending

@@ -1,0 +1,303 @@
+"""The hybrid transitions, written once for both engines: the discrete state at the start and
+after a scheduled change, a guard firing (latching, sliding, grazing), and the guards due at
+once without a crossing to locate (carried past by a time event's jump, or put on their surface
+by another switch).
+
+Each transition is a loop over a closed loop's slots and their guards, deciding with
+:mod:`oscadapt.hybrid`'s tolerances. It reaches the loop only through the *primitives* below
+(how many slots, a guard's direction and value, the slots' inputs, ...), called with the
+engine's model of the loop ``m`` first. :func:`bind` gives each engine its own copy of the
+transitions with its primitives in place: the reference engine's are Python over its evaluators
+(:mod:`oscadapt.sim.reference`), the compiled engine's are numba functions over its arrays
+(:mod:`oscadapt.sim.fast.transitions`), where the copies are compiled in. So a decision is
+changed here, once, for both.
+
+The discrete state is ``modes`` (one mode per slot) and ``mems`` (the slots' memories, laid out
+as the engine keeps them), both changed in place. This file is one of the compiled integrator's
+``COMPILED_FROM`` sources.
+"""
+
+from __future__ import annotations
+
+import types
+
+from ..hybrid import SLIDE, carried_past, crosses_at_once, on_surface, slide_kept
+
+
+# -- the primitives (each engine binds its own; these say what they do) ------------------------
+def n_slots(m):
+    """The number of slots."""
+    raise NotImplementedError
+
+
+def slides(m, i):
+    """Whether slot ``i``'s element switches on a sign it can slide on."""
+    raise NotImplementedError
+
+
+def has_memory(m, i):
+    """Whether slot ``i``'s element has memory (latched at its switches)."""
+    raise NotImplementedError
+
+
+def uses_rate(m, i):
+    """Whether slot ``i``'s element switches on its input's rate."""
+    raise NotImplementedError
+
+
+def n_guards(m, i):
+    """How many guard indices slot ``i``'s element has (the most any mode has)."""
+    raise NotImplementedError
+
+
+def provisional(m, i):
+    """The mode slot ``i`` is evaluated in before its initial state is known."""
+    raise NotImplementedError
+
+
+def clear_memories(m, mems):
+    """Every slot's memory set to zero."""
+    raise NotImplementedError
+
+
+def slot_inputs(m, t, y, modes, mems):
+    """(v, vd): every slot's input and its rate along the flow at (t, y)."""
+    raise NotImplementedError
+
+
+def switch_of(m, i, j, mode):
+    """(direction, target, on_rate) of slot ``i``'s guard ``j`` in ``mode`` (direction 0: the
+    mode has no guard ``j``)."""
+    raise NotImplementedError
+
+
+def guard_value(m, i, j, mode, on_rate, t, y, modes, mems):
+    """The value of slot ``i``'s guard ``j`` of ``mode`` at (t, y)."""
+    raise NotImplementedError
+
+
+def rate_along_flow(m, i, j, t, y, modes, mems):
+    """d/dt along the flow of slot ``i``'s guard ``j`` in its mode (``j`` < 0: of its switching
+    value)."""
+    raise NotImplementedError
+
+
+def start(m, i, v, vd, mems):
+    """Slot ``i``'s mode at input ``v`` and rate ``vd``, its memory set as at a start."""
+    raise NotImplementedError
+
+
+def latch(m, i, j, mode, y, v, vd, mems):
+    """Slot ``i``'s memory entered when its guard ``j`` of ``mode`` fires at input ``v``, ``vd``."""
+    raise NotImplementedError
+
+
+def equivalent_unit(m, i, t, y, modes, mems):
+    """Filippov's equivalent value of sliding slot ``i`` at (t, y)."""
+    raise NotImplementedError
+
+
+def save_memory(m, i, mems):
+    """Slot ``i``'s memory, kept to be put back by :func:`restore_memory`."""
+    raise NotImplementedError
+
+
+def restore_memory(m, i, mems, saved):
+    """Slot ``i``'s memory as :func:`save_memory` kept it."""
+    raise NotImplementedError
+
+
+def set_slide_value(m, i, mems, alpha):
+    """Sliding slot ``i``'s equivalent value set to ``alpha``."""
+    raise NotImplementedError
+
+
+def scale(y):
+    """max(1, max |y_i|): the scale of the tolerances at a state."""
+    raise NotImplementedError
+
+
+def log_switch(m, log, nev, t, i, old, new, entered, grazed):
+    """Switch ``nev`` (slot ``i`` from ``old`` to ``new`` at t; sliding entered, surface only
+    grazed) logged and counted in ``log``; returns the number of switches logged."""
+    raise NotImplementedError
+
+
+PRIMITIVES = ("n_slots", "slides", "has_memory", "uses_rate", "n_guards", "provisional",
+              "clear_memories", "slot_inputs", "switch_of", "guard_value", "rate_along_flow",
+              "start", "latch", "equivalent_unit", "save_memory", "restore_memory",
+              "set_slide_value", "scale", "log_switch")
+
+
+# -- the transitions ---------------------------------------------------------------------------
+def initial_discrete(m, t, y, modes, mems):
+    """Modes and memories at the start, from the elements' inputs and rates (two passes: the
+    rates depend on the modes)."""
+    n = n_slots(m)
+    for i in range(n):
+        modes[i] = provisional(m, i)
+    clear_memories(m, mems)
+    v, vd = slot_inputs(m, t, y, modes, mems)
+    for i in range(n):
+        modes[i] = start(m, i, v[i], 0.0, mems)
+    v, vd = slot_inputs(m, t, y, modes, mems)
+    for i in range(n):
+        modes[i] = start(m, i, v[i], vd[i], mems)
+
+
+def reconcile(m, t, y, modes, mems):
+    """The discrete state after a scheduled change of the loop's parameters: memory is kept,
+    and a slide while its switching value is still on the surface (a change that moves it off,
+    e.g. a step of the command under a gate on u, leaves the slide to the side the value is
+    on); a memoryless element takes its mode from its input."""
+    v, vd = slot_inputs(m, t, y, modes, mems)
+    for i in range(n_slots(m)):
+        if slides(m, i) and modes[i] == SLIDE:
+            if slide_kept(vd[i] if uses_rate(m, i) else v[i], v[i]):
+                continue
+        elif has_memory(m, i):
+            continue
+        modes[i] = start(m, i, v[i], vd[i], mems)
+
+
+def fires_at_once(m, i, back_to, t, y, modes, mems):
+    """True when slot ``i``'s guard back to mode ``back_to`` is on its surface at (t, y) and
+    moving across it (guards to other modes, e.g. of another play of a Prandtl-Ishlinskii
+    operator that turns at the same instant, fire on their own)."""
+    big = scale(y)
+    for j in range(n_guards(m, i)):
+        direction, target, on_rate = switch_of(m, i, j, modes[i])
+        if direction == 0 or target != back_to:
+            continue
+        if not on_surface(guard_value(m, i, j, modes[i], on_rate, t, y, modes, mems), big):
+            continue
+        if crosses_at_once(rate_along_flow(m, i, j, t, y, modes, mems), direction, big):
+            return True
+    return False
+
+
+def switch(m, i, j, target, is_guard, t, y, modes, mems):
+    """Slot ``i``'s event (its guard ``j`` when ``is_guard``, else the end of its slide) fires
+    at (t, y): the discrete state changes in place. Returns (sliding entered, surface only
+    grazed).
+
+    If the entered mode's guard back to the old mode fires at once (the entered mode's field
+    points back across the same surface), the surface was reached from both sides: a sign
+    switch slides on it; any other element (continuous across the surface) only grazed it, and
+    keeps its mode and memory."""
+    old = modes[i]
+    saved = save_memory(m, i, mems)
+    if is_guard and has_memory(m, i):
+        v, vd = slot_inputs(m, t, y, modes, mems)
+        latch(m, i, j, old, y, v[i], vd[i], mems)
+    modes[i] = target
+    if (slides(m, i) and old == SLIDE) or not fires_at_once(m, i, old, t, y, modes, mems):
+        return 0, 0
+    if not slides(m, i):
+        modes[i] = old
+        restore_memory(m, i, mems, saved)
+        return 0, 1
+    modes[i] = SLIDE
+    set_slide_value(m, i, mems, min(1.0, max(-1.0, equivalent_unit(m, i, t, y, modes, mems))))
+    return 1, 0
+
+
+def fire(m, i, j, target, is_guard, t, y, modes, mems, log, nev):
+    """Slot ``i``'s event fires at (t, y) (:func:`switch`) and is logged; returns the number of
+    switches logged."""
+    old = modes[i]
+    entered, grazed = switch(m, i, j, target, is_guard, t, y, modes, mems)
+    return log_switch(m, log, nev, t, i, old, modes[i], entered, grazed)
+
+
+def jumped(m, t, y, modes, mems):
+    """(slot, guard, target) of a guard of an element with memory that a jump of its input at a
+    time event (a command's jump, a sampled controller's u) carried across its surface, or
+    (-1, 0, 0). Memoryless elements take their mode from the input at the event
+    (:func:`reconcile`); an element with memory would otherwise keep a mode its input has left,
+    and the guard, already past, would never fire."""
+    big = scale(y)
+    for i in range(n_slots(m)):
+        if not has_memory(m, i) or (slides(m, i) and modes[i] == SLIDE):
+            continue
+        for j in range(n_guards(m, i)):
+            direction, target, on_rate = switch_of(m, i, j, modes[i])
+            if direction == 0 or on_rate:
+                continue
+            if carried_past(guard_value(m, i, j, modes[i], on_rate, t, y, modes, mems), direction, big):
+                return i, j, target
+    return -1, 0, 0
+
+
+def coincident(m, t, y, modes, mems):
+    """(slot, guard, target) of a guard that another switch at (t, y) put on its surface and
+    that crosses it at once (two gains whose updates change sign together), or (-1, 0, 0). The
+    integrator would find it only as a root at the restart point, on whichever side rounding
+    put it."""
+    big = scale(y)
+    for i in range(n_slots(m)):
+        if slides(m, i) and modes[i] == SLIDE:
+            continue
+        for j in range(n_guards(m, i)):
+            direction, target, on_rate = switch_of(m, i, j, modes[i])
+            if direction == 0:
+                continue
+            if not on_surface(guard_value(m, i, j, modes[i], on_rate, t, y, modes, mems), big):
+                continue
+            if crosses_at_once(rate_along_flow(m, i, j, t, y, modes, mems), direction, big):
+                return i, j, target
+    return -1, 0, 0
+
+
+def fire_pending(jumps, m, t, y, modes, mems, log, nev):
+    """Fire, one by one, the guards due at t without a crossing to locate (:func:`fire`): with
+    ``jumps``, those a jump at a time event carried past (:func:`jumped`), else those another
+    switch put on their surface moving across (:func:`coincident`). Returns the number of
+    switches logged."""
+    for _ in range(2 * n_slots(m) + (1 if jumps else 0)):
+        if jumps:
+            i, j, target = jumped(m, t, y, modes, mems)
+        else:
+            i, j, target = coincident(m, t, y, modes, mems)
+        if i < 0:
+            break
+        nev = fire(m, i, j, target, True, t, y, modes, mems, log, nev)
+    return nev
+
+
+TRANSITIONS = ("initial_discrete", "reconcile", "fires_at_once", "switch", "fire", "jumped",
+               "coincident", "fire_pending")
+
+
+#: The decisions of :mod:`oscadapt.hybrid` the transitions take (a compiled engine binds its
+#: compiled copies of them).
+DECISIONS = ("carried_past", "crosses_at_once", "on_surface", "slide_kept")
+
+
+def bind(primitives: dict, jit=None, decisions: dict | None = None) -> types.SimpleNamespace:
+    """The transitions with an engine's ``primitives`` (a function for each name of
+    :data:`PRIMITIVES`, no more, no fewer) in place of the declarations above, each made by
+    ``jit`` (for the compiled engine: a numba decorator, with ``decisions``: its compiled
+    functions of :data:`DECISIONS`) from this module's text.
+
+    Raises
+    ------
+    TypeError
+        For a primitive or a decision missing, or not one of those named.
+    """
+    for what, names, given in (("primitives", PRIMITIVES, primitives),
+                               ("decisions", DECISIONS if decisions is not None else (), decisions or {})):
+        missing, extra = sorted(set(names) - set(given)), sorted(set(given) - set(names))
+        if missing or extra:
+            raise TypeError(f"the transitions' {what}: missing {missing}, not among them {extra}")
+    namespace = dict(globals())
+    namespace.update(primitives)
+    namespace.update(decisions or {})
+    bound = {}
+    for name in TRANSITIONS:
+        fn = globals()[name]
+        copy = types.FunctionType(fn.__code__, namespace, name, fn.__defaults__, fn.__closure__)
+        copy.__doc__, copy.__module__, copy.__qualname__ = fn.__doc__, fn.__module__, fn.__qualname__
+        bound[name] = jit(copy) if jit is not None else copy
+    namespace.update(bound)
+    return types.SimpleNamespace(**bound)
