@@ -97,10 +97,11 @@ def _start(m: _Slots, i, v, vd, mems):
     return mode
 
 
-def _latch(m: _Slots, i, j, mode, y, v, vd, mems):
+def _latch(m: _Slots, i, j, mode, t, y, modes, mems):
     guard = m.guards(i, mode)[j]
     if guard.latch is not None:
-        mems[i] = guard.latch(v, vd, mems[i], m.loop.element_states(y)[i])
+        v, vd = m.loop.slot_inputs(t, y, modes, mems)
+        mems[i] = guard.latch(v[i], vd[i], mems[i], m.loop.element_states(y)[i])
 
 
 def _clear_memories(m: _Slots, mems):

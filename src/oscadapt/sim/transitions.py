@@ -87,8 +87,10 @@ def start(m, i, v, vd, mems):
     raise NotImplementedError
 
 
-def latch(m, i, j, mode, y, v, vd, mems):
-    """Slot ``i``'s memory entered when its guard ``j`` of ``mode`` fires at input ``v``, ``vd``."""
+def latch(m, i, j, mode, t, y, modes, mems):
+    """Slot ``i``'s memory entered when its guard ``j`` of ``mode`` fires at (t, y) (from the
+    slot's input and rate there; nothing to do, and nothing evaluated, for a guard that latches
+    nothing)."""
     raise NotImplementedError
 
 
@@ -188,8 +190,7 @@ def switch(m, i, j, target, is_guard, t, y, modes, mems):
     old = modes[i]
     saved = save_memory(m, i, mems)
     if is_guard and has_memory(m, i):
-        v, vd = slot_inputs(m, t, y, modes, mems)
-        latch(m, i, j, old, y, v[i], vd[i], mems)
+        latch(m, i, j, old, t, y, modes, mems)
     modes[i] = target
     if (slides(m, i) and old == SLIDE) or not fires_at_once(m, i, old, t, y, modes, mems):
         return 0, 0

@@ -94,7 +94,7 @@ COMPILED_FROM = ("sim/fast/kernel.py", "sim/fast/field.py", "sim/transitions.py"
                  "sim/fast/stepsize.py", "sim/fast/steppers.py", "sim/fast/dense.py",
                  "sim/fast/events.py", "sim/fast/codes.py", "sim/guard_model.py", "hybrid.py",
                  "jitable.py")
-COMPILED_FROM_DIGEST = "682bfc8306f5734f"
+COMPILED_FROM_DIGEST = "8b1f31a2e238e1bf"
 
 
 def compiled_from_digest() -> str:

@@ -90,8 +90,11 @@ def _start_slot(m, i, v, vd, mems):
 
 
 @_inline
-def _latch_slot(m, i, j, mode, y, v, vd, mems):
-    _latch(m[0][0], i, j, mode, mems, y, v, vd, m[1])
+def _latch_slot(m, i, j, mode, t, y, modes, mems):
+    ctx, p, ad, wk = m
+    fns, slot, s = ctx
+    _inputs(fns, t, y, modes, mems, p, ad, wk[3], s)
+    _latch(fns, i, j, mode, mems, y, s[R_V, i], s[R_VD, i], p)
 
 
 @_inline
