@@ -317,6 +317,25 @@ def test_binding_the_transitions_refuses_a_primitive_missing_or_unknown():
         transitions.bind(some, decisions={"on_surface": abs})
 
 
+def test_the_events_of_a_discrete_state_come_in_their_order():
+    """Both engines list a discrete state's events with transitions.events_of: per slot the
+    two ends of its slide (to +1, then -1) while it slides, else each guard its mode has, by
+    index; the divergence bound last."""
+    from oscadapt.hybrid import SLIDE
+    from oscadapt.sim import transitions as T
+
+    guards = {(1, 0): (1, 5, False), (1, 2): (-1, 6, True), (2, 0): (1, -1, False)}
+    prims = {name: (lambda *a: None) for name in T.PRIMITIVES}
+    prims.update(n_slots=lambda m: 3, slides=lambda m, i: i != 1, n_guards=lambda m, i: 3,
+                 switch_of=lambda m, i, j, mode: guards.get((i, j), (0, mode, False)),
+                 add_event=lambda m, rows, ne, *row: rows.append(row) or ne + 1)
+    rows = []
+    assert T.bind(prims).events_of(None, [SLIDE, 1, 1], rows) == 6
+    assert rows == [(0, 0, T.EVENT_SLIDE_END, 1, 1, False), (0, 0, T.EVENT_SLIDE_END, -1, -1, False),
+                    (1, 0, T.EVENT_GUARD, 1, 5, False), (1, 2, T.EVENT_GUARD, -1, 6, True),
+                    (2, 0, T.EVENT_GUARD, 1, -1, False), (-1, 0, T.EVENT_DIVERGENCE, -1, 0, False)]
+
+
 def _one_slot(slides: bool, fires_back: bool):
     """The transitions bound to a loop of one slot in mode 0 (the sliding mode's number) with
     guard 0 to mode 1, whose guard back to 0 is on its surface and, with ``fires_back``,
@@ -340,7 +359,7 @@ def _one_slot(slides: bool, fires_back: bool):
                  equivalent_unit=lambda m, *a: 0.25, save_memory=lambda m, i, mems: mems[i],
                  restore_memory=lambda m, i, mems, saved: mems.__setitem__(i, saved),
                  set_slide_value=lambda m, i, mems, a: mems.__setitem__(i, a),
-                 scale=lambda y: 1.0, log_switch=log_switch)
+                 scale=lambda y: 1.0, add_event=lambda m, *a: 0, log_switch=log_switch)
     return transitions.bind(prims)
 
 

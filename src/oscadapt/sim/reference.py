@@ -113,6 +113,11 @@ def _restore_memory(m: _Slots, i, mems, saved):
     mems[i] = saved
 
 
+def _add_event(m: _Slots, rows, ne, i, j, kind, direction, target, on_rate):
+    rows.append((i, j, kind, direction, target, on_rate))
+    return ne + 1
+
+
 def _log_switch(m: _Slots, log, nev, t, i, old, new, entered, grazed):
     event_log, diag = log
     event_log.append((t, m.loop.slots[i].name, old, new))
@@ -141,44 +146,48 @@ _transitions = transitions.bind({
     "restore_memory": _restore_memory,
     "set_slide_value": _restore_memory,
     "scale": lambda y: max(1.0, magnitude(y)),
+    "add_event": _add_event,
     "log_switch": _log_switch,
 })
 
 
 class _Events:
-    """The terminal events of one discrete state, evaluated together at a point: each guard
-    of each slot (its surface, less a band in its direction), the ends of each slide, and the
-    divergence bound. ``actions[j]`` says what event ``j`` does: ``(slot, target mode, guard)``,
+    """The terminal events of one discrete state (:func:`oscadapt.sim.transitions.events_of`),
+    evaluated together at a point: each guard of each slot (its surface, less a band in its
+    direction), the ends of each slide, and the divergence bound. ``actions[j]`` says what event ``j`` does: ``(slot, target mode, guard)``,
     ``(slot, target, None)`` for the end of a slide, ``None`` for divergence."""
 
-    def __init__(self, loop, modes, mems, bound, scale):
+    def __init__(self, slots: _Slots, modes, mems, bound, scale):
+        loop = slots.loop
         self.loop, self.modes, self.mems, self.bound = loop, modes, mems, bound
         self.actions, self.directions, offsets = [], [], []
         self.kinds = []  # per event: 0 value guard, 1 rate guard, 2 end of a slide, 3 divergence
         self.calls = []  # per guard: (slot, mode, index, memory array, bound surface)
-        for i, slot in enumerate(loop.slots):
-            el = slot.element
-            if el.slides and modes[i] == SLIDE:
-                for target in (1, -1):
-                    self.actions.append((i, target, None))
-                    self.directions.append(target)
-                    offsets.append(0.0)
-                    self.kinds.append(2)
-                    self.calls.append(None)
+        rows: list[tuple] = []
+        _transitions.events_of(slots, modes, rows)
+        memories = {}
+        for i, j, kind, direction, target, on_rate in rows:
+            self.directions.append(direction)
+            if kind == transitions.EVENT_DIVERGENCE:
+                self.actions.append(None)
+                offsets.append(0.0)
+                self.kinds.append(3)
+                self.calls.append(None)
                 continue
-            mem = el.memory_array(mems[i]) if el.guard_count() else None
-            for guard in el.guards(modes[i]):
-                self.actions.append((i, guard.target, guard))
-                self.directions.append(guard.direction)
-                offsets.append(guard_offset(guard.direction, el.slides, scale))
-                self.kinds.append(1 if guard.on_rate else 0)
-                self.calls.append((i, int(modes[i]), guard.index, mem, el.bind("surface", 6),
-                                   loop.element_range(i)))
-        self.actions.append(None)
-        self.directions.append(-1)
-        offsets.append(0.0)
-        self.kinds.append(3)
-        self.calls.append(None)
+            if kind == transitions.EVENT_SLIDE_END:
+                self.actions.append((i, target, None))
+                offsets.append(0.0)
+                self.kinds.append(2)
+                self.calls.append(None)
+                continue
+            el = slots.elements[i]
+            if i not in memories:
+                memories[i] = el.memory_array(mems[i])
+            self.actions.append((i, target, slots.guards(i, modes[i])[j]))
+            offsets.append(guard_offset(direction, el.slides, scale))
+            self.kinds.append(1 if on_rate else 0)
+            self.calls.append((i, int(modes[i]), j, memories[i], el.bind("surface", 6),
+                               loop.element_range(i)))
         self.offsets = np.array(offsets)
         self.n_guards = sum(1 for k in self.kinds if k < 2)
         self.needs_rates = any(k == 1 for k in self.kinds)
@@ -573,7 +582,7 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                 _transitions.fire_pending(True, slots, t, y, modes, mems, log, 0)
             last_segment = k == len(schedule.segments) - 1
             while t < seg.t_end:
-                events = _Events(loop, modes, mems, opts.divergence_bound, max(1.0, magnitude(y)))
+                events = _Events(slots, modes, mems, opts.divergence_bound, max(1.0, magnitude(y)))
                 cur_modes, cur_mems = list(modes), list(mems)
                 sliding = any(m == SLIDE and s.element.slides for m, s in zip(cur_modes, loop.slots))
                 if sliding:

@@ -1,7 +1,7 @@
-"""The hybrid transitions, written once for both engines: the discrete state at the start and
-after a scheduled change, a guard firing (latching, sliding, grazing), and the guards due at
-once without a crossing to locate (carried past by a time event's jump, or put on their surface
-by another switch).
+"""The hybrid transitions, written once for both engines: the events of a discrete state, the
+discrete state at the start and after a scheduled change, a guard firing (latching, sliding,
+grazing), and the guards due at once without a crossing to locate (carried past by a time
+event's jump, or put on their surface by another switch).
 
 Each transition is a loop over a closed loop's slots and their guards, deciding with
 :mod:`oscadapt.hybrid`'s tolerances. It reaches the loop only through the *primitives* below
@@ -119,6 +119,13 @@ def scale(y):
     raise NotImplementedError
 
 
+def add_event(m, events, ne, i, j, kind, direction, target, on_rate):
+    """Event ``ne`` of a discrete state (slot ``i``'s guard ``j``, or the end of its slide, or
+    the divergence bound: ``kind``; the direction of the sign change that fires it and the mode
+    it enters) put into ``events``; returns the number of events."""
+    raise NotImplementedError
+
+
 def log_switch(m, log, nev, t, i, old, new, entered, grazed):
     """Switch ``nev`` (slot ``i`` from ``old`` to ``new`` at t; sliding entered, surface only
     grazed) logged and counted in ``log``; returns the number of switches logged."""
@@ -128,10 +135,31 @@ def log_switch(m, log, nev, t, i, old, new, entered, grazed):
 PRIMITIVES = ("n_slots", "slides", "has_memory", "uses_rate", "n_guards", "provisional",
               "clear_memories", "slot_inputs", "switch_of", "guard_value", "rate_along_flow",
               "start", "latch", "equivalent_unit", "save_memory", "restore_memory",
-              "set_slide_value", "scale", "log_switch")
+              "set_slide_value", "scale", "add_event", "log_switch")
+
+#: The kinds of the events of a discrete state (:func:`events_of`).
+EVENT_GUARD, EVENT_SLIDE_END, EVENT_DIVERGENCE = 0, 1, 2
 
 
 # -- the transitions ---------------------------------------------------------------------------
+def events_of(m, modes, events):
+    """The events of the discrete state ``modes``, in this order, into ``events``: per slot, the
+    two ends of its slide (to mode +1, then -1: its equivalent value reaching that bound) while
+    it slides, else each guard its mode has (by index); then the divergence bound. Returns their
+    number."""
+    ne = 0
+    for i in range(n_slots(m)):
+        if slides(m, i) and modes[i] == SLIDE:
+            for target in (1, -1):
+                ne = add_event(m, events, ne, i, 0, EVENT_SLIDE_END, target, target, False)
+            continue
+        for j in range(n_guards(m, i)):
+            direction, target, on_rate = switch_of(m, i, j, modes[i])
+            if direction != 0:
+                ne = add_event(m, events, ne, i, j, EVENT_GUARD, direction, target, on_rate)
+    return add_event(m, events, ne, -1, 0, EVENT_DIVERGENCE, -1, 0, False)
+
+
 def initial_discrete(m, t, y, modes, mems):
     """Modes and memories at the start, from the elements' inputs and rates (two passes: the
     rates depend on the modes)."""
@@ -266,7 +294,7 @@ def fire_pending(jumps, m, t, y, modes, mems, log, nev):
     return nev
 
 
-TRANSITIONS = ("initial_discrete", "reconcile", "fires_at_once", "switch", "fire", "jumped",
+TRANSITIONS = ("events_of", "initial_discrete", "reconcile", "fires_at_once", "switch", "fire", "jumped",
                "coincident", "fire_pending")
 
 

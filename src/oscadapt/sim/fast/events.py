@@ -1,5 +1,6 @@
-"""Event location in the compiled integrator: the events of a discrete state (each guard
-of each slot, the ends of a slide, the divergence bound), their values, Brent's method on the
+"""Event location in the compiled integrator: the values of the events of a discrete state
+(each guard of each slot, the ends of a slide, the divergence bound: rows of ``evs`` that
+:func:`oscadapt.sim.transitions.events_of` makes), Brent's method on the
 dense output, the guards' rates at a step's ends and the search for a crossing and return of a
 guard's surface inside one step (the cubic guard model of :mod:`oscadapt.sim.guard_model`),
 and the earliest event of an accepted step from all of them (:func:`_earliest_event`)."""
@@ -8,55 +9,18 @@ from __future__ import annotations
 
 import math
 
-from ...hybrid import SLIDE
 from .. import guard_model
+from ..transitions import (  # the kinds of events, as events_of makes them
+    EVENT_DIVERGENCE as EV_DIVERGE, EVENT_GUARD as EV_GUARD, EVENT_SLIDE_END as EV_ALPHA,
+)
 from ..guard_model import EXCURSION_ITERATIONS
-from .codes import D_NFEV, META_NSLOT, R_V, R_VD, SL_NGUARDS, SL_SLIDES
+from .codes import D_NFEV, R_V, R_VD, SL_SLIDES
 from .kernel import (
-    _hot, _hot_sums, _inline, _inputs, _surface, _switch_of, _values, before_surface, crossed, EPS,
+    _hot, _hot_sums, _inline, _inputs, _surface, _values, before_surface, crossed, EPS,
     guard_offset,
 )
 from .field import _fd_step, _guard_value, _rate_along_flow, _rhs
 from .dense import _dense, _dense_coefficients
-
-
-#: Kinds of event functions.
-EV_GUARD = 0
-EV_ALPHA = 1
-EV_DIVERGE = 2
-
-
-@_hot
-def _build_events(modes, ctx, p, evs):
-    """Fill ``evs`` (rows: slot, guard, kind, direction, target, on_rate); return their number."""
-    fns, slot, s = ctx
-    ne = 0
-    for i in range(slot[0, META_NSLOT]):
-        if slot[1 + i, SL_SLIDES] and modes[i] == SLIDE:
-            for target in (1, -1):
-                evs[ne, 0] = i
-                evs[ne, 1] = 0
-                evs[ne, 2] = EV_ALPHA
-                evs[ne, 3] = target
-                evs[ne, 4] = target
-                evs[ne, 5] = 0
-                ne += 1
-            continue
-        for j in range(slot[1 + i, SL_NGUARDS]):
-            direction, target, on_rate = _switch_of(fns, i, j, modes[i], p)
-            if direction == 0:
-                continue
-            evs[ne, 0] = i
-            evs[ne, 1] = j
-            evs[ne, 2] = EV_GUARD
-            evs[ne, 3] = direction
-            evs[ne, 4] = target
-            evs[ne, 5] = 1 if on_rate else 0
-            ne += 1
-    evs[ne, 2] = EV_DIVERGE
-    evs[ne, 3] = -1
-    ne += 1
-    return ne
 
 
 @_inline

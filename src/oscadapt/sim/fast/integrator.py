@@ -78,11 +78,11 @@ from .kernel import (
     is_zeno, root_at_start, same_instant, too_short,
 )
 from .field import _is_sliding, _rhs
-from .transitions import fire, fire_pending, initial_discrete, reconcile
+from .transitions import events_of, fire, fire_pending, initial_discrete, reconcile
 from .stepsize import _initial_step
 from .steppers import _accepted_step, DOP_POWER
 from .dense import _dense, _keep_initial, _record, _reset_results, _step_samples
-from .events import _build_events, _earliest_event, _event_value, EV_DIVERGE, EV_GUARD
+from .events import _earliest_event, _event_value, EV_DIVERGE, EV_GUARD
 
 
 #: The other sources compiled into this module's cached machine code (the integrator's parts,
@@ -94,7 +94,7 @@ COMPILED_FROM = ("sim/fast/kernel.py", "sim/fast/field.py", "sim/transitions.py"
                  "sim/fast/stepsize.py", "sim/fast/steppers.py", "sim/fast/dense.py",
                  "sim/fast/events.py", "sim/fast/codes.py", "sim/guard_model.py", "hybrid.py",
                  "jitable.py")
-COMPILED_FROM_DIGEST = "8b1f31a2e238e1bf"
+COMPILED_FROM_DIGEST = "2cd476d616d6b76d"
 
 
 def compiled_from_digest() -> str:
@@ -269,7 +269,7 @@ def _start_piece(t, y, tb, h, retry_small, max_step, rtol, atol, order, evs, gbu
     of guards, the first step: ``h``, or the initial step's where ``h`` < 0, or a tiny one to
     retry a root at the restart point)."""
     sliding = _is_sliding(modes, ctx[1])
-    ne = _build_events(modes, ctx, p, evs)
+    ne = events_of((ctx, p, ad, wk), modes, evs)
     big = 1.0
     for k in range(y.shape[0]):
         big = max(big, abs(y[k]))

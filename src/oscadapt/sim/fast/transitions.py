@@ -6,7 +6,8 @@ the loop functions' work rows ``ctx = (fns, slot, s)``, the segment's parameters
 flag, and the integrator's scratch rows. The memories are the flat array ``mems`` (slot ``i``'s
 in ``mems[SL_MEM_LO:SL_MEM_HI]``, a sliding slot's equivalent value first), and a switch is
 logged into ``log = (r, evlog, cap, cnt)``: run ``r``'s rows of the event log, their number,
-and the run's counters.
+and the run's counters. The events of a discrete state are the rows of ``evs`` (slot, guard,
+kind, direction, target, on rate).
 """
 
 from __future__ import annotations
@@ -133,6 +134,17 @@ def _scale(y):
 
 
 @_inline
+def _add_event(m, evs, ne, i, j, kind, direction, target, on_rate):
+    evs[ne, 0] = i
+    evs[ne, 1] = j
+    evs[ne, 2] = kind
+    evs[ne, 3] = direction
+    evs[ne, 4] = target
+    evs[ne, 5] = 1 if on_rate else 0
+    return ne + 1
+
+
+@_inline
 def _log_switch(m, log, nev, t, i, old, new, entered, grazed):
     r, evlog, cap, cnt = log
     cnt[D_SLIDING] += entered
@@ -152,9 +164,10 @@ _bound = _shared.bind({
     "rate_along_flow": _rate_of, "start": _start_slot, "latch": _latch_slot,
     "equivalent_unit": _equivalent_of, "save_memory": _save_memory,
     "restore_memory": _restore_memory, "set_slide_value": _set_slide_value, "scale": _scale,
-    "log_switch": _log_switch,
+    "add_event": _add_event, "log_switch": _log_switch,
 }, jit=_hot, decisions={"carried_past": carried_past, "crosses_at_once": crosses_at_once,
                          "on_surface": on_surface, "slide_kept": slide_kept})
+events_of = _bound.events_of
 initial_discrete = _bound.initial_discrete
 reconcile = _bound.reconcile
 fire = _bound.fire
