@@ -356,7 +356,7 @@ def _one_slot(slides: bool, fires_back: bool):
                  switch_of=switch_of, guard_value=lambda m, *a: 0.0,
                  rate_along_flow=lambda m, *a: -1.0 if fires_back else 0.0,
                  start=lambda m, i, v, vd, mems: 1, latch=lambda m, *a: None,
-                 equivalent_unit=lambda m, *a: 0.25, save_memory=lambda m, i, mems: mems[i],
+                 copy_memories=lambda m, mems, out: None, save_memory=lambda m, i, mems: mems[i],
                  restore_memory=lambda m, i, mems, saved: mems.__setitem__(i, saved),
                  set_slide_value=lambda m, i, mems, a: mems.__setitem__(i, a),
                  scale=lambda y: 1.0, add_event=lambda m, *a: 0, log_switch=log_switch)

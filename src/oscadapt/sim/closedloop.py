@@ -20,8 +20,8 @@ import numpy as np
 
 from ..control.robust import GatedSaturation, HoldGate
 from ..errors import ParameterError
-from ..hybrid import equivalent_value, fd_step
-from ..nonlinear import SLIDE, Saturation
+from ..hybrid import fd_step
+from ..nonlinear import Saturation
 from ..plants.base import Slot
 
 
@@ -53,7 +53,8 @@ def rate_along(fn, t: float, y: np.ndarray, f: np.ndarray) -> float:
 
 class HybridLoop:
     """What both closed loops share about their slots (the plant's elements and the robust
-    law's gates): guard values, rates along the flow and sliding, from the loop's
+    law's gates): guard values and their rates along the flow (sliding is
+    :mod:`oscadapt.sim.transitions`'), from the loop's
     ``slots``, ``_slot_values(t, y)``, ``slot_inputs(t, y, modes, mems)``, ``derivative`` and
     the offset ``_element_offset`` of the elements' internal states in y."""
 
@@ -205,23 +206,6 @@ class HybridLoop:
         """d/dt of slot ``i``'s switching value along the flow."""
         return self.rate_along_flow(lambda tt, yy: self.switching_value(i, tt, yy, modes, mems),
                                     t, y, modes, mems)
-
-    def equivalent_unit(self, i, t, y, modes, mems) -> float:
-        """Filippov's equivalent value alpha of sliding slot ``i``: the convex combination of
-        the fields of modes -1 and +1 that is tangent to the switching surface."""
-        lo = list(modes)
-        hi = list(modes)
-        lo[i], hi[i] = -1, 1
-        return equivalent_value(self.switching_rate(i, t, y, lo, mems),
-                                self.switching_rate(i, t, y, hi, mems))
-
-    def with_sliding(self, t, y, modes, mems) -> list[float]:
-        """``mems`` with every sliding slot's entry set to its current equivalent value."""
-        out = list(mems)
-        for i, mode in enumerate(modes):
-            if mode == SLIDE and self.slots[i].element.slides:
-                out[i] = self.equivalent_unit(i, t, y, modes, out)
-        return out
 
 
 @dataclass(frozen=True)

@@ -28,7 +28,6 @@ from ..hybrid import (
     same_instant, too_short, diverged_message, failed_message, max_events_message,
     max_steps_message, min_step_message, state_text, zeno_message,
 )
-from ..nonlinear import SLIDE
 from .closedloop import magnitude, rate_along
 from .guard_model import EXCURSION_ITERATIONS, bump
 from .sampling import SAMPLE
@@ -141,7 +140,7 @@ _transitions = transitions.bind({
     "rate_along_flow": _rate_along_flow,
     "start": _start,
     "latch": _latch,
-    "equivalent_unit": lambda m, i, t, y, modes, mems: m.loop.equivalent_unit(i, t, y, modes, mems),
+    "copy_memories": lambda m, mems, out: out.__setitem__(slice(None), mems),
     "save_memory": lambda m, i, mems: mems[i],
     "restore_memory": _restore_memory,
     "set_slide_value": _restore_memory,
@@ -159,7 +158,7 @@ class _Events:
 
     def __init__(self, slots: _Slots, modes, mems, bound, scale):
         loop = slots.loop
-        self.loop, self.modes, self.mems, self.bound = loop, modes, mems, bound
+        self.slots, self.loop, self.modes, self.mems, self.bound = slots, loop, modes, mems, bound
         self.actions, self.directions, offsets = [], [], []
         self.kinds = []  # per event: 0 value guard, 1 rate guard, 2 end of a slide, 3 divergence
         self.calls = []  # per guard: (slot, mode, index, memory array, bound surface)
@@ -200,9 +199,7 @@ class _Events:
         loop = self.loop
         if kind == 2:
             i, target, _ = self.actions[j]
-            side = list(self.modes)
-            side[i] = target
-            return loop.switching_rate(i, t, y, side, self.mems)
+            return _transitions.slide_end_rate(self.slots, i, target, t, y, self.modes, self.mems)
         i, mode, index, mem, surface, (lo, hi) = self.calls[j]
         if inputs is None:
             inputs = (loop.slot_inputs(t, y, self.modes, self.mems) if kind == 1
@@ -551,15 +548,16 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
     status, message, t_stop = "ok", "", schedule.t_end
     budget = _Budget(opts.max_steps, opts.min_step)
     integrator = _Integrator(opts)
-    start = (t, y.copy(), loop, list(modes), list(mems))
+    start = (t, y.copy(), slots, list(modes), list(mems))
     first_step = None
     retry_small = False
     last_event_t, same_time_events = -math.inf, 0
 
-    def record(ts, ys, loop, modes, mems):
+    def record(ts, ys, slots, modes, mems):
         for tk, yk in zip(ts, ys):
-            m = loop.with_sliding(tk, yk, modes, mems)
-            sample_rows.append(loop.outputs(tk, yk, modes, m))
+            m = list(mems)
+            _transitions.with_sliding(slots, tk, yk, modes, mems, m)
+            sample_rows.append(slots.loop.outputs(tk, yk, modes, m))
         sample_t.extend(ts)
         sample_y.extend(ys)
 
@@ -584,10 +582,11 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
             while t < seg.t_end:
                 events = _Events(slots, modes, mems, opts.divergence_bound, max(1.0, magnitude(y)))
                 cur_modes, cur_mems = list(modes), list(mems)
-                sliding = any(m == SLIDE and s.element.slides for m, s in zip(cur_modes, loop.slots))
-                if sliding:
-                    def fun(tt, yy, loop=loop, mo=cur_modes, me=cur_mems):
-                        return loop.derivative(tt, yy, mo, loop.with_sliding(tt, yy, mo, me))
+                if _transitions.is_sliding(slots, cur_modes):
+                    def fun(tt, yy, loop=loop, slots=slots, mo=cur_modes, me=cur_mems):
+                        ms = list(me)
+                        _transitions.with_sliding(slots, tt, yy, mo, me, ms)
+                        return loop.derivative(tt, yy, mo, ms)
                 else:
                     def fun(tt, yy, loop=loop, mo=cur_modes, me=cur_mems):
                         return loop.derivative(tt, yy, mo, me)
@@ -603,7 +602,7 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                 diag["restarts"] += 1
                 if piece.first_step is not None:
                     first_step = piece.first_step
-                record(piece.sample_t, piece.sample_y, loop, cur_modes, cur_mems)
+                record(piece.sample_t, piece.sample_y, slots, cur_modes, cur_mems)
                 if piece.failed or not np.all(np.isfinite(piece.y)):
                     raise _Stop(piece.t, failed_message(piece.t, piece.failed, _worst_state(names, piece.y)))
                 t, y = piece.t, piece.y
@@ -636,8 +635,8 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
     except _Stop as exc:
         status, message, t_stop = exc.status, exc.message, exc.t
         if not sample_t:  # stopped before the first step: keep the initial sample
-            t0, y0, loop0, modes0, mems0 = start
-            record([t0], [y0], loop0, modes0, mems0)
+            t0, y0, slots0, modes0, mems0 = start
+            record([t0], [y0], slots0, modes0, mems0)
         warnings.warn(f"{name + ': ' if name else ''}{message}", DivergenceWarning, stacklevel=2)
 
     if any(seg.events for seg in schedule.segments):

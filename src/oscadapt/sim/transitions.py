@@ -1,7 +1,8 @@
-"""The hybrid transitions, written once for both engines: the events of a discrete state, the
-discrete state at the start and after a scheduled change, a guard firing (latching, sliding,
-grazing), and the guards due at once without a crossing to locate (carried past by a time
-event's jump, or put on their surface by another switch).
+"""The hybrid transitions, written once for both engines: sliding (which slots slide, their
+equivalent values, the ends of a slide), the events of a discrete state, the discrete state at
+the start and after a scheduled change, a guard firing (latching, sliding, grazing), and the
+guards due at once without a crossing to locate (carried past by a time event's jump, or put
+on their surface by another switch).
 
 Each transition is a loop over a closed loop's slots and their guards, deciding with
 :mod:`oscadapt.hybrid`'s tolerances. It reaches the loop only through the *primitives* below
@@ -21,7 +22,7 @@ from __future__ import annotations
 
 import types
 
-from ..hybrid import SLIDE, carried_past, crosses_at_once, on_surface, slide_kept
+from ..hybrid import SLIDE, carried_past, crosses_at_once, equivalent_value, on_surface, slide_kept
 
 
 # -- the primitives (each engine binds its own; these say what they do) ------------------------
@@ -94,8 +95,8 @@ def latch(m, i, j, mode, t, y, modes, mems):
     raise NotImplementedError
 
 
-def equivalent_unit(m, i, t, y, modes, mems):
-    """Filippov's equivalent value of sliding slot ``i`` at (t, y)."""
+def copy_memories(m, mems, out):
+    """Every slot's memory copied into ``out``."""
     raise NotImplementedError
 
 
@@ -134,11 +135,53 @@ def log_switch(m, log, nev, t, i, old, new, entered, grazed):
 
 PRIMITIVES = ("n_slots", "slides", "has_memory", "uses_rate", "n_guards", "provisional",
               "clear_memories", "slot_inputs", "switch_of", "guard_value", "rate_along_flow",
-              "start", "latch", "equivalent_unit", "save_memory", "restore_memory",
+              "start", "latch", "copy_memories", "save_memory", "restore_memory",
               "set_slide_value", "scale", "add_event", "log_switch")
 
 #: The kinds of the events of a discrete state (:func:`events_of`).
 EVENT_GUARD, EVENT_SLIDE_END, EVENT_DIVERGENCE = 0, 1, 2
+
+
+# -- sliding -----------------------------------------------------------------------------------
+def is_sliding(m, modes):
+    """Whether a slot of the discrete state slides."""
+    for i in range(n_slots(m)):
+        if slides(m, i) and modes[i] == SLIDE:
+            return True
+    return False
+
+
+def equivalent_unit(m, i, t, y, modes, mems):
+    """Filippov's equivalent value of sliding slot ``i`` at (t, y): the convex combination of
+    the fields of its modes -1 and +1 that is tangent to its switching surface, from the rates
+    of its switching value along each (``modes`` is changed and put back)."""
+    mode = modes[i]
+    modes[i] = -1
+    a = rate_along_flow(m, i, -1, t, y, modes, mems)
+    modes[i] = 1
+    b = rate_along_flow(m, i, -1, t, y, modes, mems)
+    modes[i] = mode
+    return equivalent_value(a, b)
+
+
+def with_sliding(m, t, y, modes, mems, out):
+    """``mems`` into ``out``, each sliding slot's equivalent value at (t, y) set."""
+    copy_memories(m, mems, out)
+    for i in range(n_slots(m)):
+        if slides(m, i) and modes[i] == SLIDE:
+            set_slide_value(m, i, out, equivalent_unit(m, i, t, y, modes, out))
+
+
+def slide_end_rate(m, i, target, t, y, modes, mems):
+    """The value of the event that ends slot ``i``'s slide towards mode ``target``: the rate of
+    its switching value along the field of that mode. A slide ends where the field of the side
+    it leaves to turns tangent: this rate rises through 0 in mode +1 (the equivalent value
+    reaches +1) or falls through 0 in mode -1; it has no pole, the equivalent value has."""
+    mode = modes[i]
+    modes[i] = target
+    rate = rate_along_flow(m, i, -1, t, y, modes, mems)
+    modes[i] = mode
+    return rate
 
 
 # -- the transitions ---------------------------------------------------------------------------
@@ -294,13 +337,14 @@ def fire_pending(jumps, m, t, y, modes, mems, log, nev):
     return nev
 
 
-TRANSITIONS = ("events_of", "initial_discrete", "reconcile", "fires_at_once", "switch", "fire", "jumped",
+TRANSITIONS = ("is_sliding", "equivalent_unit", "with_sliding", "slide_end_rate", "events_of",
+               "initial_discrete", "reconcile", "fires_at_once", "switch", "fire", "jumped",
                "coincident", "fire_pending")
 
 
 #: The decisions of :mod:`oscadapt.hybrid` the transitions take (a compiled engine binds its
 #: compiled copies of them).
-DECISIONS = ("carried_past", "crosses_at_once", "on_surface", "slide_kept")
+DECISIONS = ("carried_past", "crosses_at_once", "equivalent_value", "on_surface", "slide_kept")
 
 
 def bind(primitives: dict, jit=None, decisions: dict | None = None) -> types.SimpleNamespace:

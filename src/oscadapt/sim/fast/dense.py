@@ -13,7 +13,7 @@ from .codes import (
     RES_STATUS, RES_T_STOP, RES_WORST, RES_WORST_VALUE, STATUS_OK,
 )
 from .kernel import _hot_sums, _inline, _record_row, edge_above, edge_below
-from .field import _with_sliding
+from .transitions import with_sliding
 from .steppers import _dop853_dense_stages, DOP_D, DOP_POWER, RK_P
 
 
@@ -163,7 +163,7 @@ def _record(r, ks, tb, include_end, t0, h, y0, Q, dop, modes, mems, ctx, sliding
         mm = mems
         if sliding:
             mm = ctx[2][R_MS]
-            _with_sliding(tk, yk, modes, mems, ctx, p, ad, wk, mm)
+            with_sliding((ctx, p, ad, wk), tk, yk, modes, mems, mm)
         _store(r, ks, tk, yk, modes, mm, ctx, p, ad, wk, ts[ns - 1], out, res)
         ks += 1
     return ks

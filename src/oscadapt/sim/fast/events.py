@@ -19,7 +19,8 @@ from .kernel import (
     _hot, _hot_sums, _inline, _inputs, _surface, _values, before_surface, crossed, EPS,
     guard_offset,
 )
-from .field import _fd_step, _guard_value, _rate_along_flow, _rhs
+from .field import _fd_step, _guard_value
+from .transitions import _rhs, slide_end_rate
 from .dense import _dense, _dense_coefficients
 
 
@@ -35,14 +36,7 @@ def _event_value(e, evs, t, y, modes, mems, ctx, p, ad, wk, bound, scale):
         return bound - big
     i = evs[e, 0]
     if kind == EV_ALPHA:
-        # a slide ends where the field of the side it leaves to turns tangent: the rate of the
-        # switching value in mode +1 rises through 0 (alpha reaches +1) or in mode -1 falls
-        # through 0 (alpha reaches -1); these rates have no pole, alpha = -1 + 2a/(a - b) has
-        mode = modes[i]
-        modes[i] = evs[e, 4]
-        rate = _rate_along_flow(i, -1, t, y, modes, mems, ctx, p, ad, wk)
-        modes[i] = mode
-        return rate
+        return slide_end_rate((ctx, p, ad, wk), i, evs[e, 4], t, y, modes, mems)
     g = _guard_value(i, evs[e, 1], modes[i], evs[e, 5] != 0, t, y, modes, mems, ctx, p, ad, wk[3])
     return g - guard_offset(evs[e, 3], ctx[1][1 + i, SL_SLIDES] != 0, scale)
 

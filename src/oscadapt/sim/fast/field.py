@@ -1,16 +1,11 @@
-"""The vector field of one discrete state and the guards on it, in the compiled integrator:
-a guard's value and its rate along the flow (central differences along the known field),
-Filippov's equivalent value of a sliding slot, and the right-hand side with every sliding
-slot's equivalent value in place (as :mod:`oscadapt.sim.closedloop` for the reference
-engine)."""
+"""The guards on the vector field of one discrete state, in the compiled integrator: a guard's
+value, a slot's switching value, and their rates along the flow (central differences along the
+known field), as :mod:`oscadapt.sim.closedloop` for the reference engine."""
 
 from __future__ import annotations
 
-from ...hybrid import SLIDE
-from .codes import META_NMEM, META_NSLOT, R_MS, R_V, R_VD, SL_MEM_LO, SL_RATE, SL_SLIDES
-from .kernel import (
-    _eval, _hot, _inline, _inputs, _surface, _switch_of, _values, equivalent_value, fd_step,
-)
+from .codes import R_V, R_VD, SL_RATE
+from .kernel import _eval, _hot, _inline, _inputs, _surface, _switch_of, _values, fd_step
 
 
 @_inline
@@ -67,48 +62,3 @@ def _rate_along_flow(i, j, t, y, modes, mems, ctx, p, ad, wk):
         yp[k] = y[k] - eps * f[k]
     down = _flow_value(i, j, t - eps, yp, modes, mems, ctx, p, ad, wk[2])
     return (up - down) / (2.0 * eps)
-
-
-@_hot
-def _equivalent_unit(i, t, y, modes, mems, ctx, p, ad, wk):
-    """Filippov's equivalent value of sliding slot ``i``."""
-    mode = modes[i]
-    modes[i] = -1
-    a = _rate_along_flow(i, -1, t, y, modes, mems, ctx, p, ad, wk)
-    modes[i] = 1
-    b = _rate_along_flow(i, -1, t, y, modes, mems, ctx, p, ad, wk)
-    modes[i] = mode
-    return equivalent_value(a, b)
-
-
-@_hot
-def _is_sliding(modes, slot):
-    for i in range(slot[0, META_NSLOT]):
-        if slot[1 + i, SL_SLIDES] and modes[i] == SLIDE:
-            return True
-    return False
-
-
-@_hot
-def _with_sliding(t, y, modes, mems, ctx, p, ad, wk, out):
-    """``mems`` into ``out``, with every sliding slot's equivalent value set."""
-    slot = ctx[1]
-    for k in range(slot[0, META_NMEM]):
-        out[k] = mems[k]
-    for i in range(slot[0, META_NSLOT]):
-        if slot[1 + i, SL_SLIDES] and modes[i] == SLIDE:
-            out[slot[1 + i, SL_MEM_LO]] = _equivalent_unit(i, t, y, modes, out, ctx, p, ad, wk)
-
-
-@_inline
-def _rhs(t, y, modes, mems, ctx, sliding, p, ad, dy, wk):
-    """The vector field integrated in the discrete state (with equivalent values when sliding)."""
-    fns, slot, s = ctx
-    if sliding:
-        ms = s[R_MS]
-        _with_sliding(t, y, modes, mems, ctx, p, ad, wk, ms)
-        _eval(fns, t, y, modes, ms, p, ad, dy, s)
-    else:
-        _eval(fns, t, y, modes, mems, p, ad, dy, s)
-
-

@@ -2,8 +2,10 @@
 (one run: segments, steps, events, switches, samples, budgets, Ctrl-C) and its entry points.
 
 Its parts, by interface: :mod:`.kernel` (calling a loop's functions, compilation flags, the
-hybrid decisions compiled in), :mod:`.field` (the field of a discrete state, guard values and
-rates, sliding), :mod:`.transitions` (the discrete state at starts, restarts and switches),
+hybrid decisions compiled in), :mod:`.field` (guard values and their rates along the flow),
+:mod:`.transitions` (the hybrid transitions of :mod:`oscadapt.sim.transitions` compiled in:
+sliding, the events of a discrete state, the discrete state at starts, restarts and switches;
+and the field of a discrete state),
 :mod:`.stepsize` (step-size control), :mod:`.steppers` (tableaux, steps, a step accepted by
 error control), :mod:`.dense` (dense output and samples) and :mod:`.events` (event location,
 the earliest event of a step). The driver :func:`_run` reads as the algorithm: per segment,
@@ -77,8 +79,7 @@ from .kernel import (
     _check_signals_at, _clear_error_at, _functions, _hot, _inline, _mat, _sample, _vec,
     is_zeno, root_at_start, same_instant, too_short,
 )
-from .field import _is_sliding, _rhs
-from .transitions import events_of, fire, fire_pending, initial_discrete, reconcile
+from .transitions import _rhs, events_of, fire, fire_pending, initial_discrete, is_sliding, reconcile
 from .stepsize import _initial_step
 from .steppers import _accepted_step, DOP_POWER
 from .dense import _dense, _keep_initial, _record, _reset_results, _step_samples
@@ -94,7 +95,7 @@ COMPILED_FROM = ("sim/fast/kernel.py", "sim/fast/field.py", "sim/transitions.py"
                  "sim/fast/stepsize.py", "sim/fast/steppers.py", "sim/fast/dense.py",
                  "sim/fast/events.py", "sim/fast/codes.py", "sim/guard_model.py", "hybrid.py",
                  "jitable.py")
-COMPILED_FROM_DIGEST = "2cd476d616d6b76d"
+COMPILED_FROM_DIGEST = "6e3753241dd2f860"
 
 
 def compiled_from_digest() -> str:
@@ -268,7 +269,7 @@ def _start_piece(t, y, tb, h, retry_small, max_step, rtol, atol, order, evs, gbu
     (whether a slot slides, the number of events, the scale of the divergence event, the number
     of guards, the first step: ``h``, or the initial step's where ``h`` < 0, or a tiny one to
     retry a root at the restart point)."""
-    sliding = _is_sliding(modes, ctx[1])
+    sliding = is_sliding((ctx, p, ad, wk), modes)
     ne = events_of((ctx, p, ad, wk), modes, evs)
     big = 1.0
     for k in range(y.shape[0]):

@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 
 from .kernel import _hot, _inline
-from .field import _rhs
+from .transitions import _rhs
 
 
 SAFETY = 0.9

@@ -1,5 +1,6 @@
 """The hybrid transitions of the compiled integrator: those of :mod:`oscadapt.sim.transitions`
-(written once for both engines), bound to the primitives below and compiled in.
+(written once for both engines), bound to the primitives below and compiled in, and the vector
+field of a discrete state with its slides' equivalent values in place (:func:`_rhs`).
 
 The model of the loop ``m`` is ``(ctx, p, ad, wk)``: the loop functions and the slot array with
 the loop functions' work rows ``ctx = (fns, slot, s)``, the segment's parameters and adaptation
@@ -14,14 +15,14 @@ from __future__ import annotations
 
 from .. import transitions as _shared
 from .codes import (
-    D_GRAZINGS, D_SLIDING, META_NMEM, META_NSLOT, R_MO, R_V, R_VD, SL_MEM_HI, SL_MEM_LO, SL_MEMORY,
+    D_GRAZINGS, D_SLIDING, META_NMEM, META_NSLOT, R_MO, R_MS, R_V, R_VD, SL_MEM_HI, SL_MEM_LO, SL_MEMORY,
     SL_NGUARDS, SL_PROVISIONAL, SL_RATE, SL_SLIDES,
 )
 from .kernel import (
-    _hot, _inline, _inputs, _latch, _start, _switch_of, carried_past, crosses_at_once, on_surface,
-    slide_kept,
+    _eval, _hot, _inline, _inputs, _latch, _start, _switch_of, carried_past, crosses_at_once,
+    equivalent_value, on_surface, slide_kept,
 )
-from .field import _equivalent_unit, _guard_value, _rate_along_flow
+from .field import _guard_value, _rate_along_flow
 
 
 @_inline
@@ -99,9 +100,9 @@ def _latch_slot(m, i, j, mode, t, y, modes, mems):
 
 
 @_inline
-def _equivalent_of(m, i, t, y, modes, mems):
-    ctx, p, ad, wk = m
-    return _equivalent_unit(i, t, y, modes, mems, ctx, p, ad, wk)
+def _copy_memories(m, mems, out):
+    for k in range(m[0][1][0, META_NMEM]):
+        out[k] = mems[k]
 
 
 @_inline
@@ -162,13 +163,30 @@ _bound = _shared.bind({
     "n_guards": _n_guards, "provisional": _provisional, "clear_memories": _clear_memories,
     "slot_inputs": _slot_inputs, "switch_of": _switch_of_slot, "guard_value": _guard_value_of,
     "rate_along_flow": _rate_of, "start": _start_slot, "latch": _latch_slot,
-    "equivalent_unit": _equivalent_of, "save_memory": _save_memory,
+    "copy_memories": _copy_memories, "save_memory": _save_memory,
     "restore_memory": _restore_memory, "set_slide_value": _set_slide_value, "scale": _scale,
     "add_event": _add_event, "log_switch": _log_switch,
 }, jit=_hot, decisions={"carried_past": carried_past, "crosses_at_once": crosses_at_once,
-                         "on_surface": on_surface, "slide_kept": slide_kept})
+                         "equivalent_value": equivalent_value, "on_surface": on_surface,
+                         "slide_kept": slide_kept})
+is_sliding = _bound.is_sliding
+with_sliding = _bound.with_sliding
+slide_end_rate = _bound.slide_end_rate
 events_of = _bound.events_of
 initial_discrete = _bound.initial_discrete
 reconcile = _bound.reconcile
 fire = _bound.fire
 fire_pending = _bound.fire_pending
+
+
+@_inline
+def _rhs(t, y, modes, mems, ctx, sliding, p, ad, dy, wk):
+    """The vector field integrated in the discrete state (with the equivalent values when a
+    slot slides: :func:`with_sliding`)."""
+    fns, slot, s = ctx
+    if sliding:
+        ms = s[R_MS]
+        with_sliding((ctx, p, ad, wk), t, y, modes, mems, ms)
+        _eval(fns, t, y, modes, ms, p, ad, dy, s)
+    else:
+        _eval(fns, t, y, modes, mems, p, ad, dy, s)
