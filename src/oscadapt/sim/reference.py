@@ -369,6 +369,19 @@ def _restart_in_place(solver, t: float, y: np.ndarray, t_bound: float, first_ste
     solver.h_abs = first_step
 
 
+def _step_alike(a, b, steps: int) -> bool:
+    """Whether scipy solvers ``a`` and ``b`` take the same ``steps`` steps, bit for bit: the
+    same times, states and dense output."""
+    for _ in range(steps):
+        a.step()
+        b.step()
+        ts = np.linspace(b.t_old, b.t, 5)
+        if not (a.t == b.t and np.array_equal(a.y, b.y)
+                and np.array_equal(a.dense_output()(ts), b.dense_output()(ts))):
+            return False
+    return True
+
+
 @functools.lru_cache(maxsize=None)
 def _restarts_exactly(cls) -> bool:
     """Whether scipy's solver class ``cls``, restarted in place after steps elsewhere, takes
@@ -385,14 +398,7 @@ def _restarts_exactly(cls) -> bool:
         y0 = np.array([1.0, 0.5])
         _restart_in_place(solver, 1.0, y0.copy(), 3.0, 0.01)
         new = cls(field, 1.0, y0.copy(), 3.0, rtol=1e-8, atol=1e-10, max_step=0.5, first_step=0.01)
-        for _ in range(3):
-            solver.step()
-            new.step()
-            ts = np.linspace(new.t_old, new.t, 5)
-            if not (solver.t == new.t and np.array_equal(solver.y, new.y)
-                    and np.array_equal(solver.dense_output()(ts), new.dense_output()(ts))):
-                return False
-        return solver.nfev == new.nfev
+        return _step_alike(solver, new, 3) and solver.nfev == new.nfev
     except Exception:  # noqa: BLE001 - any failure of the restart: make new solvers instead
         return False
 
@@ -442,14 +448,8 @@ def _factors_exactly(cls) -> bool:
         _factor_directly(direct)
         if direct.solve_lu is plain.solve_lu:
             return False
-        for _ in range(8):
-            plain.step()
-            direct.step()
-            ts = np.linspace(plain.t_old, plain.t, 5)
-            if not (plain.t == direct.t and np.array_equal(plain.y, direct.y)
-                    and np.array_equal(plain.dense_output()(ts), direct.dense_output()(ts))):
-                return False
-        return (plain.nfev, plain.njev, plain.nlu) == (direct.nfev, direct.njev, direct.nlu)
+        return (_step_alike(plain, direct, 8)
+                and (plain.nfev, plain.njev, plain.nlu) == (direct.nfev, direct.njev, direct.nlu))
     except Exception:  # noqa: BLE001 - any failure: keep scipy's own factorizations
         return False
 
