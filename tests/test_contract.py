@@ -292,15 +292,23 @@ def test_both_engines_take_the_hybrid_transitions_written_once():
     from oscadapt.sim import reference, transitions
     from oscadapt.sim.fast import transitions as fast
 
+    from oscadapt.sim import guard_model
+    from oscadapt.sim.fast import events
+
     for name in transitions.TRANSITIONS:
         shared = getattr(transitions, name).__code__
         assert getattr(reference._transitions, name).__code__ is shared, name
         assert getattr(fast._bound, name).py_func.__code__ is shared, name
+    # the search for an excursion inside a step likewise
+    assert reference._search.excursion.__code__ is guard_model.excursion.__code__
+    assert events._excursion.py_func.__code__ is guard_model.excursion.__code__
     root = Path(sim.__file__).parent
+    shared_names = {*transitions.TRANSITIONS, "excursion", "event_value", "rate_along"}
     defined = [f"{path.relative_to(root)}: {node.name}"
-               for path in root.rglob("*.py") if path != root / "transitions.py"
+               for path in root.rglob("*.py") if path.name not in ("transitions.py", "guard_model.py")
+               or path.parent != root
                for node in ast.parse(path.read_text(encoding="utf-8")).body
-               if isinstance(node, ast.FunctionDef) and node.name.lstrip("_") in transitions.TRANSITIONS]
+               if isinstance(node, ast.FunctionDef) and node.name.lstrip("_") in shared_names]
     assert not defined, defined
 
 
@@ -311,10 +319,39 @@ def test_binding_the_transitions_refuses_a_primitive_missing_or_unknown():
     assert callable(transitions.bind(some).fire)
     with pytest.raises(TypeError, match=r"missing \['scale'\]"):
         transitions.bind({k: v for k, v in some.items() if k != "scale"})
-    with pytest.raises(TypeError, match=r"not among them \['slot_values'\]"):
-        transitions.bind({**some, "slot_values": len})
+    with pytest.raises(TypeError, match=r"not among them \['slot_value'\]"):
+        transitions.bind({**some, "slot_value": len})
     with pytest.raises(TypeError, match="decisions: missing"):
         transitions.bind(some, decisions={"on_surface": abs})
+
+
+def test_binding_the_excursion_search_refuses_a_primitive_missing_or_unknown():
+    from oscadapt.sim import guard_model
+
+    with pytest.raises(TypeError, match=r"the excursion search's primitives: missing \['rate_on_dense'\]"):
+        guard_model.bind({"event_on_dense": abs})
+    with pytest.raises(TypeError, match=r"not among them \['bump2'\]"):
+        guard_model.bind({"event_on_dense": abs, "rate_on_dense": abs}, decisions={"bump": abs, "bump2": abs})
+
+
+def test_the_excursion_search_finds_a_bump_across_the_surface_and_brackets_it():
+    """guard_model.excursion on a guard g(x) = 0.1 - 4 (x - 0.6)^2 over [0, 1] (below 0 at both
+    ends, above it around x = 0.6) with its exact rate: found, with a bracket [xa, xb] where g
+    goes from below 0 to at or above it, and the values there; a guard that stays below (0.1
+    lowered to -0.1) is not found."""
+    from oscadapt.sim import guard_model
+
+    for top, want in ((0.1, True), (-0.1, False)):
+        def g(x, top=top):
+            return top - 4.0 * (x - 0.6) ** 2
+
+        search = guard_model.bind({"event_on_dense": lambda m, q, e, x: g(x),
+                                   "rate_on_dense": lambda m, q, e, x: -8.0 * (x - 0.6)})
+        found, xa, xb, ga, gb = search.excursion(None, None, 0, 1, 0.0, 1.0, g(0.0), g(1.0), 4.8, -3.2)
+        assert found is want
+        if want:
+            assert 0.0 <= xa < xb <= 1.0 and g(xa) < 0.0 <= g(xb)
+            assert (ga, gb) == (g(xa), g(xb))
 
 
 def test_the_events_of_a_discrete_state_come_in_their_order():
@@ -353,8 +390,11 @@ def _one_slot(slides: bool, fires_back: bool):
     prims = dict(n_slots=lambda m: 1, slides=lambda m, i: slides, has_memory=lambda m, i: False,
                  uses_rate=lambda m, i: False, n_guards=lambda m, i: 1, provisional=lambda m, i: 1,
                  clear_memories=lambda m, mems: None, slot_inputs=lambda m, *a: ([0.0], [0.0]),
-                 switch_of=switch_of, guard_value=lambda m, *a: 0.0,
-                 rate_along_flow=lambda m, *a: -1.0 if fires_back else 0.0,
+                 slot_values=lambda m, *a: [0.0], field=lambda m, *a: [0.0],
+                 displaced=lambda m, y, f, h: y, switch_of=switch_of,
+                 event_of=lambda m, events, e: events[e], max_abs=lambda y: 0.0,
+                 # on its surface at t = 1, and falling through it there when it fires back
+                 guard_value=lambda m, i, j, mode, on_rate, t, *a: (1.0 - t) if fires_back else 0.0,
                  start=lambda m, i, v, vd, mems: 1, latch=lambda m, *a: None,
                  copy_memories=lambda m, mems, out: None, save_memory=lambda m, i, mems: mems[i],
                  restore_memory=lambda m, i, mems, saved: mems.__setitem__(i, saved),

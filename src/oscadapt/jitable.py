@@ -62,3 +62,38 @@ def register_helpers() -> None:
         register_jitable(fn)
     _PENDING_HELPERS.clear()
     _HELPERS_REGISTERED = True
+
+
+def bind_copies(owner: str, source: dict, names, primitives: dict, primitive_names, jit=None,
+                decisions: dict | None = None, decision_names=(), jits: dict | None = None
+                ) -> types.SimpleNamespace:
+    """Copies of the functions ``names`` of a module (its globals ``source``) with an engine's
+    ``primitives`` (a function for each of ``primitive_names``, no more, no fewer) and, for a
+    compiled engine, its compiled ``decisions`` (each of ``decision_names``) in place of the
+    module's own, each copy made by ``jit`` when given (a numba decorator; ``jits``: another
+    decorator for some names). The copies share the module's code objects: the logic is
+    written once, and each engine runs it over its own model of a loop. ``owner`` names the
+    functions in errors.
+
+    Raises
+    ------
+    TypeError
+        For a primitive or a decision missing, or not one of those named.
+    """
+    for what, wanted, given in (("primitives", primitive_names, primitives),
+                                ("decisions", decision_names if decisions is not None else (), decisions or {})):
+        missing, extra = sorted(set(wanted) - set(given)), sorted(set(given) - set(wanted))
+        if missing or extra:
+            raise TypeError(f"{owner} {what}: missing {missing}, not among them {extra}")
+    namespace = dict(source)
+    namespace.update(primitives)
+    namespace.update(decisions or {})
+    bound = {}
+    for name in names:
+        fn = source[name]
+        copy = types.FunctionType(fn.__code__, namespace, name, fn.__defaults__, fn.__closure__)
+        copy.__doc__, copy.__module__, copy.__qualname__ = fn.__doc__, fn.__module__, fn.__qualname__
+        make = (jits or {}).get(name, jit)
+        bound[name] = make(copy) if make is not None else copy
+    namespace.update(bound)  # the copies call each other
+    return types.SimpleNamespace(**bound)

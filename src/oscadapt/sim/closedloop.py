@@ -20,7 +20,6 @@ import numpy as np
 
 from ..control.robust import GatedSaturation, HoldGate
 from ..errors import ParameterError
-from ..hybrid import fd_step
 from ..nonlinear import Saturation
 from ..plants.base import Slot
 
@@ -44,19 +43,12 @@ def magnitude(y: np.ndarray) -> float:
     return m
 
 
-def rate_along(fn, t: float, y: np.ndarray, f: np.ndarray) -> float:
-    """d/dt of ``fn(t, y)`` along the field ``f`` at (t, y), by central differences with the
-    step :func:`oscadapt.hybrid.fd_step` scaled to t, y and f."""
-    eps = fd_step(t, magnitude(y), magnitude(f))
-    return (fn(t + eps, y + eps * f) - fn(t - eps, y - eps * f)) / (2.0 * eps)
-
-
 class HybridLoop:
-    """What both closed loops share about their slots (the plant's elements and the robust
-    law's gates): guard values and their rates along the flow (sliding is
-    :mod:`oscadapt.sim.transitions`'), from the loop's
-    ``slots``, ``_slot_values(t, y)``, ``slot_inputs(t, y, modes, mems)``, ``derivative`` and
-    the offset ``_element_offset`` of the elements' internal states in y."""
+    """What both closed loops share: a change of command, the robust law's gates, the sampled
+    controller's instants and where the slots' internal states are in y (from the loop's ``slots`` and the offset
+    ``_element_offset``). The hybrid semantics over the slots (guards' values, their rates along
+    the flow, sliding) are :mod:`oscadapt.sim.transitions`', from the loop's
+    ``_slot_values(t, y)``, ``slot_inputs(t, y, modes, mems)`` and ``derivative``."""
 
     def with_command(self, command) -> "HybridLoop":
         """The same loop following ``command`` (a smooth command between two jumps of the
@@ -175,37 +167,6 @@ class HybridLoop:
             out.append((k, k + n))
             k += n
         return tuple(out)
-
-    def switching_value(self, i, t, y, modes, mems) -> float:
-        """The quantity whose sign slot ``i`` switches on (its input, or its input's rate)."""
-        el = self.slots[i].element
-        if el.uses_rate:
-            v, vdot = self.slot_inputs(t, y, modes, mems)
-            return el.switching_value(v[i], vdot[i])
-        return self._slot_values(t, y)[i]
-
-    def guard_value(self, i, guard, t, y, modes, mems) -> float:
-        """The value of slot ``i``'s ``guard`` at (t, y)."""
-        y = np.asarray(y, dtype=float)
-        el = self.slots[i].element
-        lo, hi = self._element_ranges[i]
-        if guard.on_rate:
-            v, vdot = self.slot_inputs(t, y, modes, mems)
-            vd = float(vdot[i])
-        else:
-            v, vd = self._slot_values(t, y), 0.0
-        return float(el.bind("surface", 6)(guard.mode, guard.index, el.memory_array(mems[i]),
-                                           y[lo:hi], float(v[i]), vd))
-
-    def rate_along_flow(self, fn, t, y, modes, mems) -> float:
-        """d/dt of ``fn(t, y)`` along the flow of the discrete state, by central differences."""
-        y = np.asarray(y, dtype=float)
-        return rate_along(fn, t, y, self.derivative(t, y, modes, mems))
-
-    def switching_rate(self, i, t, y, modes, mems) -> float:
-        """d/dt of slot ``i``'s switching value along the flow."""
-        return self.rate_along_flow(lambda tt, yy: self.switching_value(i, tt, yy, modes, mems),
-                                    t, y, modes, mems)
 
 
 @dataclass(frozen=True)

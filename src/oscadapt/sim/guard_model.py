@@ -1,17 +1,23 @@
-"""The cubic model of a guard over a step, which both engines use to find an excursion across
-its surface and back within one step (where the guard has the same sign at both ends).
+"""The search for an excursion of a guard across its surface and back within one step (where
+the guard has the same sign at both ends), which both engines make: scipy, like most solvers,
+looks for sign changes at step ends only, so such an excursion would be missed whatever the
+tolerance.
 
 The model is the cubic Hermite interpolant of the guard's values and rates along the flow at
-the two ends; :func:`bump` says whether it bumps towards the surface and where its top is.
-Written once, in the Python that numba compiles: the reference engine calls these functions as
-they are, the compiled integrator compiles them into its loop.
+the two ends; :func:`bump` says whether it bumps towards the surface and where its top is, and
+:func:`excursion` checks the model on the step's dense output and refines it. Written once, in
+the Python that numba compiles: the reference engine calls these functions as Python, with its
+primitives (:func:`event_on_dense`, :func:`rate_on_dense`) bound in by :func:`bind`, and the
+compiled integrator compiles them into its loop with its own.
 """
 
 from __future__ import annotations
 
 import math
+import sys
+import types
 
-from ..jitable import helper
+from ..jitable import bind_copies, helper
 
 
 #: The model is checked on the dense output where its bump towards the surface, grown by this
@@ -73,3 +79,70 @@ def bump(G0: float, G1: float, D0: float, D1: float) -> float:
     if rise <= 0.0 or best_p + (BUMP_REACH - 1.0) * rise < 0.0:
         return -1.0
     return best_x
+
+
+# -- the search (each engine binds its primitives) ---------------------------------------------
+def event_on_dense(m, q, e, x):
+    """The value of event ``e`` at time ``x`` on the step's dense output ``q`` (the state there
+    kept for :func:`rate_on_dense`)."""
+    raise NotImplementedError
+
+
+def rate_on_dense(m, q, e, x):
+    """d/dt along the flow of event ``e``'s guard at the point ``x`` of the dense output ``q``
+    where :func:`event_on_dense` last evaluated it."""
+    raise NotImplementedError
+
+
+PRIMITIVES = ("event_on_dense", "rate_on_dense")
+#: What a compiled engine binds its compiled copy of.
+DECISIONS = ("bump",)
+_EPS = sys.float_info.epsilon
+
+
+def excursion(m, q, e, d, xa, xb, ga, gb, ra, rb):
+    """An excursion of guard event ``e`` (direction ``d``) across its surface and back within
+    the step [xa, xb], on the same side of its surface at both ends (values ``ga``, ``gb``,
+    rates ``ra``, ``rb``).
+
+    The cubic Hermite model of the guard over the step says whether and where it bumps towards
+    the surface; the guard is evaluated on the dense output at the top of that bump, and while
+    it has not crossed there, the model is rebuilt (with the true value and rate there) on the
+    part of the step that holds the true top, and checked again. Returns ``(found, xa, xb, ga,
+    gb)``: the guard before its surface at xa and beyond it at xb (a bracket for Brent's
+    method), and its values there. Costs nothing more than the step-end rates for a guard that
+    does not bump towards its surface; each check costs a guard evaluation, each refinement a
+    field evaluation and two guard evaluations more."""
+    ga = d * ga
+    gb = d * gb
+    ra = d * ra
+    rb = d * rb
+    for _ in range(EXCURSION_ITERATIONS):
+        w = xb - xa
+        if w <= 4.0 * _EPS * max(1.0, abs(xa)):
+            break
+        x = bump(ga, gb, w * ra, w * rb)
+        if x < 0.0:
+            break
+        xq = xa + w * x
+        gq = d * event_on_dense(m, q, e, xq)
+        if gq >= 0.0:
+            return True, xa, xq, d * ga, d * gq
+        rq = d * rate_on_dense(m, q, e, xq)
+        if rq > 0.0:  # still rising: the top is after xq
+            xa = xq
+            ga = gq
+            ra = rq
+        else:
+            xb = xq
+            gb = gq
+            rb = rq
+    return False, xa, xb, d * ga, d * gb
+
+
+def bind(primitives: dict, jit=None, decisions: dict | None = None) -> types.SimpleNamespace:
+    """:func:`excursion` with an engine's ``primitives`` (each of :data:`PRIMITIVES`) and, for
+    a compiled engine, its ``jit`` and compiled ``decisions`` (:data:`DECISIONS`)
+    (:func:`oscadapt.jitable.bind_copies`)."""
+    return bind_copies("the excursion search's", globals(), ("excursion",), primitives, PRIMITIVES,
+                       jit, decisions, DECISIONS)

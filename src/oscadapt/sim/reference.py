@@ -24,14 +24,13 @@ from scipy.optimize import brentq
 
 from ..errors import DivergenceWarning
 from ..hybrid import (
-    before_surface, crossed, edge_above, edge_below, guard_offset, is_zeno, root_at_start,
+    before_surface, crossed, edge_above, edge_below, is_zeno, root_at_start,
     same_instant, too_short, diverged_message, failed_message, max_events_message,
     max_steps_message, min_step_message, state_text, zeno_message,
 )
-from .closedloop import magnitude, rate_along
-from .guard_model import EXCURSION_ITERATIONS, bump
+from .closedloop import magnitude
 from .sampling import SAMPLE
-from . import transitions
+from . import guard_model, transitions
 from .schedule import Schedule
 from .trajectory import Trajectory
 
@@ -59,7 +58,10 @@ class _Slots:
         self.memory = [el.has_memory for el in self.elements]
         self.rate = [el.uses_rate for el in self.elements]
         self.n_guards = [el.guard_count() for el in self.elements]
+        self.ranges = [loop.element_range(i) for i in range(len(self.elements))]
         self._guards: dict[tuple[int, int], list] = {}
+        self._surfaces: list = [None] * len(self.elements)
+        self._memories: list[tuple] = [(None, None)] * len(self.elements)
 
     def guards(self, i: int, mode: int) -> list:
         """Slot ``i``'s guards of ``mode`` by index ``j`` (None where the mode has none)."""
@@ -72,6 +74,23 @@ class _Slots:
             self._guards[key] = table
         return table
 
+    def surface(self, i: int):
+        """Slot ``i``'s declared ``surface`` bound to its parameters (bound at its first guard's
+        value: an element without guards may not declare one)."""
+        fn = self._surfaces[i]
+        if fn is None:
+            fn = self._surfaces[i] = self.elements[i].bind("surface", 6)
+        return fn
+
+    def memory_array(self, i: int, memory) -> np.ndarray:
+        """Slot ``i``'s memory ``memory`` as its declared methods take it (made again only when
+        the memory is another object: at switches)."""
+        kept, array = self._memories[i]
+        if memory is not kept:
+            array = self.elements[i].memory_array(memory)
+            self._memories[i] = (memory, array)
+        return array
+
 
 def _switch_of(m: _Slots, i, j, mode):
     guard = m.guards(i, mode)[j]
@@ -79,16 +98,13 @@ def _switch_of(m: _Slots, i, j, mode):
 
 
 def _guard_value(m: _Slots, i, j, mode, on_rate, t, y, modes, mems):
-    return m.loop.guard_value(i, m.guards(i, mode)[j], t, y, modes, mems)
-
-
-def _rate_along_flow(m: _Slots, i, j, t, y, modes, mems):
-    loop = m.loop
-    if j < 0:
-        return loop.switching_rate(i, t, y, modes, mems)
-    guard = m.guards(i, modes[i])[j]
-    return loop.rate_along_flow(lambda tt, yy: loop.guard_value(i, guard, tt, yy, modes, mems),
-                                t, y, modes, mems)
+    lo, hi = m.ranges[i]
+    if on_rate:
+        v, vd = m.loop.slot_inputs(t, y, modes, mems)
+        v, vd = float(v[i]), float(vd[i])
+    else:
+        v, vd = float(m.loop._slot_values(t, y)[i]), 0.0
+    return float(m.surface(i)(mode, j, m.memory_array(i, mems[i]), y[lo:hi], v, vd))
 
 
 def _start(m: _Slots, i, v, vd, mems):
@@ -135,9 +151,13 @@ _transitions = transitions.bind({
     "provisional": lambda m, i: m.elements[i].provisional_mode(),
     "clear_memories": _clear_memories,
     "slot_inputs": lambda m, t, y, modes, mems: m.loop.slot_inputs(t, y, modes, mems),
+    "slot_values": lambda m, t, y, modes, mems: m.loop._slot_values(t, y),
+    "field": lambda m, t, y, modes, mems: m.loop.derivative(t, y, modes, mems),
+    "displaced": lambda m, y, f, h: y + h * f,
     "switch_of": _switch_of,
     "guard_value": _guard_value,
-    "rate_along_flow": _rate_along_flow,
+    "event_of": lambda m, events, e: events[e],
+    "max_abs": magnitude,
     "start": _start,
     "latch": _latch,
     "copy_memories": lambda m, mems, out: out.__setitem__(slice(None), mems),
@@ -152,72 +172,35 @@ _transitions = transitions.bind({
 
 class _Events:
     """The terminal events of one discrete state (:func:`oscadapt.sim.transitions.events_of`),
-    evaluated together at a point: each guard of each slot (its surface, less a band in its
-    direction), the ends of each slide, and the divergence bound. ``actions[j]`` says what event ``j`` does: ``(slot, target mode, guard)``,
-    ``(slot, target, None)`` for the end of a slide, ``None`` for divergence."""
+    valued at a point by :func:`oscadapt.sim.transitions.event_value`: each guard of each slot
+    (its surface, less a band in its direction, at the scale ``scale``), the ends of each slide,
+    and the divergence bound. ``actions[j]`` says what event ``j`` does: ``(slot, target mode,
+    guard)``, ``(slot, target, None)`` for the end of a slide, ``None`` for divergence;
+    ``guards[j]``: whether it is a guard."""
 
     def __init__(self, slots: _Slots, modes, mems, bound, scale):
-        loop = slots.loop
-        self.slots, self.loop, self.modes, self.mems, self.bound = slots, loop, modes, mems, bound
-        self.actions, self.directions, offsets = [], [], []
-        self.kinds = []  # per event: 0 value guard, 1 rate guard, 2 end of a slide, 3 divergence
-        self.calls = []  # per guard: (slot, mode, index, memory array, bound surface)
-        rows: list[tuple] = []
-        _transitions.events_of(slots, modes, rows)
-        memories = {}
-        for i, j, kind, direction, target, on_rate in rows:
-            self.directions.append(direction)
-            if kind == transitions.EVENT_DIVERGENCE:
-                self.actions.append(None)
-                offsets.append(0.0)
-                self.kinds.append(3)
-                self.calls.append(None)
-                continue
-            if kind == transitions.EVENT_SLIDE_END:
-                self.actions.append((i, target, None))
-                offsets.append(0.0)
-                self.kinds.append(2)
-                self.calls.append(None)
-                continue
-            el = slots.elements[i]
-            if i not in memories:
-                memories[i] = el.memory_array(mems[i])
-            self.actions.append((i, target, slots.guards(i, modes[i])[j]))
-            offsets.append(guard_offset(direction, el.slides, scale))
-            self.kinds.append(1 if on_rate else 0)
-            self.calls.append((i, int(modes[i]), j, memories[i], el.bind("surface", 6),
-                               loop.element_range(i)))
-        self.offsets = np.array(offsets)
-        self.n_guards = sum(1 for k in self.kinds if k < 2)
-        self.needs_rates = any(k == 1 for k in self.kinds)
+        self.slots, self.modes, self.mems, self.bound, self.scale = slots, modes, mems, bound, scale
+        self.rows: list[tuple] = []
+        _transitions.events_of(slots, modes, self.rows)
+        self.directions = [row[3] for row in self.rows]
+        self.guards = [row[2] == transitions.EVENT_GUARD for row in self.rows]
+        self.actions = [None if kind == transitions.EVENT_DIVERGENCE
+                        else (i, target, slots.guards(i, modes[i])[j] if kind == transitions.EVENT_GUARD else None)
+                        for i, j, kind, _, target, _ in self.rows]
 
-    def value(self, j: int, t, y, inputs=None) -> float:
-        """Event ``j``'s value at (t, y) (``inputs``: the slots' (v, vdot) there, if known)."""
-        kind = self.kinds[j]
-        if kind == 3:
-            return self.bound - magnitude(y)
-        loop = self.loop
-        if kind == 2:
-            i, target, _ = self.actions[j]
-            return _transitions.slide_end_rate(self.slots, i, target, t, y, self.modes, self.mems)
-        i, mode, index, mem, surface, (lo, hi) = self.calls[j]
-        if inputs is None:
-            inputs = (loop.slot_inputs(t, y, self.modes, self.mems) if kind == 1
-                      else (loop._slot_values(t, y), None))
-        v, vd = inputs
-        return float(surface(mode, index, mem, y[lo:hi], float(v[i]), float(vd[i]) if kind == 1 else 0.0)) \
-            - self.offsets[j]
+    def value(self, j: int, t, y) -> float:
+        """Event ``j``'s value at (t, y)."""
+        return _transitions.event_value(self.slots, self.rows, j, t, y, self.modes, self.mems,
+                                        self.bound, self.scale)
 
     def values(self, t, y) -> np.ndarray:
-        """Every event's value at (t, y): the slots' inputs are evaluated once for all guards."""
-        loop = self.loop
-        inputs = (loop.slot_inputs(t, y, self.modes, self.mems) if self.needs_rates
-                  else (loop._slot_values(t, y), None)) if self.n_guards else None
-        return np.array([self.value(j, t, y, inputs) for j in range(len(self.kinds))])
+        """Every event's value at (t, y)."""
+        return np.array([self.value(j, t, y) for j in range(len(self.rows))])
 
-    def guard_function(self, j: int):
-        """Event ``j`` as a function of (t, y)."""
-        return lambda t, y: self.value(j, t, y)
+    def rate(self, j: int, t, y, f) -> float:
+        """d/dt of guard event ``j``'s value along the field ``f`` at (t, y)."""
+        i, index = self.rows[j][:2]
+        return _transitions.rate_along_field(self.slots, i, index, t, y, f, self.modes, self.mems)
 
 
 #: scipy's integrators by the names ``solver.method`` takes.
@@ -652,35 +635,25 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                       diagnostics=diag, events=event_log, name=name)
 
 
-def _excursion(g, fn, d, ta, tb, ga, gb, ra, rb, interp, fun):
-    """An excursion of a guard (``g(t)`` on the dense output ``interp``, ``fn(t, y)``,
-    direction ``d``) across its surface and back within the step [ta, tb], on the same side at
-    both ends (values ``ga``, ``gb``, rates ``ra``, ``rb``): the cubic Hermite model of the guard
-    says whether and where it bumps towards the surface; the guard is evaluated at the top of
-    that bump, and while it has not crossed there, the model is rebuilt (with the true value and
-    rate there) on the part of the step that holds the true top, and checked again. Returns a
-    bracket ``(xa, xb, g(xa), g(xb))`` of a crossing for Brent's method, or None (as the
-    compiled engine's ``_excursion``)."""
-    xa, xb = ta, tb
-    ga, gb, ra, rb = d * ga, d * gb, d * ra, d * rb
-    for _ in range(EXCURSION_ITERATIONS):
-        w = xb - xa
-        if w <= 4.0 * np.finfo(float).eps * max(1.0, abs(xa)):
-            return None
-        x = bump(ga, gb, w * ra, w * rb)
-        if x < 0.0:
-            return None
-        xq = xa + w * x
-        yq = np.asarray(interp(xq), dtype=float)
-        gq = d * fn(xq, yq)
-        if gq >= 0.0:
-            return xa, xq, d * ga, d * gq
-        rq = d * rate_along(fn, xq, yq, np.asarray(fun(xq, yq), dtype=float))
-        if rq > 0.0:  # still rising: the top is after xq
-            xa, ga, ra = xq, gq, rq
-        else:
-            xb, gb, rb = xq, gq, rq
-    return None
+class _OnDense:
+    """A step's dense output ``dense`` as the excursion search evaluates the events on it
+    (:mod:`oscadapt.sim.guard_model`'s ``q``), with the piece's field ``fun``; ``y`` is the
+    state where an event was last evaluated."""
+
+    def __init__(self, events: "_Events", dense, fun):
+        self.events, self.dense, self.fun, self.y = events, dense, fun, None
+
+
+def _on_dense_value(m, q: _OnDense, e, x):
+    q.y = np.asarray(q.dense(x), dtype=float)
+    return q.events.value(e, x, q.y)
+
+
+def _on_dense_rate(m, q: _OnDense, e, x):
+    return q.events.rate(e, x, q.y, np.asarray(q.fun(x, q.y), dtype=float))
+
+
+_search = guard_model.bind({"event_on_dense": _on_dense_value, "rate_on_dense": _on_dense_rate})
 
 
 class _StepEnd:
@@ -691,11 +664,12 @@ class _StepEnd:
         self.t, self.y, self.g, self.f = t, np.asarray(y, dtype=float), g, f
         self.rates: dict[int, float] = {}
 
-    def rate(self, j: int, fn, fun) -> float:
+    def rate(self, j: int, events: "_Events", fun) -> float:
+        """Guard event ``j``'s rate along the piece's field ``fun`` here."""
         if j not in self.rates:
             if self.f is None:
                 self.f = np.asarray(fun(self.t, self.y), dtype=float)
-            self.rates[j] = rate_along(fn, self.t, self.y, self.f)
+            self.rates[j] = events.rate(j, self.t, self.y, self.f)
         return self.rates[j]
 
 
@@ -710,25 +684,28 @@ def _inside_crossing(events: _Events, interp, fun, n_inside: int, a: _StepEnd, b
     the same side of its surface at both ends of a step, a cubic Hermite model of it over the
     step (its values and its rates along the flow ``fun`` at the ends) says whether and where it
     bumps towards the surface; the guard is evaluated on the dense output at the top of that
-    bump, the model refined around the true top while it has not crossed (:func:`_excursion`),
-    and a crossing found is located on the rising side of the bump. With
+    bump, the model refined around the true top while it has not crossed
+    (:func:`oscadapt.sim.guard_model.excursion`), and a crossing found is located on the rising
+    side of the bump. With
     ``n_inside`` > 0 every guard is also evaluated at that many evenly spaced points inside each
     step. The compiled engine does the same.
     """
     best = None
     ta, tb = a.t, b.t
-    for j, kind in enumerate(events.kinds):
-        if kind >= 2:
+    on_dense = _OnDense(events, interp, fun)
+    for j, is_guard in enumerate(events.guards):
+        if not is_guard:
             continue
-        fn, d = events.guard_function(j), events.directions[j]
+        d = events.directions[j]
 
-        def g(tt, fn=fn):
-            return fn(tt, interp(tt))
+        def g(tt, j=j):
+            return events.value(j, tt, interp(tt))
 
         found = None
         if before_surface(a.g[j], b.g[j], d):
-            found = _excursion(g, fn, d, ta, tb, a.g[j], b.g[j], a.rate(j, fn, fun),
-                               b.rate(j, fn, fun), interp, fun)
+            ok, xa, xb, ga, gb = _search.excursion(events.slots, on_dense, j, d, ta, tb, a.g[j], b.g[j],
+                                                   a.rate(j, events, fun), b.rate(j, events, fun))
+            found = (xa, xb, ga, gb) if ok else None
         if found is None and n_inside > 0:
             xs = ta + (tb - ta) * np.arange(n_inside + 1) / (n_inside + 1)
             gs = [a.g[j]] + [g(x) for x in xs[1:]]

@@ -1,5 +1,6 @@
-"""The hybrid transitions, written once for both engines: sliding (which slots slide, their
-equivalent values, the ends of a slide), the events of a discrete state, the discrete state at
+"""The hybrid transitions, written once for both engines: the rates of the guards and switching
+values along the flow, sliding (which slots slide, their equivalent values, the ends of a
+slide), the events of a discrete state, the discrete state at
 the start and after a scheduled change, a guard firing (latching, sliding, grazing), and the
 guards due at once without a crossing to locate (carried past by a time event's jump, or put
 on their surface by another switch).
@@ -22,7 +23,11 @@ from __future__ import annotations
 
 import types
 
-from ..hybrid import SLIDE, carried_past, crosses_at_once, equivalent_value, on_surface, slide_kept
+from ..hybrid import (
+    SLIDE, carried_past, crosses_at_once, equivalent_value, fd_step, guard_offset, on_surface,
+    slide_kept,
+)
+from ..jitable import bind_copies
 
 
 # -- the primitives (each engine binds its own; these say what they do) ------------------------
@@ -66,6 +71,17 @@ def slot_inputs(m, t, y, modes, mems):
     raise NotImplementedError
 
 
+def event_of(m, events, e):
+    """Event ``e`` of ``events`` (:func:`add_event`): (slot, guard, kind, direction, target, on
+    rate)."""
+    raise NotImplementedError
+
+
+def max_abs(y):
+    """max |y_k| (the divergence bound's measure of a state)."""
+    raise NotImplementedError
+
+
 def switch_of(m, i, j, mode):
     """(direction, target, on_rate) of slot ``i``'s guard ``j`` in ``mode`` (direction 0: the
     mode has no guard ``j``)."""
@@ -77,9 +93,18 @@ def guard_value(m, i, j, mode, on_rate, t, y, modes, mems):
     raise NotImplementedError
 
 
-def rate_along_flow(m, i, j, t, y, modes, mems):
-    """d/dt along the flow of slot ``i``'s guard ``j`` in its mode (``j`` < 0: of its switching
-    value)."""
+def slot_values(m, t, y, modes, mems):
+    """v: every slot's input at (t, y) (without the rates)."""
+    raise NotImplementedError
+
+
+def field(m, t, y, modes, mems):
+    """dy/dt at (t, y) in the discrete state (modes, mems)."""
+    raise NotImplementedError
+
+
+def displaced(m, y, f, h):
+    """The state y + h f (in the engine's scratch: valid until the next call)."""
     raise NotImplementedError
 
 
@@ -134,12 +159,38 @@ def log_switch(m, log, nev, t, i, old, new, entered, grazed):
 
 
 PRIMITIVES = ("n_slots", "slides", "has_memory", "uses_rate", "n_guards", "provisional",
-              "clear_memories", "slot_inputs", "switch_of", "guard_value", "rate_along_flow",
-              "start", "latch", "copy_memories", "save_memory", "restore_memory",
+              "clear_memories", "slot_inputs", "slot_values", "field", "displaced", "switch_of",
+              "guard_value", "event_of", "max_abs", "start", "latch", "copy_memories", "save_memory", "restore_memory",
               "set_slide_value", "scale", "add_event", "log_switch")
 
 #: The kinds of the events of a discrete state (:func:`events_of`).
 EVENT_GUARD, EVENT_SLIDE_END, EVENT_DIVERGENCE = 0, 1, 2
+
+
+# -- rates along the flow ----------------------------------------------------------------------
+def flow_value(m, i, j, t, y, modes, mems):
+    """Slot ``i``'s switching value at (t, y) (``j`` < 0: its input, or its input's rate for an
+    element that switches on the rate), or the value of its guard ``j`` in its mode."""
+    if j < 0:
+        if uses_rate(m, i):
+            return slot_inputs(m, t, y, modes, mems)[1][i]
+        return slot_values(m, t, y, modes, mems)[i]
+    direction, target, on_rate = switch_of(m, i, j, modes[i])
+    return guard_value(m, i, j, modes[i], on_rate, t, y, modes, mems)
+
+
+def rate_along_field(m, i, j, t, y, f, modes, mems):
+    """d/dt of :func:`flow_value` along the field ``f`` at (t, y): central differences with the
+    step :func:`oscadapt.hybrid.fd_step` scaled to t, y and f."""
+    eps = fd_step(t, scale(y), scale(f))
+    up = flow_value(m, i, j, t + eps, displaced(m, y, f, eps), modes, mems)
+    down = flow_value(m, i, j, t - eps, displaced(m, y, f, -eps), modes, mems)
+    return (up - down) / (2.0 * eps)
+
+
+def rate_along_flow(m, i, j, t, y, modes, mems):
+    """d/dt of :func:`flow_value` along the flow of the discrete state at (t, y)."""
+    return rate_along_field(m, i, j, t, y, field(m, t, y, modes, mems), modes, mems)
 
 
 # -- sliding -----------------------------------------------------------------------------------
@@ -201,6 +252,20 @@ def events_of(m, modes, events):
             if direction != 0:
                 ne = add_event(m, events, ne, i, j, EVENT_GUARD, direction, target, on_rate)
     return add_event(m, events, ne, -1, 0, EVENT_DIVERGENCE, -1, 0, False)
+
+
+def event_value(m, events, e, t, y, modes, mems, bound, big):
+    """Event ``e``'s value at (t, y): a guard's value beyond its surface by its band (it fires
+    where this changes sign in its direction; :func:`oscadapt.hybrid.guard_offset` at the scale
+    ``big``, max(1, |y|) at the piece's start), the rate that ends a slide
+    (:func:`slide_end_rate`), or the divergence ``bound`` less max |y|."""
+    i, j, kind, direction, target, on_rate = event_of(m, events, e)
+    if kind == EVENT_DIVERGENCE:
+        return bound - max_abs(y)
+    if kind == EVENT_SLIDE_END:
+        return slide_end_rate(m, i, target, t, y, modes, mems)
+    return (guard_value(m, i, j, modes[i], on_rate, t, y, modes, mems)
+            - guard_offset(direction, slides(m, i), big))
 
 
 def initial_discrete(m, t, y, modes, mems):
@@ -337,40 +402,29 @@ def fire_pending(jumps, m, t, y, modes, mems, log, nev):
     return nev
 
 
-TRANSITIONS = ("is_sliding", "equivalent_unit", "with_sliding", "slide_end_rate", "events_of",
-               "initial_discrete", "reconcile", "fires_at_once", "switch", "fire", "jumped",
+TRANSITIONS = ("flow_value", "rate_along_field", "rate_along_flow", "is_sliding", "equivalent_unit",
+               "with_sliding", "slide_end_rate", "events_of", "event_value", "initial_discrete", "reconcile", "fires_at_once", "switch", "fire", "jumped",
                "coincident", "fire_pending")
 
 
 #: The decisions of :mod:`oscadapt.hybrid` the transitions take (a compiled engine binds its
 #: compiled copies of them).
-DECISIONS = ("carried_past", "crosses_at_once", "equivalent_value", "on_surface", "slide_kept")
+DECISIONS = ("carried_past", "crosses_at_once", "equivalent_value", "fd_step", "guard_offset",
+             "on_surface", "slide_kept")
 
 
-def bind(primitives: dict, jit=None, decisions: dict | None = None) -> types.SimpleNamespace:
+def bind(primitives: dict, jit=None, decisions: dict | None = None,
+         jits: dict | None = None) -> types.SimpleNamespace:
     """The transitions with an engine's ``primitives`` (a function for each name of
     :data:`PRIMITIVES`, no more, no fewer) in place of the declarations above, each made by
-    ``jit`` (for the compiled engine: a numba decorator, with ``decisions``: its compiled
-    functions of :data:`DECISIONS`) from this module's text.
+    ``jit`` (for the compiled engine: a numba decorator, ``jits`` another for some names, with
+    ``decisions``: its compiled functions of :data:`DECISIONS`) from this module's text
+    (:func:`oscadapt.jitable.bind_copies`).
 
     Raises
     ------
     TypeError
         For a primitive or a decision missing, or not one of those named.
     """
-    for what, names, given in (("primitives", PRIMITIVES, primitives),
-                               ("decisions", DECISIONS if decisions is not None else (), decisions or {})):
-        missing, extra = sorted(set(names) - set(given)), sorted(set(given) - set(names))
-        if missing or extra:
-            raise TypeError(f"the transitions' {what}: missing {missing}, not among them {extra}")
-    namespace = dict(globals())
-    namespace.update(primitives)
-    namespace.update(decisions or {})
-    bound = {}
-    for name in TRANSITIONS:
-        fn = globals()[name]
-        copy = types.FunctionType(fn.__code__, namespace, name, fn.__defaults__, fn.__closure__)
-        copy.__doc__, copy.__module__, copy.__qualname__ = fn.__doc__, fn.__module__, fn.__qualname__
-        bound[name] = jit(copy) if jit is not None else copy
-    namespace.update(bound)
-    return types.SimpleNamespace(**bound)
+    return bind_copies("the transitions'", globals(), TRANSITIONS, primitives, PRIMITIVES, jit,
+                       decisions, DECISIONS, jits)

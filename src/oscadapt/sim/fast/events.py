@@ -1,51 +1,30 @@
-"""Event location in the compiled integrator: the values of the events of a discrete state
-(each guard of each slot, the ends of a slide, the divergence bound: rows of ``evs`` that
-:func:`oscadapt.sim.transitions.events_of` makes), Brent's method on the
-dense output, the guards' rates at a step's ends and the search for a crossing and return of a
-guard's surface inside one step (the cubic guard model of :mod:`oscadapt.sim.guard_model`),
-and the earliest event of an accepted step from all of them (:func:`_earliest_event`)."""
+"""Event location in the compiled integrator: the events of a discrete state (each guard of
+each slot, the ends of a slide, the divergence bound: rows of ``evs`` that
+:func:`oscadapt.sim.transitions.events_of` makes, valued by
+:func:`oscadapt.sim.transitions.event_value`) on the dense output, Brent's method there, the
+guards' rates at a step's ends, the search for a crossing and return of a guard's surface
+inside one step (:func:`oscadapt.sim.guard_model.excursion`), and the earliest event of an
+accepted step from all of them (:func:`_earliest_event`)."""
 
 from __future__ import annotations
 
 import math
 
 from .. import guard_model
-from ..transitions import (  # the kinds of events, as events_of makes them
-    EVENT_DIVERGENCE as EV_DIVERGE, EVENT_GUARD as EV_GUARD, EVENT_SLIDE_END as EV_ALPHA,
-)
-from ..guard_model import EXCURSION_ITERATIONS
-from .codes import D_NFEV, R_V, R_VD, SL_SLIDES
+from ..transitions import EVENT_GUARD as EV_GUARD  # the kinds of events, as events_of makes them
+from .codes import D_NFEV, R_V, R_VD
 from .kernel import (
-    _hot, _hot_sums, _inline, _inputs, _surface, _values, before_surface, crossed, EPS,
-    guard_offset,
+    _hot, _hot_sums, _inline, _inputs, _surface, _values, before_surface, crossed, EPS, fd_step,
 )
-from .field import _fd_step, _guard_value
-from .transitions import _rhs, slide_end_rate
+from .transitions import _rhs, _scale, event_value, rate_along_field
 from .dense import _dense, _dense_coefficients
-
-
-@_inline
-def _event_value(e, evs, t, y, modes, mems, ctx, p, ad, wk, bound, scale):
-    """Event function ``e``; a guard fires beyond its surface (:func:`oscadapt.hybrid.guard_offset`
-    at ``scale``, max(1, |y|) at the restart)."""
-    kind = evs[e, 2]
-    if kind == EV_DIVERGE:
-        big = 0.0
-        for k in range(y.shape[0]):
-            big = max(big, abs(y[k]))
-        return bound - big
-    i = evs[e, 0]
-    if kind == EV_ALPHA:
-        return slide_end_rate((ctx, p, ad, wk), i, evs[e, 4], t, y, modes, mems)
-    g = _guard_value(i, evs[e, 1], modes[i], evs[e, 5] != 0, t, y, modes, mems, ctx, p, ad, wk[3])
-    return g - guard_offset(evs[e, 3], ctx[1][1 + i, SL_SLIDES] != 0, scale)
 
 
 @_inline
 def _event_on_dense(e, tt, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound, scale):
     yd = wk[4]
     _dense(dop, tt, t0, h, y0, Q, yd)
-    return _event_value(e, evs, tt, yd, modes, mems, ctx, p, ad, wk, bound, scale)
+    return event_value((ctx, p, ad, wk), evs, e, tt, yd, modes, mems, bound, scale)
 
 
 @_hot_sums
@@ -117,21 +96,19 @@ def _brent(e, xa, xb, fa, fb, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, w
     return xcur
 
 
-
-
-
 @_hot
 def _guard_rates(ne, evs, t, y, f, modes, mems, ctx, p, ad, wk, out):
-    """d/dt along the field ``f`` at (t, y) of every guard event's value, into ``out`` (central
-    differences as :func:`_rate_along_flow`, with ``f`` given: the step ends' fields are known,
-    so this costs two evaluations of the slots' inputs, shared by all guards)."""
+    """d/dt along the field ``f`` at (t, y) of every guard event's value, into ``out``: the
+    central differences of :func:`oscadapt.sim.transitions.rate_along_field` for all guards
+    at once (the step ends' fields are known, so this costs two evaluations of the slots'
+    inputs, shared by all guards)."""
     fns, slot, s = ctx
     n = y.shape[0]
     on_rate = False
     for e in range(ne):
         if evs[e, 2] == EV_GUARD and evs[e, 5] != 0:
             on_rate = True
-    eps = _fd_step(t, y, f)
+    eps = fd_step(t, _scale(y), _scale(f))
     yp = wk[1]
     for side in range(2):
         sgn = 1.0 if side == 0 else -1.0
@@ -156,73 +133,27 @@ def _guard_rates(ne, evs, t, y, f, modes, mems, ctx, p, ad, wk, out):
 _bump = _hot(guard_model.bump)
 
 
-@_hot
-def _event_rate(e, evs, t, y, f, modes, mems, ctx, p, ad, wk):
-    """d/dt of guard event ``e``'s value at (t, y) along the field ``f`` (central differences as
-    :func:`_rate_along_flow`; wk[1] and wk[3] are scratch)."""
-    fns, slot, s = ctx
-    n = y.shape[0]
-    eps = _fd_step(t, y, f)
-    yp = wk[1]
-    i = evs[e, 0]
-    for k in range(n):
-        yp[k] = y[k] + eps * f[k]
-    up = _guard_value(i, evs[e, 1], modes[i], evs[e, 5] != 0, t + eps, yp, modes, mems, ctx, p, ad,
-                      wk[3])
-    for k in range(n):
-        yp[k] = y[k] - eps * f[k]
-    down = _guard_value(i, evs[e, 1], modes[i], evs[e, 5] != 0, t - eps, yp, modes, mems, ctx, p, ad,
-                        wk[3])
-    return (up - down) / (2.0 * eps)
+@_inline
+def _on_dense_value(m, q, e, x):
+    ctx, p, ad, wk = m
+    t0, h, y0, Q, dop, evs, modes, mems, sliding, bound, scale = q
+    return _event_on_dense(e, x, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound, scale)
 
 
-@_hot
-def _excursion(e, g0, g1, r0, r1, t0, h, y0, Q, dop, evs, modes, mems, ctx, sliding, p, ad, wk,
-               bound, scale):
-    """An excursion of guard event ``e`` across its surface and back within the step [t0, t0 + h],
-    on the same side of its surface at both ends (values ``g0``, ``g1``, rates ``r0``, ``r1``).
-
-    The cubic Hermite model of the guard over the step says whether and where it bumps towards
-    the surface; the guard is evaluated on the dense output at the top of that bump, and while
-    it has not crossed there, the model is rebuilt (with the true value and rate there) on the
-    part of the step that holds the true top, and checked again. Returns ``(found, xa, xb)``,
-    the guard before its surface at xa and beyond it at xb (a bracket for Brent's method).
-    Costs nothing more than the step-end rates for a guard that does not bump towards its
-    surface; each check costs a guard evaluation, each refinement a field evaluation and two
-    guard evaluations more."""
-    d = evs[e, 3]
-    xa = t0
-    xb = t0 + h
-    ga = d * g0
-    gb = d * g1
-    ra = d * r0
-    rb = d * r1
-    yd = wk[4]
+@_inline
+def _on_dense_rate(m, q, e, x):
+    ctx, p, ad, wk = m
+    t0, h, y0, Q, dop, evs, modes, mems, sliding, bound, scale = q
+    yd = wk[4]  # the dense output at x, from _on_dense_value
     f = wk[5]
-    for _ in range(EXCURSION_ITERATIONS):
-        w = xb - xa
-        if w <= 4.0 * EPS * max(1.0, abs(xa)):
-            break
-        x = _bump(ga, gb, w * ra, w * rb)
-        if x < 0.0:
-            break
-        xq = xa + w * x
-        gq = d * _event_on_dense(e, xq, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound,
-                                 scale)
-        if gq >= 0.0:
-            return True, xa, xq
-        # yd holds the dense output at xq (from _event_on_dense)
-        _rhs(xq, yd, modes, mems, ctx, sliding, p, ad, f, wk)
-        rq = d * _event_rate(e, evs, xq, yd, f, modes, mems, ctx, p, ad, wk)
-        if rq > 0.0:  # still rising: the top is after xq
-            xa = xq
-            ga = gq
-            ra = rq
-        else:
-            xb = xq
-            gb = gq
-            rb = rq
-    return False, xa, xb
+    _rhs(x, yd, modes, mems, ctx, sliding, p, ad, f, wk)
+    return rate_along_field(m, evs[e, 0], evs[e, 1], x, yd, f, modes, mems)
+
+
+#: The excursion search of :mod:`oscadapt.sim.guard_model` (shared with the reference engine)
+#: over the step's dense output ``q``, compiled into the loop.
+_excursion = guard_model.bind({"event_on_dense": _on_dense_value, "rate_on_dense": _on_dense_rate},
+                              jit=_hot, decisions={"bump": _bump}).excursion
 
 
 @_inline
@@ -247,7 +178,7 @@ def _earliest_event(ne, evs, gbuf, no_guards, old_rates, n_inside, implicit, dop
     ie = -1
     te = t_new
     for e in range(ne):
-        g_new[e] = _event_value(e, evs, t_new, y_new, modes, mems, ctx, p, ad, wk, bound, scale)
+        g_new[e] = event_value((ctx, p, ad, wk), evs, e, t_new, y_new, modes, mems, bound, scale)
         d = evs[e, 3]
         xa = t
         xb = t_new
@@ -267,9 +198,9 @@ def _earliest_event(ne, evs, gbuf, no_guards, old_rates, n_inside, implicit, dop
                     cnt[D_NFEV] += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, hh, modes,
                                                        mems, ctx, sliding, p, ad, wk)
                     have_q = True
-                found, xq, xr = _excursion(e, g_old[e], g_new[e], r_old[e], r_new[e], t, hh, y,
-                                           Q, dop, evs, modes, mems, ctx, sliding, p, ad, wk,
-                                           bound, scale)
+                found, xq, xr, _, _ = _excursion(
+                    (ctx, p, ad, wk), (t, hh, y, Q, dop, evs, modes, mems, sliding, bound, scale),
+                    e, d, t, t + hh, g_old[e], g_new[e], r_old[e], r_new[e])
                 if found and xr < te:
                     xa = xq
                     xb = xr

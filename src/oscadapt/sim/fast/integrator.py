@@ -2,10 +2,10 @@
 (one run: segments, steps, events, switches, samples, budgets, Ctrl-C) and its entry points.
 
 Its parts, by interface: :mod:`.kernel` (calling a loop's functions, compilation flags, the
-hybrid decisions compiled in), :mod:`.field` (guard values and their rates along the flow),
-:mod:`.transitions` (the hybrid transitions of :mod:`oscadapt.sim.transitions` compiled in:
-sliding, the events of a discrete state, the discrete state at starts, restarts and switches;
-and the field of a discrete state),
+hybrid decisions compiled in), :mod:`.transitions` (the hybrid transitions of
+:mod:`oscadapt.sim.transitions` compiled in: the guards' rates along the flow, sliding, the
+events of a discrete state, the discrete state at starts, restarts and switches; a guard's
+value and the field of a discrete state),
 :mod:`.stepsize` (step-size control), :mod:`.steppers` (tableaux, steps, a step accepted by
 error control), :mod:`.dense` (dense output and samples) and :mod:`.events` (event location,
 the earliest event of a step). The driver :func:`_run` reads as the algorithm: per segment,
@@ -79,11 +79,14 @@ from .kernel import (
     _check_signals_at, _clear_error_at, _functions, _hot, _inline, _mat, _sample, _vec,
     is_zeno, root_at_start, same_instant, too_short,
 )
-from .transitions import _rhs, events_of, fire, fire_pending, initial_discrete, is_sliding, reconcile
+from .transitions import (
+    _rhs, event_value, events_of, fire, fire_pending, initial_discrete, is_sliding, reconcile,
+)
 from .stepsize import _initial_step
 from .steppers import _accepted_step, DOP_POWER
 from .dense import _dense, _keep_initial, _record, _reset_results, _step_samples
-from .events import _earliest_event, _event_value, EV_DIVERGE, EV_GUARD
+from .events import _earliest_event
+from ..transitions import EVENT_DIVERGENCE as EV_DIVERGE, EVENT_GUARD as EV_GUARD
 
 
 #: The other sources compiled into this module's cached machine code (the integrator's parts,
@@ -91,11 +94,11 @@ from .events import _earliest_event, _event_value, EV_DIVERGE, EV_GUARD
 #: into it), and their digest. numba's on-disk cache is invalidated when this file changes,
 #: not when they do: an edit of one of them must change this file too, so importing with
 #: another digest is an error that says what to write here.
-COMPILED_FROM = ("sim/fast/kernel.py", "sim/fast/field.py", "sim/transitions.py", "sim/fast/transitions.py",
+COMPILED_FROM = ("sim/fast/kernel.py", "sim/transitions.py", "sim/fast/transitions.py",
                  "sim/fast/stepsize.py", "sim/fast/steppers.py", "sim/fast/dense.py",
                  "sim/fast/events.py", "sim/fast/codes.py", "sim/guard_model.py", "hybrid.py",
                  "jitable.py")
-COMPILED_FROM_DIGEST = "6e3753241dd2f860"
+COMPILED_FROM_DIGEST = "c71d27b4972fcf0f"
 
 
 def compiled_from_digest() -> str:
@@ -279,7 +282,7 @@ def _start_piece(t, y, tb, h, retry_small, max_step, rtol, atol, order, evs, gbu
     g_old = gbuf[0]
     n_guards = 0
     for e in range(ne):
-        g_old[e] = _event_value(e, evs, t, y, modes, mems, ctx, p, ad, wk, bound, big)
+        g_old[e] = event_value((ctx, p, ad, wk), evs, e, t, y, modes, mems, bound, big)
         n_guards += evs[e, 2] == EV_GUARD
     if h < 0.0:
         h = _initial_step(t, y, K[0], tb, max_step, rtol, atol, order, modes, mems, ctx, sliding, p,

@@ -1,6 +1,7 @@
 """The hybrid transitions of the compiled integrator: those of :mod:`oscadapt.sim.transitions`
-(written once for both engines), bound to the primitives below and compiled in, and the vector
-field of a discrete state with its slides' equivalent values in place (:func:`_rhs`).
+(written once for both engines), bound to the primitives below and compiled in, the value of a
+guard (:func:`_guard_value`), and the vector field of a discrete state with its slides'
+equivalent values in place (:func:`_rhs`).
 
 The model of the loop ``m`` is ``(ctx, p, ad, wk)``: the loop functions and the slot array with
 the loop functions' work rows ``ctx = (fns, slot, s)``, the segment's parameters and adaptation
@@ -19,10 +20,9 @@ from .codes import (
     SL_NGUARDS, SL_PROVISIONAL, SL_RATE, SL_SLIDES,
 )
 from .kernel import (
-    _eval, _hot, _inline, _inputs, _latch, _start, _switch_of, carried_past, crosses_at_once,
-    equivalent_value, on_surface, slide_kept,
+    _eval, _hot, _inline, _inputs, _latch, _start, _surface, _switch_of, _values, carried_past,
+    crosses_at_once, equivalent_value, fd_step, guard_offset, on_surface, slide_kept,
 )
-from .field import _guard_value, _rate_along_flow
 
 
 @_inline
@@ -70,8 +70,45 @@ def _slot_inputs(m, t, y, modes, mems):
 
 
 @_inline
+def _slot_values(m, t, y, modes, mems):
+    ctx, p, ad, wk = m
+    fns, slot, s = ctx
+    _values(fns, t, y, modes, mems, p, s)
+    return s[R_V]
+
+
+@_inline
+def _field(m, t, y, modes, mems):
+    ctx, p, ad, wk = m
+    fns, slot, s = ctx
+    f = wk[0]
+    _eval(fns, t, y, modes, mems, p, ad, f, s)
+    return f
+
+
+@_inline
+def _displaced(m, y, f, h):
+    yp = m[3][1]
+    for k in range(y.shape[0]):
+        yp[k] = y[k] + h * f[k]
+    return yp
+
+
+@_inline
 def _switch_of_slot(m, i, j, mode):
     return _switch_of(m[0][0], i, j, mode, m[1])
+
+
+@_inline
+def _guard_value(i, j, mode, on_rate, t, y, modes, mems, ctx, p, ad, dy):
+    """The value of guard ``j`` of slot ``i`` in ``mode`` at (t, y) (``dy``: scratch)."""
+    fns, slot, s = ctx
+    if on_rate:
+        _inputs(fns, t, y, modes, mems, p, ad, dy, s)
+    else:
+        _values(fns, t, y, modes, mems, p, s)
+        s[R_VD, i] = 0.0
+    return _surface(fns, i, j, mode, mems, y, s[R_V, i], s[R_VD, i], p)
 
 
 @_inline
@@ -81,9 +118,16 @@ def _guard_value_of(m, i, j, mode, on_rate, t, y, modes, mems):
 
 
 @_inline
-def _rate_of(m, i, j, t, y, modes, mems):
-    ctx, p, ad, wk = m
-    return _rate_along_flow(i, j, t, y, modes, mems, ctx, p, ad, wk)
+def _event_of(m, evs, e):
+    return evs[e, 0], evs[e, 1], evs[e, 2], evs[e, 3], evs[e, 4], evs[e, 5] != 0
+
+
+@_inline
+def _max_abs(y):
+    big = 0.0
+    for k in range(y.shape[0]):
+        big = max(big, abs(y[k]))
+    return big
 
 
 @_inline
@@ -161,18 +205,22 @@ def _log_switch(m, log, nev, t, i, old, new, entered, grazed):
 _bound = _shared.bind({
     "n_slots": _n_slots, "slides": _slides, "has_memory": _has_memory, "uses_rate": _uses_rate,
     "n_guards": _n_guards, "provisional": _provisional, "clear_memories": _clear_memories,
-    "slot_inputs": _slot_inputs, "switch_of": _switch_of_slot, "guard_value": _guard_value_of,
-    "rate_along_flow": _rate_of, "start": _start_slot, "latch": _latch_slot,
-    "copy_memories": _copy_memories, "save_memory": _save_memory,
-    "restore_memory": _restore_memory, "set_slide_value": _set_slide_value, "scale": _scale,
-    "add_event": _add_event, "log_switch": _log_switch,
-}, jit=_hot, decisions={"carried_past": carried_past, "crosses_at_once": crosses_at_once,
-                         "equivalent_value": equivalent_value, "on_surface": on_surface,
-                         "slide_kept": slide_kept})
+    "slot_inputs": _slot_inputs, "slot_values": _slot_values, "field": _field,
+    "displaced": _displaced, "switch_of": _switch_of_slot, "guard_value": _guard_value_of,
+    "event_of": _event_of, "max_abs": _max_abs, "start": _start_slot, "latch": _latch_slot, "copy_memories": _copy_memories,
+    "save_memory": _save_memory, "restore_memory": _restore_memory,
+    "set_slide_value": _set_slide_value, "scale": _scale, "add_event": _add_event,
+    "log_switch": _log_switch,
+}, jit=_hot, jits={"event_value": _inline},  # an event's value: inlined where it is located
+    decisions={"carried_past": carried_past, "crosses_at_once": crosses_at_once,
+               "equivalent_value": equivalent_value, "fd_step": fd_step, "guard_offset": guard_offset,
+               "on_surface": on_surface, "slide_kept": slide_kept})
+rate_along_field = _bound.rate_along_field
 is_sliding = _bound.is_sliding
 with_sliding = _bound.with_sliding
 slide_end_rate = _bound.slide_end_rate
 events_of = _bound.events_of
+event_value = _bound.event_value
 initial_discrete = _bound.initial_discrete
 reconcile = _bound.reconcile
 fire = _bound.fire
