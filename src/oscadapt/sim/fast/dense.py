@@ -22,14 +22,15 @@ SETTLE_TOL = 0.01
 
 
 @_hot_sums
-def _dense_coefficients(implicit, dop, K, Q, t, y, y_new, h, modes, mems, ctx, sliding, p, ad, wk):
+def _dense_coefficients(implicit, dop, K, Q, t, y, y_new, h, vf):
     """The step's interpolant in :func:`_dense`'s form (``Q[c, k]``: coefficient c of state k):
     DP5's quartic, DOP853's of degree 7 (three more stages, into K[13:16]), or for Rodas4 the
     cubic Hermite interpolant of y, f at both ends (K[0] and K[6]). Returns the right-hand-side
     evaluations it made."""
+    wk = vf[6]
     n = y.shape[0]
     if dop:
-        _dop853_dense_stages(t, y, h, K, wk[5], modes, mems, ctx, sliding, p, ad, wk)
+        _dop853_dense_stages(t, y, h, K, wk[5], vf)
         for k in range(n):
             # the stages into locals first: a store into Q may alias K for the compiler, which
             # would otherwise load every stage again for each coefficient
@@ -149,10 +150,11 @@ def _reset_results(r, res, diag, t_stop):
 
 
 @_hot_sums
-def _record(r, ks, tb, include_end, t0, h, y0, Q, dop, modes, mems, ctx, sliding, p, ad, wk, ts,
+def _record(r, ks, tb, include_end, t0, h, y0, Q, dop, vf, ts,
             out, res):
     """Write the samples in [.., tb) (or [.., tb] with ``include_end``) of the step; return the
     index of the next sample. With ``out`` of zero length only the summary is updated."""
+    modes, mems, ctx, sliding, p, ad, wk = vf
     ns = ts.shape[0]
     yk = wk[4]
     while ks < ns:
@@ -170,17 +172,14 @@ def _record(r, ks, tb, include_end, t0, h, y0, Q, dop, modes, mems, ctx, sliding
 
 
 @_inline
-def _step_samples(r, ks, t_new, include_end, have_q, implicit, dop, K, Q, t, y, y_new, h, modes,
-                  mems, ctx, sliding, p, ad, wk, ts, out, res, cnt):
+def _step_samples(r, ks, t_new, include_end, have_q, implicit, dop, K, Q, t, y, y_new, h, vf, ts, out, res, cnt):
     """The samples of an accepted step [t, t_new] without an event (:func:`_record`), its
     dense output made first where the event search did not make it (``have_q``); returns the
     index of the next sample."""
     if ks < ts.shape[0] and ts[ks] <= edge_above(t_new):
         if not have_q:
-            cnt[D_NFEV] += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, h, modes, mems,
-                                               ctx, sliding, p, ad, wk)
-        ks = _record(r, ks, t_new, include_end, t, h, y, Q, dop, modes, mems, ctx, sliding, p, ad,
-                     wk, ts, out, res)
+            cnt[D_NFEV] += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, h, vf)
+        ks = _record(r, ks, t_new, include_end, t, h, y, Q, dop, vf, ts, out, res)
     return ks
 
 

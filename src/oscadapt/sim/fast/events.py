@@ -136,18 +136,18 @@ _bump = _hot(guard_model.bump)
 @_inline
 def _on_dense_value(m, q, e, x):
     ctx, p, ad, wk = m
-    t0, h, y0, Q, dop, evs, modes, mems, sliding, bound, scale = q
-    return _event_on_dense(e, x, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound, scale)
+    t0, h, y0, Q, dop, evs, vf, bound, scale = q
+    return _event_on_dense(e, x, t0, h, y0, Q, dop, evs, vf[0], vf[1], ctx, p, ad, wk, bound, scale)
 
 
 @_inline
 def _on_dense_rate(m, q, e, x):
-    ctx, p, ad, wk = m
-    t0, h, y0, Q, dop, evs, modes, mems, sliding, bound, scale = q
+    wk = m[3]
+    t0, h, y0, Q, dop, evs, vf, bound, scale = q
     yd = wk[4]  # the dense output at x, from _on_dense_value
     f = wk[5]
-    _rhs(x, yd, modes, mems, ctx, sliding, p, ad, f, wk)
-    return rate_along_field(m, evs[e, 0], evs[e, 1], x, yd, f, modes, mems)
+    _rhs(x, yd, vf, f)
+    return rate_along_field(m, evs[e, 0], evs[e, 1], x, yd, f, vf[0], vf[1])
 
 
 #: The excursion search of :mod:`oscadapt.sim.guard_model` (shared with the reference engine)
@@ -158,7 +158,7 @@ _excursion = guard_model.bind({"event_on_dense": _on_dense_value, "rate_on_dense
 
 @_inline
 def _earliest_event(ne, evs, gbuf, no_guards, old_rates, n_inside, implicit, dop, fsal, t, t_new, hh,
-                    y, y_new, K, Q, modes, mems, ctx, sliding, p, ad, wk, bound, scale, cnt):
+                    y, y_new, K, Q, vf, bound, scale, cnt):
     """The earliest of the ``ne`` events ``evs`` in the accepted step from (t, y) to (t_new,
     y_new): a sign change in its direction at the step's ends, an excursion across a guard's
     surface and back that the guard's cubic model shows, or one at the ``n_inside`` points
@@ -169,6 +169,7 @@ def _earliest_event(ne, evs, gbuf, no_guards, old_rates, n_inside, implicit, dop
     there already when ``old_rates``). Returns (the event, or -1; its time; whether ``Q`` holds
     the step's interpolant; whether row 3 holds the rates at the step's end, as it does when
     there are ``no_guards``)."""
+    modes, mems, ctx, sliding, p, ad, wk = vf
     g_old = gbuf[0]
     g_new = gbuf[1]
     r_old = gbuf[2]
@@ -195,11 +196,10 @@ def _earliest_event(ne, evs, gbuf, no_guards, old_rates, n_inside, implicit, dop
                 new_rates = True
             if _bump(d * g_old[e], d * g_new[e], d * hh * r_old[e], d * hh * r_new[e]) > 0.0:
                 if not have_q:
-                    cnt[D_NFEV] += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, hh, modes,
-                                                       mems, ctx, sliding, p, ad, wk)
+                    cnt[D_NFEV] += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, hh, vf)
                     have_q = True
                 found, xq, xr, _, _ = _excursion(
-                    (ctx, p, ad, wk), (t, hh, y, Q, dop, evs, modes, mems, sliding, bound, scale),
+                    (ctx, p, ad, wk), (t, hh, y, Q, dop, evs, vf, bound, scale),
                     e, d, t, t + hh, g_old[e], g_new[e], r_old[e], r_new[e])
                 if found and xr < te:
                     xa = xq
@@ -208,8 +208,7 @@ def _earliest_event(ne, evs, gbuf, no_guards, old_rates, n_inside, implicit, dop
         if not found_one and n_inside > 0 and evs[e, 2] == EV_GUARD:
             # an excursion across the surface and back within the step
             if not have_q:
-                cnt[D_NFEV] += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, hh, modes,
-                                                   mems, ctx, sliding, p, ad, wk)
+                cnt[D_NFEV] += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, hh, vf)
                 have_q = True
             g_prev = g_old[e]
             for q in range(1, n_inside + 1):
@@ -226,8 +225,7 @@ def _earliest_event(ne, evs, gbuf, no_guards, old_rates, n_inside, implicit, dop
                 g_prev = gq
         if found_one:
             if not have_q:
-                cnt[D_NFEV] += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, hh, modes,
-                                                   mems, ctx, sliding, p, ad, wk)
+                cnt[D_NFEV] += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, hh, vf)
                 have_q = True
             root = _brent(e, xa, xb, g_old[e] if xa == t else math.nan,
                           g_new[e] if xb == t_new else math.nan, t, hh, y, Q, dop, evs, modes,

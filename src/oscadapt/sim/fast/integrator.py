@@ -33,7 +33,8 @@ It mirrors the reference engine's hybrid loop:
   flow (central differences along the known field there); a guard on the same side of its
   surface at both ends whose cubic Hermite model over the step bumps towards the surface is
   evaluated on the dense output at the top of the bump, refined around the true top while it
-  has not crossed (:func:`_excursion`), so an excursion across its surface and back within one
+  has not crossed (:func:`oscadapt.sim.guard_model.excursion`), so an excursion across its
+  surface and back within one
   step is found whatever the step's length; each guard is also evaluated at
   ``solver.guard_samples`` points inside the step (0 by default); the earliest sign change in
   the guard's direction is located by Brent's method on the dense output, the mode
@@ -51,7 +52,11 @@ It mirrors the reference engine's hybrid loop:
 
 The discrete state is ``modes`` (one int per slot) and ``mems`` (the slots' memory values;
 for a sliding slot ``mems[MEM_LO]`` holds the equivalent value). ``wk`` (6 state-sized rows)
-is the integrator's scratch, ``s`` (rows ``R_*``) the loop functions'. :func:`run_serial` runs
+is the integrator's scratch, ``s`` (rows ``R_*``) the loop functions'. They travel in groups:
+a segment's loop ``m`` = (ctx, p, ad, wk), with ``ctx`` = (fns, slot, s), what the shared
+transitions take; a piece's vector field ``vf`` = (modes, mems, ctx, sliding, p, ad, wk), what
+the steppers, the dense output and the event location take; a switch's log ``log`` = (r,
+evlog, cap, cnt). :func:`run_serial` runs
 closed loops one after the other, each with its own steps, on the calling thread;
 :func:`run_released` does the same without the GIL, so threads run slices of a batch in
 parallel; runs share no state, so the results are bit-identical whatever the number of threads.
@@ -98,7 +103,7 @@ COMPILED_FROM = ("sim/fast/kernel.py", "sim/transitions.py", "sim/fast/transitio
                  "sim/fast/stepsize.py", "sim/fast/steppers.py", "sim/fast/dense.py",
                  "sim/fast/events.py", "sim/fast/codes.py", "sim/guard_model.py", "hybrid.py",
                  "jitable.py")
-COMPILED_FROM_DIGEST = "c71d27b4972fcf0f"
+COMPILED_FROM_DIGEST = "b18c15ca0ce0cdfe"
 
 
 def compiled_from_digest() -> str:
@@ -222,13 +227,12 @@ def _copy_finite(src, dst):
 
 
 @_inline
-def _switch_at(r, ie, evs, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap, cnt, same_time,
-               last_event_t, max_events):
-    """Fire event ``ie`` (a guard or a switching rate) at (t, y), then the guards it put on
-    their surface crossing at once. Returns (the status: ok, Zeno switching or too many events,
-    the number of events logged, the run of switches at the same instant)."""
+def _switch_at(ie, evs, t, y, modes, mems, m, log, nev, same_time, last_event_t, max_events):
+    """Fire event ``ie`` (a guard or a switching rate) at (t, y) of the loop ``m``, then the
+    guards it put on their surface crossing at once (logged into ``log``). Returns (the status:
+    ok, Zeno switching or too many events, the number of events logged, the run of switches at
+    the same instant)."""
     status = STATUS_OK
-    m, log = (ctx, p, ad, wk), (r, evlog, cap, cnt)
     nev = fire(m, evs[ie, 0], evs[ie, 1], evs[ie, 4], evs[ie, 2] == EV_GUARD, t, y, modes, mems,
                log, nev)
     # guards crossed at the same instant
@@ -245,12 +249,13 @@ def _switch_at(r, ie, evs, t, y, modes, mems, ctx, p, ad, wk, evlog, nev, cap, c
 
 
 @_inline
-def _enter_segment(seg, r, t, y, ip, modes, mems, ctx, p, ad, wk, evlog, nev, cap, bound, cnt):
-    """The discrete state at the start of segment ``seg`` > 0: reconciled with the segment's
-    loop where it changed, and at a sample instant after the jump of u and the controller's
-    states; then the guards that the change carried past fire. Returns (whether the jump put
-    the state beyond ``bound`` or made it not finite, the number of events logged)."""
-    m = (ctx, p, ad, wk)
+def _enter_segment(seg, t, y, ip, modes, mems, m, log, nev, bound):
+    """The discrete state at the start of segment ``seg`` > 0 (its loop ``m``): reconciled with
+    the segment's loop where it changed, and at a sample instant after the jump of u and the
+    controller's states; then the guards that the change carried past fire (logged into
+    ``log``). Returns (whether the jump put the state beyond ``bound`` or made it not finite,
+    the number of events logged)."""
+    ctx, p, ad, wk = m
     if ip[seg, IP_RECONCILE]:
         reconcile(m, t, y, modes, mems)
     if ip[seg, IP_EVENTS]:  # a sample instant: u and the controller's states jump
@@ -260,38 +265,39 @@ def _enter_segment(seg, r, t, y, ip, modes, mems, ctx, p, ad, wk, evlog, nev, ca
             return True, nev
         reconcile(m, t, y, modes, mems)
     if ip[seg, IP_RECONCILE] or ip[seg, IP_EVENTS]:
-        nev = fire_pending(True, m, t, y, modes, mems, (r, evlog, cap, cnt), nev)
+        nev = fire_pending(True, m, t, y, modes, mems, log, nev)
     return False, nev
 
 
 @_inline
-def _start_piece(t, y, tb, h, retry_small, max_step, rtol, atol, order, evs, gbuf, modes, mems, ctx,
-                 p, ad, K, wk, bound, cnt):
-    """Start a piece of integration in the current discrete state at (t, y): the field there
-    (``K[0]``), the events of the state (``evs``) and their values (``gbuf[0]``). Returns
-    (whether a slot slides, the number of events, the scale of the divergence event, the number
-    of guards, the first step: ``h``, or the initial step's where ``h`` < 0, or a tiny one to
-    retry a root at the restart point)."""
-    sliding = is_sliding((ctx, p, ad, wk), modes)
-    ne = events_of((ctx, p, ad, wk), modes, evs)
+def _start_piece(t, y, tb, h, retry_small, max_step, rtol, atol, order, evs, gbuf, modes, mems, m,
+                 K, bound, cnt):
+    """Start a piece of integration in the current discrete state at (t, y) of the loop ``m``:
+    its vector field ``vf`` (the discrete state, whether a slot slides, the loop), the field
+    there (``K[0]``), the events of the state (``evs``) and their values (``gbuf[0]``). Returns
+    (``vf``, the number of events, the scale of the divergence event, the number of guards, the
+    first step: ``h``, or the initial step's where ``h`` < 0, or a tiny one to retry a root at
+    the restart point)."""
+    ctx, p, ad, wk = m
+    vf = (modes, mems, ctx, is_sliding(m, modes), p, ad, wk)
+    ne = events_of(m, modes, evs)
     big = 1.0
     for k in range(y.shape[0]):
         big = max(big, abs(y[k]))
-    _rhs(t, y, modes, mems, ctx, sliding, p, ad, K[0], wk)
+    _rhs(t, y, vf, K[0])
     cnt[D_NFEV] += 1
     g_old = gbuf[0]
     n_guards = 0
     for e in range(ne):
-        g_old[e] = event_value((ctx, p, ad, wk), evs, e, t, y, modes, mems, bound, big)
+        g_old[e] = event_value(m, evs, e, t, y, modes, mems, bound, big)
         n_guards += evs[e, 2] == EV_GUARD
     if h < 0.0:
-        h = _initial_step(t, y, K[0], tb, max_step, rtol, atol, order, modes, mems, ctx, sliding, p,
-                          ad, wk)
+        h = _initial_step(t, y, K[0], tb, max_step, rtol, atol, order, vf)
         cnt[D_NFEV] += 1
     if retry_small:
         h = 1e-9 * max(1.0, abs(t))
     cnt[D_RESTARTS] += 1
-    return sliding, ne, big, n_guards, h
+    return vf, ne, big, n_guards, h
 
 
 # cached itself (its file's digest covers every part it compiles in): an entry point compiled
@@ -309,10 +315,10 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
     nseg = ip.shape[0]
     rtol, atol, bound, max_events, max_step, min_step, max_steps, n_inside = _options(opt[r])
     implicit, dop, order, fsal = _method(opt[r])
-    cap = evlog.shape[1]
     y, y_new, ytmp = vec[0], vec[1], vec[2]
     _reset_results(r, res, diag, tseg[nseg])
     cnt = diag[r]  # the run's counters (D_*), counted in place
+    log = (r, evlog, evlog.shape[1], cnt)
     t = tseg[0]
     status = STATUS_OK
     if not _start_run(r, t, y, y0, ip, fp[r, 0], modes, mems, ctx, wk, bound):
@@ -321,8 +327,6 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
         nseg = 0
     h = -1.0
     short = 0
-    n_guards = 0
-    old_rates = True
     # the counters and the flag passed to helpers start as variables of their types, not as
     # literals (a literal 0 or False types the first calls with Literal[int](0) or
     # Literal[bool](False) and compiles each of those helpers twice)
@@ -330,17 +334,13 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
     nev = np.int64(0)
     last_event_t = -np.inf
     same_time = 0
-    sliding = False
-    ne = 0
-    scale = 0.0
-    t_piece = t
+    vf = (modes, mems, ctx, False, fp[r, 0], ip[0, IP_ADAPTING], wk)  # the piece's vector field
+    ne, scale, n_guards, old_rates, t_piece = 0, 0.0, 0, True, t
     retry_small = np.bool_(False)
     for seg in range(nseg):
-        p = fp[r, seg]
-        ad = ip[seg, IP_ADAPTING]
+        m = (ctx, fp[r, seg], ip[seg, IP_ADAPTING], wk)  # the segment's loop
         if seg > 0:
-            diverged, nev = _enter_segment(seg, r, t, y, ip, modes, mems, ctx, p, ad, wk, evlog, nev,
-                                           cap, bound, cnt)
+            diverged, nev = _enter_segment(seg, t, y, ip, modes, mems, m, log, nev, bound)
             if diverged:
                 status = STATUS_DIVERGED
                 _stop(r, res, status, t, y)
@@ -351,16 +351,14 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
         retry_small = False
         while t < tb:
             if restart:
-                sliding, ne, scale, n_guards, h = _start_piece(t, y, tb, h, retry_small, max_step, rtol,
-                                                               atol, order, evs, gbuf, modes, mems,
-                                                               ctx, p, ad, K, wk, bound, cnt)
+                vf, ne, scale, n_guards, h = _start_piece(t, y, tb, h, retry_small, max_step, rtol, atol,
+                                                          order, evs, gbuf, modes, mems, m, K, bound, cnt)
                 old_rates = n_guards == 0  # r_old is computed when a bump check needs it
                 t_piece = t
                 restart = False
             # -- one accepted step (scipy's step-size control) --
             hh, t_new, h_next = _accepted_step(implicit, dop, order, t, y, h, tb, max_step, rtol, atol,
-                                               K, mats, piv, y_new, ytmp, modes, mems, ctx, sliding,
-                                               p, ad, wk, cnt)
+                                               K, mats, piv, y_new, ytmp, vf, cnt)
             if hh < 0.0:
                 status = STATUS_FAILED
                 _stop(r, res, status, t, y)
@@ -372,18 +370,16 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
             # -- events: the earliest sign change in its direction, located on the dense output --
             ie, te, have_q, new_rates = _earliest_event(ne, evs, gbuf, n_guards == 0, old_rates, n_inside,
                                                         implicit, dop, fsal, t, t_new, hh, y, y_new, K,
-                                                        Q, modes, mems, ctx, sliding, p, ad, wk, bound,
-                                                        scale, cnt)
+                                                        Q, vf, bound, scale, cnt)
             if ie < 0:
                 ks = _step_samples(r, ks, t_new, last and t_new == tb, have_q, implicit, dop, K, Q, t,
-                                   y, y_new, hh, modes, mems, ctx, sliding, p, ad, wk, ts, out, res, cnt)
+                                   y, y_new, hh, vf, ts, out, res, cnt)
                 t = t_new
                 _advance(ne, y, y_new, K, fsal, gbuf)
                 old_rates = new_rates
                 h = h_next
                 continue
-            ks = _record(r, ks, te, False, t, hh, y, Q, dop, modes, mems, ctx, sliding, p, ad, wk, ts, out,
-                         res)
+            ks = _record(r, ks, te, False, t, hh, y, Q, dop, vf, ts, out, res)
             _dense(dop, te, t, hh, y, Q, ytmp)
             t = te
             finite = _copy_finite(ytmp, y)
@@ -399,8 +395,8 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                 status = STATUS_DIVERGED if finite else STATUS_FAILED
                 _stop(r, res, status, t, y)
                 break
-            status, nev, same_time = _switch_at(r, ie, evs, t, y, modes, mems, ctx, p, ad, wk, evlog,
-                                                nev, cap, cnt, same_time, last_event_t, max_events)
+            status, nev, same_time = _switch_at(ie, evs, t, y, modes, mems, m, log, nev, same_time,
+                                                last_event_t, max_events)
             last_event_t = t
             if status != STATUS_OK:
                 _stop(r, res, status, t, y)

@@ -75,7 +75,7 @@ RO_M = np.array([1.221224509226641, 6.019134481288629, 12.53708332932087, -0.687
 
 
 @_hot
-def _dp5_step(t, y, h, K, y_new, ytmp, rtol, atol, modes, mems, ctx, sliding, p, ad, wk):
+def _dp5_step(t, y, h, K, y_new, ytmp, rtol, atol, vf):
     """One Dormand-Prince step from (t, y) with K[0] = f(t, y), the stages unrolled.
 
     Returns the error norm (nan for a non-finite solution); K[6] = f(t + h, y_new).
@@ -90,20 +90,20 @@ def _dp5_step(t, y, h, K, y_new, ytmp, rtol, atol, modes, mems, ctx, sliding, p,
     k6 = K[6]
     for k in range(n):
         ytmp[k] = y[k] + h * (DP_A21 * k0[k])
-    _rhs(t + DP_C2 * h, ytmp, modes, mems, ctx, sliding, p, ad, k1, wk)
+    _rhs(t + DP_C2 * h, ytmp, vf, k1)
     for k in range(n):
         ytmp[k] = y[k] + h * (DP_A31 * k0[k] + DP_A32 * k1[k])
-    _rhs(t + DP_C3 * h, ytmp, modes, mems, ctx, sliding, p, ad, k2, wk)
+    _rhs(t + DP_C3 * h, ytmp, vf, k2)
     for k in range(n):
         ytmp[k] = y[k] + h * (DP_A41 * k0[k] + DP_A42 * k1[k] + DP_A43 * k2[k])
-    _rhs(t + DP_C4 * h, ytmp, modes, mems, ctx, sliding, p, ad, k3, wk)
+    _rhs(t + DP_C4 * h, ytmp, vf, k3)
     for k in range(n):
         ytmp[k] = y[k] + h * (DP_A51 * k0[k] + DP_A52 * k1[k] + DP_A53 * k2[k] + DP_A54 * k3[k])
-    _rhs(t + DP_C5 * h, ytmp, modes, mems, ctx, sliding, p, ad, k4, wk)
+    _rhs(t + DP_C5 * h, ytmp, vf, k4)
     for k in range(n):
         ytmp[k] = y[k] + h * (DP_A61 * k0[k] + DP_A62 * k1[k] + DP_A63 * k2[k] + DP_A64 * k3[k]
                               + DP_A65 * k4[k])
-    _rhs(t + h, ytmp, modes, mems, ctx, sliding, p, ad, k5, wk)
+    _rhs(t + h, ytmp, vf, k5)
     finite = True
     for k in range(n):
         y_new[k] = y[k] + h * (DP_B1 * k0[k] + DP_B3 * k2[k] + DP_B4 * k3[k] + DP_B5 * k4[k]
@@ -111,7 +111,7 @@ def _dp5_step(t, y, h, K, y_new, ytmp, rtol, atol, modes, mems, ctx, sliding, p,
         finite = finite and math.isfinite(y_new[k])
     if not finite:
         return np.nan
-    _rhs(t + h, y_new, modes, mems, ctx, sliding, p, ad, k6, wk)
+    _rhs(t + h, y_new, vf, k6)
     acc = 0.0
     for k in range(n):
         err = h * (DP_E1 * k0[k] + DP_E3 * k2[k] + DP_E4 * k3[k] + DP_E5 * k4[k] + DP_E6 * k5[k]
@@ -122,7 +122,7 @@ def _dp5_step(t, y, h, K, y_new, ytmp, rtol, atol, modes, mems, ctx, sliding, p,
 
 
 @_hot_sums
-def _dop853_dense_stages(t, y, h, K, ytmp, modes, mems, ctx, sliding, p, ad, wk):
+def _dop853_dense_stages(t, y, h, K, ytmp, vf):
     """DOP853's three stages of the dense output into K[13:16] (K[0:13] of the step given).
 
     The stage sums here and in :func:`_dop853_step` are written out term by term over the
@@ -135,21 +135,21 @@ def _dop853_dense_stages(t, y, h, K, ytmp, modes, mems, ctx, sliding, p, ad, wk)
         ytmp[k] = y[k] + h * (DOP_A[13, 0] * K[0, k] + DOP_A[13, 6] * K[6, k]
                 + DOP_A[13, 7] * K[7, k] + DOP_A[13, 8] * K[8, k] + DOP_A[13, 9] * K[9, k]
                 + DOP_A[13, 10] * K[10, k] + DOP_A[13, 11] * K[11, k] + DOP_A[13, 12] * K[12, k])
-    _rhs(t + DOP_C[13] * h, ytmp, modes, mems, ctx, sliding, p, ad, K[13], wk)
+    _rhs(t + DOP_C[13] * h, ytmp, vf, K[13])
     for k in range(n):
         ytmp[k] = y[k] + h * (DOP_A[14, 0] * K[0, k] + DOP_A[14, 5] * K[5, k]
                 + DOP_A[14, 6] * K[6, k] + DOP_A[14, 7] * K[7, k] + DOP_A[14, 10] * K[10, k]
                 + DOP_A[14, 11] * K[11, k] + DOP_A[14, 12] * K[12, k] + DOP_A[14, 13] * K[13, k])
-    _rhs(t + DOP_C[14] * h, ytmp, modes, mems, ctx, sliding, p, ad, K[14], wk)
+    _rhs(t + DOP_C[14] * h, ytmp, vf, K[14])
     for k in range(n):
         ytmp[k] = y[k] + h * (DOP_A[15, 0] * K[0, k] + DOP_A[15, 5] * K[5, k]
                 + DOP_A[15, 6] * K[6, k] + DOP_A[15, 7] * K[7, k] + DOP_A[15, 8] * K[8, k]
                 + DOP_A[15, 12] * K[12, k] + DOP_A[15, 13] * K[13, k] + DOP_A[15, 14] * K[14, k])
-    _rhs(t + DOP_C[15] * h, ytmp, modes, mems, ctx, sliding, p, ad, K[15], wk)
+    _rhs(t + DOP_C[15] * h, ytmp, vf, K[15])
 
 
 @_hot_sums
-def _dop853_step(t, y, h, K, y_new, ytmp, rtol, atol, modes, mems, ctx, sliding, p, ad, wk):
+def _dop853_step(t, y, h, K, y_new, ytmp, rtol, atol, vf):
     """One DOP853 step (Hairer's 8(5,3) pair, scipy's coefficients and error norm) from (t, y)
     with K[0] = f(t, y); the stages go to K[1:12], K[12] = f(t + h, y_new).
 
@@ -158,50 +158,50 @@ def _dop853_step(t, y, h, K, y_new, ytmp, rtol, atol, modes, mems, ctx, sliding,
     n = y.shape[0]
     for k in range(n):
         ytmp[k] = y[k] + h * (DOP_A[1, 0] * K[0, k])
-    _rhs(t + DOP_C[1] * h, ytmp, modes, mems, ctx, sliding, p, ad, K[1], wk)
+    _rhs(t + DOP_C[1] * h, ytmp, vf, K[1])
     for k in range(n):
         ytmp[k] = y[k] + h * (DOP_A[2, 0] * K[0, k] + DOP_A[2, 1] * K[1, k])
-    _rhs(t + DOP_C[2] * h, ytmp, modes, mems, ctx, sliding, p, ad, K[2], wk)
+    _rhs(t + DOP_C[2] * h, ytmp, vf, K[2])
     for k in range(n):
         ytmp[k] = y[k] + h * (DOP_A[3, 0] * K[0, k] + DOP_A[3, 2] * K[2, k])
-    _rhs(t + DOP_C[3] * h, ytmp, modes, mems, ctx, sliding, p, ad, K[3], wk)
+    _rhs(t + DOP_C[3] * h, ytmp, vf, K[3])
     for k in range(n):
         ytmp[k] = y[k] + h * (DOP_A[4, 0] * K[0, k] + DOP_A[4, 2] * K[2, k]
                 + DOP_A[4, 3] * K[3, k])
-    _rhs(t + DOP_C[4] * h, ytmp, modes, mems, ctx, sliding, p, ad, K[4], wk)
+    _rhs(t + DOP_C[4] * h, ytmp, vf, K[4])
     for k in range(n):
         ytmp[k] = y[k] + h * (DOP_A[5, 0] * K[0, k] + DOP_A[5, 3] * K[3, k]
                 + DOP_A[5, 4] * K[4, k])
-    _rhs(t + DOP_C[5] * h, ytmp, modes, mems, ctx, sliding, p, ad, K[5], wk)
+    _rhs(t + DOP_C[5] * h, ytmp, vf, K[5])
     for k in range(n):
         ytmp[k] = y[k] + h * (DOP_A[6, 0] * K[0, k] + DOP_A[6, 3] * K[3, k]
                 + DOP_A[6, 4] * K[4, k] + DOP_A[6, 5] * K[5, k])
-    _rhs(t + DOP_C[6] * h, ytmp, modes, mems, ctx, sliding, p, ad, K[6], wk)
+    _rhs(t + DOP_C[6] * h, ytmp, vf, K[6])
     for k in range(n):
         ytmp[k] = y[k] + h * (DOP_A[7, 0] * K[0, k] + DOP_A[7, 3] * K[3, k]
                 + DOP_A[7, 4] * K[4, k] + DOP_A[7, 5] * K[5, k] + DOP_A[7, 6] * K[6, k])
-    _rhs(t + DOP_C[7] * h, ytmp, modes, mems, ctx, sliding, p, ad, K[7], wk)
+    _rhs(t + DOP_C[7] * h, ytmp, vf, K[7])
     for k in range(n):
         ytmp[k] = y[k] + h * (DOP_A[8, 0] * K[0, k] + DOP_A[8, 3] * K[3, k]
                 + DOP_A[8, 4] * K[4, k] + DOP_A[8, 5] * K[5, k] + DOP_A[8, 6] * K[6, k]
                 + DOP_A[8, 7] * K[7, k])
-    _rhs(t + DOP_C[8] * h, ytmp, modes, mems, ctx, sliding, p, ad, K[8], wk)
+    _rhs(t + DOP_C[8] * h, ytmp, vf, K[8])
     for k in range(n):
         ytmp[k] = y[k] + h * (DOP_A[9, 0] * K[0, k] + DOP_A[9, 3] * K[3, k]
                 + DOP_A[9, 4] * K[4, k] + DOP_A[9, 5] * K[5, k] + DOP_A[9, 6] * K[6, k]
                 + DOP_A[9, 7] * K[7, k] + DOP_A[9, 8] * K[8, k])
-    _rhs(t + DOP_C[9] * h, ytmp, modes, mems, ctx, sliding, p, ad, K[9], wk)
+    _rhs(t + DOP_C[9] * h, ytmp, vf, K[9])
     for k in range(n):
         ytmp[k] = y[k] + h * (DOP_A[10, 0] * K[0, k] + DOP_A[10, 3] * K[3, k]
                 + DOP_A[10, 4] * K[4, k] + DOP_A[10, 5] * K[5, k] + DOP_A[10, 6] * K[6, k]
                 + DOP_A[10, 7] * K[7, k] + DOP_A[10, 8] * K[8, k] + DOP_A[10, 9] * K[9, k])
-    _rhs(t + DOP_C[10] * h, ytmp, modes, mems, ctx, sliding, p, ad, K[10], wk)
+    _rhs(t + DOP_C[10] * h, ytmp, vf, K[10])
     for k in range(n):
         ytmp[k] = y[k] + h * (DOP_A[11, 0] * K[0, k] + DOP_A[11, 3] * K[3, k]
                 + DOP_A[11, 4] * K[4, k] + DOP_A[11, 5] * K[5, k] + DOP_A[11, 6] * K[6, k]
                 + DOP_A[11, 7] * K[7, k] + DOP_A[11, 8] * K[8, k] + DOP_A[11, 9] * K[9, k]
                 + DOP_A[11, 10] * K[10, k])
-    _rhs(t + DOP_C[11] * h, ytmp, modes, mems, ctx, sliding, p, ad, K[11], wk)
+    _rhs(t + DOP_C[11] * h, ytmp, vf, K[11])
     finite = True
     for k in range(n):
         y_new[k] = y[k] + h * (DOP_B[0] * K[0, k] + DOP_B[5] * K[5, k] + DOP_B[6] * K[6, k]
@@ -210,7 +210,7 @@ def _dop853_step(t, y, h, K, y_new, ytmp, rtol, atol, modes, mems, ctx, sliding,
         finite = finite and math.isfinite(y_new[k])
     if not finite:
         return np.nan
-    _rhs(t + h, y_new, modes, mems, ctx, sliding, p, ad, K[12], wk)
+    _rhs(t + h, y_new, vf, K[12])
     e5 = 0.0
     e3 = 0.0
     for k in range(n):
@@ -280,7 +280,7 @@ def _lu_solve(a, piv, b):
 
 
 @_hot
-def _jacobian(t, y, K, J, ytmp, modes, mems, ctx, sliding, p, ad, wk):
+def _jacobian(t, y, K, J, ytmp, vf):
     """df/dy into ``J`` and df/dt into K[7] at (t, y) by forward differences from K[0] = f(t, y)
     (increments as Hairer's RODAS); K[1] is scratch."""
     n = y.shape[0]
@@ -291,20 +291,19 @@ def _jacobian(t, y, K, J, ytmp, modes, mems, ctx, sliding, p, ad, wk):
     for j in range(n):
         ytmp[j] = y[j] + math.sqrt(EPS * max(1e-5, abs(y[j])))
         d = ytmp[j] - y[j]
-        _rhs(t, ytmp, modes, mems, ctx, sliding, p, ad, fj, wk)
+        _rhs(t, ytmp, vf, fj)
         for k in range(n):
             J[k, j] = (fj[k] - f0[k]) / d
         ytmp[j] = y[j]
     dt = math.sqrt(EPS) * max(1e-6, abs(t))
     dfdt = K[7]
-    _rhs(t + dt, y, modes, mems, ctx, sliding, p, ad, dfdt, wk)
+    _rhs(t + dt, y, vf, dfdt)
     for k in range(n):
         dfdt[k] = (dfdt[k] - f0[k]) / dt
 
 
 @_hot
-def _rodas_step(t, y, h, K, J, G, piv, y_new, ytmp, rtol, atol, modes, mems, ctx, sliding, p, ad,
-                wk):
+def _rodas_step(t, y, h, K, J, G, piv, y_new, ytmp, rtol, atol, vf):
     """One Rodas4 step from (t, y) with K[0] = f(t, y), ``J`` = df/dy and K[7] = df/dt there.
 
     The stages go to K[1..6]. Returns the error norm (nan for a singular matrix or a non-finite
@@ -329,7 +328,7 @@ def _rodas_step(t, y, h, K, J, G, piv, y_new, ytmp, rtol, atol, modes, mems, ctx
                 for j in range(s):
                     acc += RO_A[s, j] * K[1 + j, k]
                 ytmp[k] = acc
-            _rhs(t + RO_ALPHA[s] * h, ytmp, modes, mems, ctx, sliding, p, ad, ks, wk)
+            _rhs(t + RO_ALPHA[s] * h, ytmp, vf, ks)
         hg = h * RO_GAMMA[s]
         for k in range(n):
             acc = ks[k] + hg * K[7, k]
@@ -347,13 +346,13 @@ def _rodas_step(t, y, h, K, J, G, piv, y_new, ytmp, rtol, atol, modes, mems, ctx
     if not finite:
         return np.nan
     errn = _error_norm(K[6], y, y_new, rtol, atol)
-    _rhs(t + h, y_new, modes, mems, ctx, sliding, p, ad, K[6], wk)
+    _rhs(t + h, y_new, vf, K[6])
     return errn
 
 
 @_inline
 def _accepted_step(implicit, dop, order, t, y, h, tb, max_step, rtol, atol, K, mats, piv, y_new,
-                   ytmp, modes, mems, ctx, sliding, p, ad, wk, cnt):
+                   ytmp, vf, cnt):
     """One step from (t, y) of at most ``h`` (and ``max_step``, and not past ``tb``) that
     scipy's error control accepts, rejected tries retried smaller: the stages in ``K``, the end
     in ``y_new``. Returns (its size, its end time, the next step's size), or a size of -1 when
@@ -372,20 +371,17 @@ def _accepted_step(implicit, dop, order, t, y, h, tb, max_step, rtol, atol, K, m
         hh = t_new - t
         if implicit:
             if need_jac:
-                _jacobian(t, y, K, J, ytmp, modes, mems, ctx, sliding, p, ad, wk)
+                _jacobian(t, y, K, J, ytmp, vf)
                 cnt[D_NJEV] += 1
                 cnt[D_NFEV] += n + 1
                 need_jac = False
-            errn = _rodas_step(t, y, hh, K, J, G, piv, y_new, ytmp, rtol, atol, modes, mems, ctx,
-                               sliding, p, ad, wk)
+            errn = _rodas_step(t, y, hh, K, J, G, piv, y_new, ytmp, rtol, atol, vf)
             cnt[D_NLU] += 1
         elif dop:
-            errn = _dop853_step(t, y, hh, K, y_new, ytmp, rtol, atol, modes, mems, ctx, sliding, p,
-                                ad, wk)
+            errn = _dop853_step(t, y, hh, K, y_new, ytmp, rtol, atol, vf)
             cnt[D_NFEV] += 6
         else:
-            errn = _dp5_step(t, y, hh, K, y_new, ytmp, rtol, atol, modes, mems, ctx, sliding, p, ad,
-                             wk)
+            errn = _dp5_step(t, y, hh, K, y_new, ytmp, rtol, atol, vf)
         cnt[D_NFEV] += 6
         if errn < 1.0:
             factor = MAX_FACTOR if errn == 0.0 else min(MAX_FACTOR, SAFETY * _error_factor(errn, order))

@@ -47,9 +47,9 @@ def _error_factor(errn, order):
 
 
 @_hot
-def _initial_step(t, y, f, t_bound, max_step, rtol, atol, order, modes, mems, ctx, sliding, p, ad,
-                  wk):
+def _initial_step(t, y, f, t_bound, max_step, rtol, atol, order, vf):
     """scipy's select_initial_step for a method whose error estimate has order ``order``."""
+    wk = vf[6]
     n = y.shape[0]
     interval = t_bound - t
     d0 = _rms_scaled(y, y, rtol, atol)
@@ -60,7 +60,7 @@ def _initial_step(t, y, f, t_bound, max_step, rtol, atol, order, modes, mems, ct
     f1 = wk[4]
     for k in range(n):
         y1[k] = y[k] + h0 * f[k]
-    _rhs(t + h0, y1, modes, mems, ctx, sliding, p, ad, f1, wk)
+    _rhs(t + h0, y1, vf, f1)
     for k in range(n):
         f1[k] = f1[k] - f[k]
     d2 = _rms_scaled(f1, y, rtol, atol) / h0

@@ -228,9 +228,12 @@ fire_pending = _bound.fire_pending
 
 
 @_inline
-def _rhs(t, y, modes, mems, ctx, sliding, p, ad, dy, wk):
-    """The vector field integrated in the discrete state (with the equivalent values when a
-    slot slides: :func:`with_sliding`)."""
+def _rhs(t, y, vf, dy):
+    """dy: the vector field ``vf`` of a piece at (t, y), with the equivalent values in place
+    when a slot slides (:func:`with_sliding`). ``vf`` = (modes, mems, ctx, sliding, p, ad, wk):
+    the discrete state, the loop's functions and work rows, whether a slot slides, the
+    segment's parameters and adaptation flag, the integrator's scratch rows."""
+    modes, mems, ctx, sliding, p, ad, wk = vf
     fns, slot, s = ctx
     if sliding:
         ms = s[R_MS]
