@@ -390,11 +390,12 @@ def _one_slot(slides: bool, fires_back: bool):
     prims = dict(n_slots=lambda m: 1, slides=lambda m, i: slides, has_memory=lambda m, i: False,
                  uses_rate=lambda m, i: False, n_guards=lambda m, i: 1, provisional=lambda m, i: 1,
                  clear_memories=lambda m, mems: None, slot_inputs=lambda m, *a: ([0.0], [0.0]),
-                 slot_values=lambda m, *a: [0.0], field=lambda m, *a: [0.0],
+                 # the input is on the guard's surface at t = 1, falling through it there
+                 slot_values=lambda m, t, *a: [1.0 - t], field=lambda m, *a: [0.0],
                  displaced=lambda m, y, f, h: y, switch_of=switch_of,
                  event_of=lambda m, events, e: events[e], max_abs=lambda y: 0.0,
-                 # on its surface at t = 1, and falling through it there when it fires back
-                 guard_value=lambda m, i, j, mode, on_rate, t, *a: (1.0 - t) if fires_back else 0.0,
+                 # the guard back is the input when it fires back, else flat on its surface
+                 surface=lambda m, i, j, mode, mems, y, v, vd: v if fires_back else 0.0,
                  start=lambda m, i, v, vd, mems: 1, latch=lambda m, *a: None,
                  copy_memories=lambda m, mems, out: None, save_memory=lambda m, i, mems: mems[i],
                  restore_memory=lambda m, i, mems, saved: mems.__setitem__(i, saved),

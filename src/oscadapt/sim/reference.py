@@ -97,14 +97,9 @@ def _switch_of(m: _Slots, i, j, mode):
     return (0, mode, False) if guard is None else (guard.direction, guard.target, guard.on_rate)
 
 
-def _guard_value(m: _Slots, i, j, mode, on_rate, t, y, modes, mems):
+def _surface(m: _Slots, i, j, mode, mems, y, v, vd):
     lo, hi = m.ranges[i]
-    if on_rate:
-        v, vd = m.loop.slot_inputs(t, y, modes, mems)
-        v, vd = float(v[i]), float(vd[i])
-    else:
-        v, vd = float(m.loop._slot_values(t, y)[i]), 0.0
-    return float(m.surface(i)(mode, j, m.memory_array(i, mems[i]), y[lo:hi], v, vd))
+    return float(m.surface(i)(mode, j, m.memory_array(i, mems[i]), y[lo:hi], float(v), float(vd)))
 
 
 def _start(m: _Slots, i, v, vd, mems):
@@ -155,7 +150,7 @@ _transitions = transitions.bind({
     "field": lambda m, t, y, modes, mems: m.loop.derivative(t, y, modes, mems),
     "displaced": lambda m, y, f, h: y + h * f,
     "switch_of": _switch_of,
-    "guard_value": _guard_value,
+    "surface": _surface,
     "event_of": lambda m, events, e: events[e],
     "max_abs": magnitude,
     "start": _start,
@@ -662,14 +657,17 @@ class _StepEnd:
 
     def __init__(self, t, y, g, f=None):
         self.t, self.y, self.g, self.f = t, np.asarray(y, dtype=float), g, f
-        self.rates: dict[int, float] = {}
+        self.rates: list[float] | None = None
 
     def rate(self, j: int, events: "_Events", fun) -> float:
-        """Guard event ``j``'s rate along the piece's field ``fun`` here."""
-        if j not in self.rates:
+        """Guard event ``j``'s rate along the piece's field ``fun`` here (every guard's, made
+        when the first is asked for: :func:`oscadapt.sim.transitions.guard_rates`)."""
+        if self.rates is None:
             if self.f is None:
                 self.f = np.asarray(fun(self.t, self.y), dtype=float)
-            self.rates[j] = events.rate(j, self.t, self.y, self.f)
+            self.rates = [0.0] * len(events.rows)
+            _transitions.guard_rates(events.slots, events.rows, len(events.rows), self.t, self.y,
+                                     self.f, events.modes, events.mems, self.rates)
         return self.rates[j]
 
 

@@ -88,8 +88,9 @@ def switch_of(m, i, j, mode):
     raise NotImplementedError
 
 
-def guard_value(m, i, j, mode, on_rate, t, y, modes, mems):
-    """The value of slot ``i``'s guard ``j`` of ``mode`` at (t, y)."""
+def surface(m, i, j, mode, mems, y, v, vd):
+    """The value of slot ``i``'s guard ``j`` of ``mode`` at the state ``y`` (the slot's internal
+    states there) with the slot's input ``v`` and its rate ``vd``."""
     raise NotImplementedError
 
 
@@ -160,14 +161,23 @@ def log_switch(m, log, nev, t, i, old, new, entered, grazed):
 
 PRIMITIVES = ("n_slots", "slides", "has_memory", "uses_rate", "n_guards", "provisional",
               "clear_memories", "slot_inputs", "slot_values", "field", "displaced", "switch_of",
-              "guard_value", "event_of", "max_abs", "start", "latch", "copy_memories", "save_memory", "restore_memory",
+              "surface", "event_of", "max_abs", "start", "latch", "copy_memories", "save_memory", "restore_memory",
               "set_slide_value", "scale", "add_event", "log_switch")
 
 #: The kinds of the events of a discrete state (:func:`events_of`).
 EVENT_GUARD, EVENT_SLIDE_END, EVENT_DIVERGENCE = 0, 1, 2
 
 
-# -- rates along the flow ----------------------------------------------------------------------
+# -- guards and their rates along the flow -----------------------------------------------------
+def guard_value(m, i, j, mode, on_rate, t, y, modes, mems):
+    """The value of slot ``i``'s guard ``j`` of ``mode`` at (t, y) (``on_rate``: a guard on the
+    rate of the slot's input)."""
+    if on_rate:
+        v, vd = slot_inputs(m, t, y, modes, mems)
+        return surface(m, i, j, mode, mems, y, v[i], vd[i])
+    return surface(m, i, j, mode, mems, y, slot_values(m, t, y, modes, mems)[i], 0.0)
+
+
 def flow_value(m, i, j, t, y, modes, mems):
     """Slot ``i``'s switching value at (t, y) (``j`` < 0: its input, or its input's rate for an
     element that switches on the rate), or the value of its guard ``j`` in its mode."""
@@ -186,6 +196,33 @@ def rate_along_field(m, i, j, t, y, f, modes, mems):
     up = flow_value(m, i, j, t + eps, displaced(m, y, f, eps), modes, mems)
     down = flow_value(m, i, j, t - eps, displaced(m, y, f, -eps), modes, mems)
     return (up - down) / (2.0 * eps)
+
+
+def guard_rates(m, events, ne, t, y, f, modes, mems, out):
+    """The rate along the field ``f`` at (t, y) of each of the ``ne`` events' guards into
+    ``out`` (0 for the other events): :func:`rate_along_field` for all of them at once, the
+    slots' inputs evaluated once on each side for all guards."""
+    on_rate = False
+    for e in range(ne):
+        i, j, kind, direction, target, rate = event_of(m, events, e)
+        if kind == EVENT_GUARD and rate:
+            on_rate = True
+    eps = fd_step(t, scale(y), scale(f))
+    for side in range(2):
+        h = eps if side == 0 else -eps
+        yp = displaced(m, y, f, h)
+        if on_rate:
+            v, vd = slot_inputs(m, t + h, yp, modes, mems)
+        else:
+            v = slot_values(m, t + h, yp, modes, mems)
+            vd = v  # not read: no guard is on a rate
+        for e in range(ne):
+            i, j, kind, direction, target, rate = event_of(m, events, e)
+            if kind != EVENT_GUARD:
+                out[e] = 0.0
+                continue
+            g = surface(m, i, j, modes[i], mems, yp, v[i], vd[i] if rate else 0.0)
+            out[e] = g if side == 0 else (out[e] - g) / (2.0 * eps)
 
 
 def rate_along_flow(m, i, j, t, y, modes, mems):
@@ -402,9 +439,10 @@ def fire_pending(jumps, m, t, y, modes, mems, log, nev):
     return nev
 
 
-TRANSITIONS = ("flow_value", "rate_along_field", "rate_along_flow", "is_sliding", "equivalent_unit",
-               "with_sliding", "slide_end_rate", "events_of", "event_value", "initial_discrete", "reconcile", "fires_at_once", "switch", "fire", "jumped",
-               "coincident", "fire_pending")
+TRANSITIONS = ("guard_value", "flow_value", "rate_along_field", "guard_rates", "rate_along_flow",
+               "is_sliding", "equivalent_unit", "with_sliding", "slide_end_rate", "events_of",
+               "event_value", "initial_discrete", "reconcile", "fires_at_once", "switch", "fire",
+               "jumped", "coincident", "fire_pending")
 
 
 #: The decisions of :mod:`oscadapt.hybrid` the transitions take (a compiled engine binds its

@@ -2,7 +2,7 @@
 each slot, the ends of a slide, the divergence bound: rows of ``evs`` that
 :func:`oscadapt.sim.transitions.events_of` makes, valued by
 :func:`oscadapt.sim.transitions.event_value`) on the dense output, Brent's method there, the
-guards' rates at a step's ends, the search for a crossing and return of a guard's surface
+guards' rates at a step's ends (:func:`oscadapt.sim.transitions.guard_rates`), the search for a crossing and return of a guard's surface
 inside one step (:func:`oscadapt.sim.guard_model.excursion`), and the earliest event of an
 accepted step from all of them (:func:`_earliest_event`)."""
 
@@ -12,11 +12,9 @@ import math
 
 from .. import guard_model
 from ..transitions import EVENT_GUARD as EV_GUARD  # the kinds of events, as events_of makes them
-from .codes import D_NFEV, R_V, R_VD
-from .kernel import (
-    _hot, _hot_sums, _inline, _inputs, _surface, _values, before_surface, crossed, EPS, fd_step,
-)
-from .transitions import _rhs, _scale, event_value, rate_along_field
+from .codes import D_NFEV
+from .kernel import _hot, _hot_sums, _inline, before_surface, crossed, EPS
+from .transitions import _rhs, event_value, guard_rates, rate_along_field
 from .dense import _dense, _dense_coefficients
 
 
@@ -96,38 +94,6 @@ def _brent(e, xa, xb, fa, fb, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, w
     return xcur
 
 
-@_hot
-def _guard_rates(ne, evs, t, y, f, modes, mems, ctx, p, ad, wk, out):
-    """d/dt along the field ``f`` at (t, y) of every guard event's value, into ``out``: the
-    central differences of :func:`oscadapt.sim.transitions.rate_along_field` for all guards
-    at once (the step ends' fields are known, so this costs two evaluations of the slots'
-    inputs, shared by all guards)."""
-    fns, slot, s = ctx
-    n = y.shape[0]
-    on_rate = False
-    for e in range(ne):
-        if evs[e, 2] == EV_GUARD and evs[e, 5] != 0:
-            on_rate = True
-    eps = fd_step(t, _scale(y), _scale(f))
-    yp = wk[1]
-    for side in range(2):
-        sgn = 1.0 if side == 0 else -1.0
-        for k in range(n):
-            yp[k] = y[k] + sgn * eps * f[k]
-        if on_rate:
-            _inputs(fns, t + sgn * eps, yp, modes, mems, p, ad, wk[3], s)
-        else:
-            _values(fns, t + sgn * eps, yp, modes, mems, p, s)
-        for e in range(ne):
-            if evs[e, 2] != EV_GUARD:
-                out[e] = 0.0
-                continue
-            i = evs[e, 0]
-            vd = s[R_VD, i] if evs[e, 5] != 0 else 0.0
-            g = _surface(fns, i, evs[e, 1], modes[i], mems, yp, s[R_V, i], vd, p)
-            out[e] = g if side == 0 else (out[e] - g) / (2.0 * eps)
-
-
 #: The guards' cubic model over a step (:mod:`oscadapt.sim.guard_model`, shared with the
 #: reference engine), compiled into the loop.
 _bump = _hot(guard_model.bump)
@@ -188,11 +154,10 @@ def _earliest_event(ne, evs, gbuf, no_guards, old_rates, n_inside, implicit, dop
             # the guard's cubic model from its values and rates at the step ends: a bump
             # towards the surface is checked on the dense output at its top
             if not old_rates:
-                _guard_rates(ne, evs, t, y, K[0], modes, mems, ctx, p, ad, wk, r_old)
+                guard_rates((ctx, p, ad, wk), evs, ne, t, y, K[0], modes, mems, r_old)
                 old_rates = True
             if not new_rates:
-                _guard_rates(ne, evs, t_new, y_new, K[fsal], modes, mems, ctx, p, ad, wk,
-                             r_new)
+                guard_rates((ctx, p, ad, wk), evs, ne, t_new, y_new, K[fsal], modes, mems, r_new)
                 new_rates = True
             if _bump(d * g_old[e], d * g_new[e], d * hh * r_old[e], d * hh * r_new[e]) > 0.0:
                 if not have_q:

@@ -103,7 +103,7 @@ COMPILED_FROM = ("sim/fast/kernel.py", "sim/transitions.py", "sim/fast/transitio
                  "sim/fast/stepsize.py", "sim/fast/steppers.py", "sim/fast/dense.py",
                  "sim/fast/events.py", "sim/fast/codes.py", "sim/guard_model.py", "hybrid.py",
                  "jitable.py")
-COMPILED_FROM_DIGEST = "b18c15ca0ce0cdfe"
+COMPILED_FROM_DIGEST = "3b1536344c9d10ae"
 
 
 def compiled_from_digest() -> str:

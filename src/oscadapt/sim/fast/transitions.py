@@ -1,7 +1,6 @@
 """The hybrid transitions of the compiled integrator: those of :mod:`oscadapt.sim.transitions`
-(written once for both engines), bound to the primitives below and compiled in, the value of a
-guard (:func:`_guard_value`), and the vector field of a discrete state with its slides'
-equivalent values in place (:func:`_rhs`).
+(written once for both engines), bound to the primitives below and compiled in, and the vector
+field of a discrete state with its slides' equivalent values in place (:func:`_rhs`).
 
 The model of the loop ``m`` is ``(ctx, p, ad, wk)``: the loop functions and the slot array with
 the loop functions' work rows ``ctx = (fns, slot, s)``, the segment's parameters and adaptation
@@ -100,21 +99,8 @@ def _switch_of_slot(m, i, j, mode):
 
 
 @_inline
-def _guard_value(i, j, mode, on_rate, t, y, modes, mems, ctx, p, ad, dy):
-    """The value of guard ``j`` of slot ``i`` in ``mode`` at (t, y) (``dy``: scratch)."""
-    fns, slot, s = ctx
-    if on_rate:
-        _inputs(fns, t, y, modes, mems, p, ad, dy, s)
-    else:
-        _values(fns, t, y, modes, mems, p, s)
-        s[R_VD, i] = 0.0
-    return _surface(fns, i, j, mode, mems, y, s[R_V, i], s[R_VD, i], p)
-
-
-@_inline
-def _guard_value_of(m, i, j, mode, on_rate, t, y, modes, mems):
-    ctx, p, ad, wk = m
-    return _guard_value(i, j, mode, on_rate, t, y, modes, mems, ctx, p, ad, wk[3])
+def _surface_of(m, i, j, mode, mems, y, v, vd):
+    return _surface(m[0][0], i, j, mode, mems, y, v, vd, m[1])
 
 
 @_inline
@@ -206,7 +192,7 @@ _bound = _shared.bind({
     "n_slots": _n_slots, "slides": _slides, "has_memory": _has_memory, "uses_rate": _uses_rate,
     "n_guards": _n_guards, "provisional": _provisional, "clear_memories": _clear_memories,
     "slot_inputs": _slot_inputs, "slot_values": _slot_values, "field": _field,
-    "displaced": _displaced, "switch_of": _switch_of_slot, "guard_value": _guard_value_of,
+    "displaced": _displaced, "switch_of": _switch_of_slot, "surface": _surface_of,
     "event_of": _event_of, "max_abs": _max_abs, "start": _start_slot, "latch": _latch_slot, "copy_memories": _copy_memories,
     "save_memory": _save_memory, "restore_memory": _restore_memory,
     "set_slide_value": _set_slide_value, "scale": _scale, "add_event": _add_event,
@@ -216,6 +202,7 @@ _bound = _shared.bind({
                "equivalent_value": equivalent_value, "fd_step": fd_step, "guard_offset": guard_offset,
                "on_surface": on_surface, "slide_kept": slide_kept})
 rate_along_field = _bound.rate_along_field
+guard_rates = _bound.guard_rates
 is_sliding = _bound.is_sliding
 with_sliding = _bound.with_sliding
 slide_end_rate = _bound.slide_end_rate
