@@ -41,8 +41,10 @@ SHORT_STEPS = 10
 #: Output samples within this distance of a piece's end belong to the next piece.
 SAMPLE_EDGE = 1e-12
 #: A root within this distance (relative to max(1, |t|)) of a restart is at the restart itself:
-#: the piece is integrated again with a tiny first step.
+#: the piece is integrated again with a tiny first step ...
 ROOT_AT_START = 1e-13
+#: ... of this size (relative to max(1, |t|)).
+RETRY_STEP = 1e-9
 #: Switches closer in time than this (relative to max(1, |t|)) are at the same instant ...
 SAME_INSTANT = 1e-12
 #: ... and more than this many of them in a row are Zeno switching: the run stops.
@@ -98,9 +100,17 @@ def root_at_start(t_root: float, t_piece: float) -> bool:
     return t_root <= t_piece + ROOT_AT_START * max(1.0, abs(t_piece))
 
 
-def same_instant(t: float, t_last: float) -> bool:
-    """A switch at the same instant as the previous one (:data:`SAME_INSTANT`)."""
-    return t - t_last < SAME_INSTANT * max(1.0, abs(t))
+def retry_step(t: float) -> float:
+    """The first step of a piece integrated again after a root at its restart point
+    (:data:`RETRY_STEP`)."""
+    return RETRY_STEP * max(1.0, abs(t))
+
+
+def switches_at_instant(t: float, t_last: float, before: int) -> int:
+    """The switches in a row at one instant after a switch at ``t``: one more than ``before``
+    when the previous switch, at ``t_last``, was at the same instant (:data:`SAME_INSTANT`),
+    else 0."""
+    return before + 1 if t - t_last < SAME_INSTANT * max(1.0, abs(t)) else 0
 
 
 def is_zeno(switches_at_one_instant: int) -> bool:

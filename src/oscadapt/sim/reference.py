@@ -24,11 +24,11 @@ from scipy.optimize import brentq
 
 from ..errors import DivergenceWarning
 from ..hybrid import (
-    before_surface, crossed, edge_above, edge_below, is_zeno, root_at_start,
-    same_instant, too_short, diverged_message, failed_message, max_events_message,
+    before_surface, crossed, edge_above, edge_below, is_zeno, retry_step, root_at_start,
+    switches_at_instant, too_short, diverged_message, failed_message, max_events_message,
     max_steps_message, min_step_message, state_text, zeno_message,
 )
-from .closedloop import magnitude
+from .closedloop import _NO_STATES, magnitude
 from .sampling import SAMPLE
 from . import guard_model, transitions
 from .schedule import Schedule
@@ -58,7 +58,6 @@ class _Slots:
         self.memory = [el.has_memory for el in self.elements]
         self.rate = [el.uses_rate for el in self.elements]
         self.n_guards = [el.guard_count() for el in self.elements]
-        self.ranges = [loop.element_range(i) for i in range(len(self.elements))]
         self._guards: dict[tuple[int, int], list] = {}
         self._surfaces: list = [None] * len(self.elements)
         self._memories: list[tuple] = [(None, None)] * len(self.elements)
@@ -74,13 +73,14 @@ class _Slots:
             self._guards[key] = table
         return table
 
-    def surface(self, i: int):
-        """Slot ``i``'s declared ``surface`` bound to its parameters (bound at its first guard's
-        value: an element without guards may not declare one)."""
-        fn = self._surfaces[i]
-        if fn is None:
-            fn = self._surfaces[i] = self.elements[i].bind("surface", 6)
-        return fn
+    def surface(self, i: int) -> tuple:
+        """(slot ``i``'s declared ``surface`` bound to its parameters, where its internal states
+        are in y), made at its first guard's value (an element without guards may not declare
+        a surface)."""
+        call = self._surfaces[i]
+        if call is None:
+            call = self._surfaces[i] = (self.elements[i].bind("surface", 6), *self.loop.element_range(i))
+        return call
 
     def memory_array(self, i: int, memory) -> np.ndarray:
         """Slot ``i``'s memory ``memory`` as its declared methods take it (made again only when
@@ -98,8 +98,8 @@ def _switch_of(m: _Slots, i, j, mode):
 
 
 def _surface(m: _Slots, i, j, mode, mems, y, v, vd):
-    lo, hi = m.ranges[i]
-    return float(m.surface(i)(mode, j, m.memory_array(i, mems[i]), y[lo:hi], float(v), float(vd)))
+    fn, lo, hi = m.surface(i)
+    return float(fn(mode, j, m.memory_array(i, mems[i]), y[lo:hi] if hi > lo else _NO_STATES, v, vd))
 
 
 def _start(m: _Slots, i, v, vd, mems):
@@ -570,7 +570,7 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                         return loop.derivative(tt, yy, mo, me)
                 step = None if first_step is None else min(first_step, seg.t_end - t)
                 if retry_small:
-                    step = min(1e-9 * max(1.0, abs(t)), seg.t_end - t)
+                    step = min(retry_step(t), seg.t_end - t)
                 with np.errstate(over="ignore", invalid="ignore"):
                     piece, solver = _integrate_piece(integrator, fun, t, y, seg.t_end, opts, events,
                                                      budget, step, t_samples, last_segment)
@@ -601,12 +601,9 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                                       guard is not None, t, y, modes, mems, log, 0)
                     # guards crossed at the same instant
                     _transitions.fire_pending(False, slots, t, y, modes, mems, log, 0)
-                    if same_instant(t, last_event_t):
-                        same_time_events += 1
-                        if is_zeno(same_time_events):
-                            raise _Stop(t, zeno_message(t, loop.slots[i].name), "failed")
-                    else:
-                        same_time_events = 0
+                    same_time_events = switches_at_instant(t, last_event_t, same_time_events)
+                    if is_zeno(same_time_events):
+                        raise _Stop(t, zeno_message(t, loop.slots[i].name), "failed")
                     last_event_t = t
                     if diag["events"] > opts.max_events:
                         raise _Stop(t, max_events_message(t, opts.max_events), "failed")

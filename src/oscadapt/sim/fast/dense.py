@@ -150,8 +150,7 @@ def _reset_results(r, res, diag, t_stop):
 
 
 @_hot_sums
-def _record(r, ks, tb, include_end, t0, h, y0, Q, dop, vf, ts,
-            out, res):
+def _record(r, ks, tb, include_end, t0, h, y0, Q, dop, vf, ts, out, res):
     """Write the samples in [.., tb) (or [.., tb] with ``include_end``) of the step; return the
     index of the next sample. With ``out`` of zero length only the summary is updated."""
     modes, mems, ctx, sliding, p, ad, wk = vf
@@ -172,7 +171,8 @@ def _record(r, ks, tb, include_end, t0, h, y0, Q, dop, vf, ts,
 
 
 @_inline
-def _step_samples(r, ks, t_new, include_end, have_q, implicit, dop, K, Q, t, y, y_new, h, vf, ts, out, res, cnt):
+def _step_samples(r, ks, t_new, include_end, have_q, implicit, dop, K, Q, t, y, y_new, h, vf, ts,
+                  out, res, cnt):
     """The samples of an accepted step [t, t_new] without an event (:func:`_record`), its
     dense output made first where the event search did not make it (``have_q``); returns the
     index of the next sample."""

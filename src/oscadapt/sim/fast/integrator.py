@@ -82,7 +82,7 @@ from .codes import (
 )
 from .kernel import (
     _check_signals_at, _clear_error_at, _functions, _hot, _inline, _mat, _sample, _vec,
-    is_zeno, root_at_start, same_instant, too_short,
+    is_zeno, retry_step, root_at_start, switches_at_instant, too_short,
 )
 from .transitions import (
     _rhs, event_value, events_of, fire, fire_pending, initial_discrete, is_sliding, reconcile,
@@ -103,7 +103,7 @@ COMPILED_FROM = ("sim/fast/kernel.py", "sim/transitions.py", "sim/fast/transitio
                  "sim/fast/stepsize.py", "sim/fast/steppers.py", "sim/fast/dense.py",
                  "sim/fast/events.py", "sim/fast/codes.py", "sim/guard_model.py", "hybrid.py",
                  "jitable.py")
-COMPILED_FROM_DIGEST = "3b1536344c9d10ae"
+COMPILED_FROM_DIGEST = "00aa1b72771cdeb5"
 
 
 def compiled_from_digest() -> str:
@@ -237,12 +237,9 @@ def _switch_at(ie, evs, t, y, modes, mems, m, log, nev, same_time, last_event_t,
                log, nev)
     # guards crossed at the same instant
     nev = fire_pending(False, m, t, y, modes, mems, log, nev)
-    if same_instant(t, last_event_t):
-        same_time += 1
-        if is_zeno(same_time):
-            status = STATUS_ZENO
-    else:
-        same_time = 0
+    same_time = switches_at_instant(t, last_event_t, same_time)
+    if is_zeno(same_time):
+        status = STATUS_ZENO
     if nev > max_events:
         status = STATUS_MAX_EVENTS
     return status, nev, same_time
@@ -295,7 +292,7 @@ def _start_piece(t, y, tb, h, retry_small, max_step, rtol, atol, order, evs, gbu
         h = _initial_step(t, y, K[0], tb, max_step, rtol, atol, order, vf)
         cnt[D_NFEV] += 1
     if retry_small:
-        h = 1e-9 * max(1.0, abs(t))
+        h = retry_step(t)
     cnt[D_RESTARTS] += 1
     return vf, ne, big, n_guards, h
 

@@ -158,10 +158,7 @@ def _set_slide_value(m, i, mems, alpha):
 
 @_inline
 def _scale(y):
-    big = 1.0
-    for k in range(y.shape[0]):
-        big = max(big, abs(y[k]))
-    return big
+    return max(1.0, _max_abs(y))
 
 
 @_inline
