@@ -103,7 +103,7 @@ COMPILED_FROM = ("sim/fast/kernel.py", "sim/transitions.py", "sim/fast/transitio
                  "sim/fast/stepsize.py", "sim/fast/steppers.py", "sim/fast/dense.py",
                  "sim/fast/events.py", "sim/fast/codes.py", "sim/guard_model.py", "hybrid.py",
                  "jitable.py")
-COMPILED_FROM_DIGEST = "00aa1b72771cdeb5"
+COMPILED_FROM_DIGEST = "cb2559ad12b7f39e"
 
 
 def compiled_from_digest() -> str:

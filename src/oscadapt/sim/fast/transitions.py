@@ -194,7 +194,7 @@ _bound = _shared.bind({
     "save_memory": _save_memory, "restore_memory": _restore_memory,
     "set_slide_value": _set_slide_value, "scale": _scale, "add_event": _add_event,
     "log_switch": _log_switch,
-}, jit=_hot, jits={"event_value": _inline},  # an event's value: inlined where it is located
+}, jit=_hot, jits={"event_value": _inline, "guard_value": _inline},  # inlined where events are located
     decisions={"carried_past": carried_past, "crosses_at_once": crosses_at_once,
                "equivalent_value": equivalent_value, "fd_step": fd_step, "guard_offset": guard_offset,
                "on_surface": on_surface, "slide_kept": slide_kept})
