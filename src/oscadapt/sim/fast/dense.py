@@ -22,11 +22,13 @@ SETTLE_TOL = 0.01
 
 
 @_hot_sums
-def _dense_coefficients(implicit, dop, K, Q, t, y, y_new, h, vf):
-    """The step's interpolant in :func:`_dense`'s form (``Q[c, k]``: coefficient c of state k):
-    DP5's quartic, DOP853's of degree 7 (three more stages, into K[13:16]), or for Rodas4 the
-    cubic Hermite interpolant of y, f at both ends (K[0] and K[6]). Returns the right-hand-side
-    evaluations it made."""
+def _dense_coefficients(meth, step, vf):
+    """The interpolant of the accepted ``step`` in :func:`_dense`'s form (``Q[c, k]``:
+    coefficient c of state k), for the method ``meth``: DP5's quartic, DOP853's of degree 7
+    (three more stages, into K[13:16]), or for Rodas4 the cubic Hermite interpolant of y, f at
+    both ends (K[0] and K[6]). Returns the right-hand-side evaluations it made."""
+    implicit, dop = meth[0], meth[1]
+    t, _, h, y, y_new, K, Q = step
     wk = vf[6]
     n = y.shape[0]
     if dop:
@@ -89,9 +91,11 @@ def _dense_coefficients(implicit, dop, K, Q, t, y, y_new, h, vf):
 
 
 @_inline
-def _dense(dop, tt, t0, h, y0, Q, out):
-    """The interpolant of the step [t0, t0 + h] at tt, into ``out``: DOP853's of degree 7
-    (``dop``, in scipy's form), else the polynomial y0 + h x (Q0 + x (Q1 + x (Q2 + x Q3)))."""
+def _dense(dense, tt, out):
+    """The interpolant ``dense`` = (t0, h, y0, Q, dop) of the step [t0, t0 + h] at tt, into
+    ``out``: DOP853's of degree 7 (``dop``, in scipy's form), else the polynomial
+    y0 + h x (Q0 + x (Q1 + x (Q2 + x Q3)))."""
+    t0, h, y0, Q, dop = dense
     x = (tt - t0) / h
     if dop:
         xm = 1.0 - x
@@ -106,9 +110,12 @@ def _dense(dop, tt, t0, h, y0, Q, out):
         out[k] = y0[k] + h * x * (Q[0, k] + x * (Q[1, k] + x * (Q[2, k] + x * Q[3, k])))
 
 @_inline
-def _store(r, ks, tk, yk, modes, mems, ctx, p, ad, wk, t_final, out, res):
-    """Sample ``ks`` at (tk, yk) (mems with the equivalent values of sliding slots): its row
-    in ``out`` (if kept) and the run's summary."""
+def _store(r, ks, tk, yk, modes, mems, m, rec):
+    """Sample ``ks`` of the loop ``m`` at (tk, yk) (mems with the equivalent values of sliding
+    slots): its row in ``out`` (if kept) and the run's summary (``rec`` = (ts, out, res))."""
+    ctx, p, ad, wk = m
+    ts, out, res = rec
+    t_final = ts[ts.shape[0] - 1]
     fns, slot, s = ctx
     row = s[R_ROW]
     err, perf0, perf1, uabs = _record_row(fns, tk, yk, modes, mems, p, ad, wk[3], s, row)
@@ -150,44 +157,48 @@ def _reset_results(r, res, diag, t_stop):
 
 
 @_hot_sums
-def _record(r, ks, tb, include_end, t0, h, y0, Q, dop, vf, ts, out, res):
-    """Write the samples in [.., tb) (or [.., tb] with ``include_end``) of the step; return the
-    index of the next sample. With ``out`` of zero length only the summary is updated."""
+def _record(r, ks, tb, include_end, dense, vf, rec):
+    """Write the samples in [.., tb) (or [.., tb] with ``include_end``) of the step whose
+    interpolant is ``dense`` into ``rec`` = (ts, out, res); return the index of the next
+    sample. With ``out`` of zero length only the summary is updated."""
     modes, mems, ctx, sliding, p, ad, wk = vf
+    ts, out, res = rec
     ns = ts.shape[0]
     yk = wk[4]
     while ks < ns:
         tk = ts[ks]
         if not (tk < edge_below(tb) or (include_end and tk <= edge_above(tb))):
             break
-        _dense(dop, tk, t0, h, y0, Q, yk)
+        _dense(dense, tk, yk)
         mm = mems
         if sliding:
             mm = ctx[2][R_MS]
             with_sliding((ctx, p, ad, wk), tk, yk, modes, mems, mm)
-        _store(r, ks, tk, yk, modes, mm, ctx, p, ad, wk, ts[ns - 1], out, res)
+        _store(r, ks, tk, yk, modes, mm, (ctx, p, ad, wk), rec)
         ks += 1
     return ks
 
 
 @_inline
-def _step_samples(r, ks, t_new, include_end, have_q, implicit, dop, K, Q, t, y, y_new, h, vf, ts,
-                  out, res, cnt):
-    """The samples of an accepted step [t, t_new] without an event (:func:`_record`), its
-    dense output made first where the event search did not make it (``have_q``); returns the
-    index of the next sample."""
+def _step_samples(r, ks, step, include_end, have_q, meth, vf, rec, cnt):
+    """The samples of an accepted ``step`` without an event (:func:`_record`), its dense output
+    made first where the event search did not make it (``have_q``); returns the index of the
+    next sample."""
+    t, t_new, h, y, _, _, Q = step
+    ts = rec[0]
     if ks < ts.shape[0] and ts[ks] <= edge_above(t_new):
         if not have_q:
-            cnt[D_NFEV] += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, h, vf)
-        ks = _record(r, ks, t_new, include_end, t, h, y, Q, dop, vf, ts, out, res)
+            cnt[D_NFEV] += _dense_coefficients(meth, step, vf)
+        ks = _record(r, ks, t_new, include_end, (t, h, y, Q, meth[1]), vf, rec)
     return ks
 
 
 @_inline
-def _keep_initial(r, ks, ts, t0, y, y0, modes, mems, ctx, p, ad, wk, out, res):
+def _keep_initial(r, ks, t0, y, y0, modes, mems, m, rec):
     """A run stopped before its first step (no sample taken, ``ks`` = 0) keeps its initial
-    state ``y0`` as its one sample, where the grid starts at ``t0``."""
+    state ``y0`` as its one sample, where the grid ``rec[0]`` starts at ``t0``."""
+    ts = rec[0]
     if ks == 0 and ts.shape[0] > 0 and ts[0] <= edge_above(t0):
         for k in range(y.shape[0]):
             y[k] = y0[k]
-        _store(r, 0, ts[0], y, modes, mems, ctx, p, ad, wk, ts[ts.shape[0] - 1], out, res)
+        _store(r, 0, ts[0], y, modes, mems, m, rec)

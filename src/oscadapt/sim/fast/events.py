@@ -19,30 +19,35 @@ from .dense import _dense, _dense_coefficients
 
 
 @_inline
-def _event_on_dense(e, tt, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound, scale):
-    yd = wk[4]
-    _dense(dop, tt, t0, h, y0, Q, yd)
-    return event_value((ctx, p, ad, wk), evs, e, tt, yd, modes, mems, bound, scale)
+def _event_on_dense(m, q, e, x):
+    """Event ``e``'s value at time ``x`` on a step's dense output, ``q`` = (the interpolant,
+    the events, the piece's vector field, the divergence bound and scale), in the loop ``m``
+    (the value goes to ``wk[4]``)."""
+    dense, evs, vf, bound, scale = q
+    yd = m[3][4]
+    _dense(dense, x, yd)
+    return event_value(m, evs, e, x, yd, vf[0], vf[1], bound, scale)
 
 
 @_hot_sums
-def _brent(e, xa, xb, fa, fb, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound, scale):
-    """Root of event ``e`` on the dense output in [xa, xb] (scipy's brentq, xtol = rtol = 4 eps).
+def _brent(q, e, xa, xb, fa, fb):
+    """Root of event ``e`` on the dense output ``q`` (as :func:`_event_on_dense` takes it) in
+    [xa, xb] (scipy's brentq, xtol = rtol = 4 eps).
 
     ``fa``, ``fb``: the event's values at xa and xb where known (at the step's ends, from the
     step's own states), else nan (evaluated on the dense output)."""
+    vf = q[2]
+    m = (vf[2], vf[4], vf[5], vf[6])
     xtol = 4.0 * EPS
     rtol = 4.0 * EPS
     xpre = xa
     xcur = xb
     fpre = fa
     if math.isnan(fpre):
-        fpre = _event_on_dense(e, xpre, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound,
-                               scale)
+        fpre = _event_on_dense(m, q, e, xpre)
     fcur = fb
     if math.isnan(fcur):
-        fcur = _event_on_dense(e, xcur, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound,
-                               scale)
+        fcur = _event_on_dense(m, q, e, xcur)
     if fpre == 0.0:
         return xpre
     if fcur == 0.0 or fpre * fcur > 0.0:
@@ -90,7 +95,7 @@ def _brent(e, xa, xb, fa, fb, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, w
             xcur += scur
         else:
             xcur += delta if sbis > 0 else -delta
-        fcur = _event_on_dense(e, xcur, t0, h, y0, Q, dop, evs, modes, mems, ctx, p, ad, wk, bound, scale)
+        fcur = _event_on_dense(m, q, e, xcur)
     return xcur
 
 
@@ -100,17 +105,10 @@ _bump = _hot(guard_model.bump)
 
 
 @_inline
-def _on_dense_value(m, q, e, x):
-    ctx, p, ad, wk = m
-    t0, h, y0, Q, dop, evs, vf, bound, scale = q
-    return _event_on_dense(e, x, t0, h, y0, Q, dop, evs, vf[0], vf[1], ctx, p, ad, wk, bound, scale)
-
-
-@_inline
 def _on_dense_rate(m, q, e, x):
     wk = m[3]
-    t0, h, y0, Q, dop, evs, vf, bound, scale = q
-    yd = wk[4]  # the dense output at x, from _on_dense_value
+    evs, vf = q[1], q[2]
+    yd = wk[4]  # the dense output at x, from _event_on_dense
     f = wk[5]
     _rhs(x, yd, vf, f)
     return rate_along_field(m, evs[e, 0], evs[e, 1], x, yd, f, vf[0], vf[1])
@@ -118,30 +116,34 @@ def _on_dense_rate(m, q, e, x):
 
 #: The excursion search of :mod:`oscadapt.sim.guard_model` (shared with the reference engine)
 #: over the step's dense output ``q``, compiled into the loop.
-_excursion = guard_model.bind({"event_on_dense": _on_dense_value, "rate_on_dense": _on_dense_rate},
+_excursion = guard_model.bind({"event_on_dense": _event_on_dense, "rate_on_dense": _on_dense_rate},
                               jit=_hot, decisions={"bump": _bump}).excursion
 
 
 @_inline
-def _earliest_event(ne, evs, gbuf, no_guards, old_rates, n_inside, implicit, dop, fsal, t, t_new, hh,
-                    y, y_new, K, Q, vf, bound, scale, cnt):
-    """The earliest of the ``ne`` events ``evs`` in the accepted step from (t, y) to (t_new,
-    y_new): a sign change in its direction at the step's ends, an excursion across a guard's
-    surface and back that the guard's cubic model shows, or one at the ``n_inside`` points
-    inside the step, located by Brent's method on the dense output.
+def _earliest_event(step, meth, piece, vf, old_rates, n_inside, cnt):
+    """The earliest of the piece's events in the accepted ``step`` = (t, t_new, hh, y, y_new,
+    K, Q) of the method ``meth``: a sign change in its direction at the step's ends, an
+    excursion across a guard's surface and back that the guard's cubic model shows, or one at
+    the ``n_inside`` points inside the step, located by Brent's method on the dense output.
 
-    ``gbuf`` holds the events' values at both ends (rows 0, 1: row 1 is written here) and the
-    guards' rates there (rows 2, 3: computed when a bump check first needs them; row 2 is
-    there already when ``old_rates``). Returns (the event, or -1; its time; whether ``Q`` holds
-    the step's interpolant; whether row 3 holds the rates at the step's end, as it does when
-    there are ``no_guards``)."""
+    ``piece`` = (ne, evs, gbuf, n_guards, bound, scale): the ``ne`` events ``evs`` of the
+    piece's discrete state, of which ``n_guards`` are guards, and ``gbuf``, their values at
+    both ends (rows 0, 1: row 1 is written here) and the guards' rates there (rows 2, 3:
+    computed when a bump check first needs them; row 2 is there already when ``old_rates``).
+    Returns (the event, or -1; its time; whether ``Q`` holds the step's interpolant; whether
+    row 3 holds the rates at the step's end, as it does when there are no guards)."""
+    t, t_new, hh, y, y_new, K, Q = step
+    ne, evs, gbuf, n_guards, bound, scale = piece
     modes, mems, ctx, sliding, p, ad, wk = vf
+    dq = ((t, hh, y, Q, meth[1]), evs, vf, bound, scale)  # the step's dense output
+    fsal = meth[3]
     g_old = gbuf[0]
     g_new = gbuf[1]
     r_old = gbuf[2]
     r_new = gbuf[3]
     have_q = False
-    new_rates = no_guards  # r_new likewise (it becomes r_old of the next step)
+    new_rates = n_guards == 0  # r_new likewise (it becomes r_old of the next step)
     ie = -1
     te = t_new
     for e in range(ne):
@@ -161,11 +163,10 @@ def _earliest_event(ne, evs, gbuf, no_guards, old_rates, n_inside, implicit, dop
                 new_rates = True
             if _bump(d * g_old[e], d * g_new[e], d * hh * r_old[e], d * hh * r_new[e]) > 0.0:
                 if not have_q:
-                    cnt[D_NFEV] += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, hh, vf)
+                    cnt[D_NFEV] += _dense_coefficients(meth, step, vf)
                     have_q = True
-                found, xq, xr, _, _ = _excursion(
-                    (ctx, p, ad, wk), (t, hh, y, Q, dop, evs, vf, bound, scale),
-                    e, d, t, t + hh, g_old[e], g_new[e], r_old[e], r_new[e])
+                found, xq, xr, _, _ = _excursion((ctx, p, ad, wk), dq, e, d, t, t + hh, g_old[e],
+                                                 g_new[e], r_old[e], r_new[e])
                 if found and xr < te:
                     xa = xq
                     xb = xr
@@ -173,15 +174,14 @@ def _earliest_event(ne, evs, gbuf, no_guards, old_rates, n_inside, implicit, dop
         if not found_one and n_inside > 0 and evs[e, 2] == EV_GUARD:
             # an excursion across the surface and back within the step
             if not have_q:
-                cnt[D_NFEV] += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, hh, vf)
+                cnt[D_NFEV] += _dense_coefficients(meth, step, vf)
                 have_q = True
             g_prev = g_old[e]
             for q in range(1, n_inside + 1):
                 xq = t + hh * q / (n_inside + 1)
                 if xq >= te:
                     break
-                gq = _event_on_dense(e, xq, t, hh, y, Q, dop, evs, modes, mems, ctx, p, ad,
-                                     wk, bound, scale)
+                gq = _event_on_dense((ctx, p, ad, wk), dq, e, xq)
                 if crossed(g_prev, gq, d):
                     xb = xq
                     found_one = True
@@ -190,11 +190,10 @@ def _earliest_event(ne, evs, gbuf, no_guards, old_rates, n_inside, implicit, dop
                 g_prev = gq
         if found_one:
             if not have_q:
-                cnt[D_NFEV] += _dense_coefficients(implicit, dop, K, Q, t, y, y_new, hh, vf)
+                cnt[D_NFEV] += _dense_coefficients(meth, step, vf)
                 have_q = True
-            root = _brent(e, xa, xb, g_old[e] if xa == t else math.nan,
-                          g_new[e] if xb == t_new else math.nan, t, hh, y, Q, dop, evs, modes,
-                          mems, ctx, p, ad, wk, bound, scale)
+            root = _brent(dq, e, xa, xb, g_old[e] if xa == t else math.nan,
+                          g_new[e] if xb == t_new else math.nan)
             if ie < 0 or root < te:
                 ie = e
                 te = root

@@ -55,8 +55,12 @@ for a sliding slot ``mems[MEM_LO]`` holds the equivalent value). ``wk`` (6 state
 is the integrator's scratch, ``s`` (rows ``R_*``) the loop functions'. They travel in groups:
 a segment's loop ``m`` = (ctx, p, ad, wk), with ``ctx`` = (fns, slot, s), what the shared
 transitions take; a piece's vector field ``vf`` = (modes, mems, ctx, sliding, p, ad, wk), what
-the steppers, the dense output and the event location take; a switch's log ``log`` = (r,
-evlog, cap, cnt). :func:`run_serial` runs
+the steppers, the dense output and the event location take; a run's method ``meth`` =
+(implicit, dop, order, fsal) and step-size control ``ctl`` = (rtol, atol, max_step); an
+accepted ``step`` = (t, t_new, h, y, y_new, K, Q); a step's interpolant ``dense`` = (t0, h,
+y0, Q, dop); a piece's events ``piece`` = (ne, evs, gbuf, n_guards, bound, scale); where the
+samples go, ``rec`` = (ts, out, res); a switch's log ``log`` = (r, evlog, cap, cnt).
+:func:`run_serial` runs
 closed loops one after the other, each with its own steps, on the calling thread;
 :func:`run_released` does the same without the GIL, so threads run slices of a batch in
 parallel; runs share no state, so the results are bit-identical whatever the number of threads.
@@ -103,7 +107,7 @@ COMPILED_FROM = ("sim/fast/kernel.py", "sim/transitions.py", "sim/fast/transitio
                  "sim/fast/stepsize.py", "sim/fast/steppers.py", "sim/fast/dense.py",
                  "sim/fast/events.py", "sim/fast/codes.py", "sim/guard_model.py", "hybrid.py",
                  "jitable.py")
-COMPILED_FROM_DIGEST = "cb2559ad12b7f39e"
+COMPILED_FROM_DIGEST = "3fc8fe23921e6648"
 
 
 def compiled_from_digest() -> str:
@@ -156,16 +160,17 @@ def _stop(r, res, status, t, y):
 # 12.5 ms against 13.6 ms
 @_inline
 def _options(o):
-    """A run's tolerances and budgets from its row of ``opt``: rtol, atol, the divergence
-    bound, max events, max step, min step, max steps and the guard samples inside a step."""
-    return (o[OPT_RTOL], o[OPT_ATOL], o[OPT_BOUND], o[OPT_MAX_EVENTS], o[OPT_MAX_STEP],
+    """A run's step-size control ``ctl`` = (rtol, atol, max step) and budgets from its row of
+    ``opt``: (ctl, the divergence bound, max events, min step, max steps, the guard samples
+    inside a step)."""
+    return ((o[OPT_RTOL], o[OPT_ATOL], o[OPT_MAX_STEP]), o[OPT_BOUND], o[OPT_MAX_EVENTS],
             o[OPT_MIN_STEP], o[OPT_MAX_STEPS], int(o[OPT_GUARD_SAMPLES]))
 
 
 @_inline
 def _method(o):
-    """(implicit: Rodas4, DOP853, the order of the error estimate, the stage that holds the
-    field at the step's end) of a run's method, from its row of ``opt``."""
+    """A run's method ``meth`` from its row of ``opt``: (implicit: Rodas4, DOP853, the order of
+    the error estimate, the stage that holds the field at the step's end)."""
     implicit = o[OPT_METHOD] == METHOD_RODAS4
     dop = o[OPT_METHOD] == METHOD_DOP853
     return implicit, dop, 3 if implicit else (7 if dop else 4), 12 if dop else 6
@@ -267,14 +272,14 @@ def _enter_segment(seg, t, y, ip, modes, mems, m, log, nev, bound):
 
 
 @_inline
-def _start_piece(t, y, tb, h, retry_small, max_step, rtol, atol, order, evs, gbuf, modes, mems, m,
-                 K, bound, cnt):
-    """Start a piece of integration in the current discrete state at (t, y) of the loop ``m``:
-    its vector field ``vf`` (the discrete state, whether a slot slides, the loop), the field
-    there (``K[0]``), the events of the state (``evs``) and their values (``gbuf[0]``). Returns
-    (``vf``, the number of events, the scale of the divergence event, the number of guards, the
-    first step: ``h``, or the initial step's where ``h`` < 0, or a tiny one to retry a root at
-    the restart point)."""
+def _start_piece(t, y, tb, h, retry_small, ctl, order, evs, gbuf, modes, mems, m, K, bound, cnt):
+    """Start a piece of integration in the discrete state (modes, mems) at (t, y) of the loop
+    ``m``: its vector field ``vf`` (the discrete state, whether a slot slides, the loop), the
+    field there (``K[0]``), the events of the state (``evs``) and their values (``gbuf[0]``).
+    Returns (``vf``; the ``piece`` that :func:`.events._earliest_event` takes: the number of
+    events, ``evs``, ``gbuf``, the number of guards, the divergence bound and the scale of the
+    divergence event; the first step: ``h``, or the initial step's under ``ctl`` where ``h`` <
+    0, or a tiny one to retry a root at the restart point)."""
     ctx, p, ad, wk = m
     vf = (modes, mems, ctx, is_sliding(m, modes), p, ad, wk)
     ne = events_of(m, modes, evs)
@@ -289,30 +294,38 @@ def _start_piece(t, y, tb, h, retry_small, max_step, rtol, atol, order, evs, gbu
         g_old[e] = event_value(m, evs, e, t, y, modes, mems, bound, big)
         n_guards += evs[e, 2] == EV_GUARD
     if h < 0.0:
-        h = _initial_step(t, y, K[0], tb, max_step, rtol, atol, order, vf)
+        h = _initial_step(t, y, K[0], tb, ctl, order, vf)
         cnt[D_NFEV] += 1
     if retry_small:
         h = retry_step(t)
     cnt[D_RESTARTS] += 1
-    return vf, ne, big, n_guards, h
+    return vf, (ne, evs, gbuf, n_guards, bound, big), h
 
 
 # cached itself (its file's digest covers every part it compiles in): an entry point compiled
 # later in another process (run_released, on a first batch) loads it instead of compiling it
 @njit(cache=True, _nrt=False, error_model="numpy")
-def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, piv, evs,
-         gbuf, modes, mems, wk, signals):
-    """Integrate run ``r`` over all segments (see the module docstring).
+def _run(r, ctx, given, kept, work, signals):
+    """Integrate run ``r`` of the loop ``ctx`` over all segments (see the module docstring).
 
-    ``vec`` (3, n), ``K`` (16, n), ``Q`` (DOP_POWER, n), ``mats`` (2, n, n), ``piv`` (n,), ``evs``
-    (MAX_EV, 6), ``gbuf`` (4, MAX_EV: values and rates of the events at both step ends), ``modes`` (NSLOT + 1,), ``mems`` (NMEM + 1,), ``wk``
-    (6, n) and the loop functions' ``ctx[2]`` (N_ROWS, WIDTH) are the run's work arrays,
-    allocated by the caller so that this loop runs without reference counting.
+    ``given`` = (ip, fp, tseg, ts, y0, opt) and ``kept`` = (out, res, evlog, diag) are the
+    entry points' arrays (:func:`run_serial`). ``work`` = (vec (3, n), K (16, n), Q
+    (DOP_POWER, n), mats (2, n, n), piv (n,), evs (MAX_EV, 6), gbuf (4, MAX_EV: values and
+    rates of the events at both step ends), modes (NSLOT + 1,), mems (NMEM + 1,), wk (6, n))
+    and the loop functions' ``ctx[2]`` (N_ROWS, WIDTH) are the run's work arrays
+    (:func:`_work_arrays`), allocated by the caller so that this loop runs without reference
+    counting.
     """
+    ip, fp, tseg, ts, y0, opt = given
+    out, res, evlog, diag = kept
+    vec, K, Q, mats, piv, evs, gbuf, modes, mems, wk = work
     nseg = ip.shape[0]
-    rtol, atol, bound, max_events, max_step, min_step, max_steps, n_inside = _options(opt[r])
-    implicit, dop, order, fsal = _method(opt[r])
+    ctl, bound, max_events, min_step, max_steps, n_inside = _options(opt[r])
+    meth = _method(opt[r])
+    order, fsal = meth[2], meth[3]
     y, y_new, ytmp = vec[0], vec[1], vec[2]
+    stepper = (K, mats, piv, y_new, ytmp)  # the steppers' work arrays
+    rec = (ts, out, res)  # where samples go
     _reset_results(r, res, diag, tseg[nseg])
     cnt = diag[r]  # the run's counters (D_*), counted in place
     log = (r, evlog, evlog.shape[1], cnt)
@@ -332,7 +345,8 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
     last_event_t = -np.inf
     same_time = 0
     vf = (modes, mems, ctx, False, fp[r, 0], ip[0, IP_ADAPTING], wk)  # the piece's vector field
-    ne, scale, n_guards, old_rates, t_piece = 0, 0.0, 0, True, t
+    piece = (np.int64(0), evs, gbuf, np.int64(0), bound, 0.0)  # its events (_start_piece)
+    old_rates, t_piece = True, t
     retry_small = np.bool_(False)
     for seg in range(nseg):
         m = (ctx, fp[r, seg], ip[seg, IP_ADAPTING], wk)  # the segment's loop
@@ -348,14 +362,13 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
         retry_small = False
         while t < tb:
             if restart:
-                vf, ne, scale, n_guards, h = _start_piece(t, y, tb, h, retry_small, max_step, rtol, atol,
-                                                          order, evs, gbuf, modes, mems, m, K, bound, cnt)
-                old_rates = n_guards == 0  # r_old is computed when a bump check needs it
+                vf, piece, h = _start_piece(t, y, tb, h, retry_small, ctl, order, evs, gbuf, modes, mems,
+                                            m, K, bound, cnt)
+                old_rates = piece[3] == 0  # r_old is computed when a bump check needs it
                 t_piece = t
                 restart = False
             # -- one accepted step (scipy's step-size control) --
-            hh, t_new, h_next = _accepted_step(implicit, dop, order, t, y, h, tb, max_step, rtol, atol,
-                                               K, mats, piv, y_new, ytmp, vf, cnt)
+            hh, t_new, h_next = _accepted_step(meth, ctl, t, y, h, tb, stepper, vf, cnt)
             if hh < 0.0:
                 status = STATUS_FAILED
                 _stop(r, res, status, t, y)
@@ -365,19 +378,18 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                 _stop(r, res, status, t, y)
                 break
             # -- events: the earliest sign change in its direction, located on the dense output --
-            ie, te, have_q, new_rates = _earliest_event(ne, evs, gbuf, n_guards == 0, old_rates, n_inside,
-                                                        implicit, dop, fsal, t, t_new, hh, y, y_new, K,
-                                                        Q, vf, bound, scale, cnt)
+            step = (t, t_new, hh, y, y_new, K, Q)
+            ie, te, have_q, new_rates = _earliest_event(step, meth, piece, vf, old_rates, n_inside, cnt)
             if ie < 0:
-                ks = _step_samples(r, ks, t_new, last and t_new == tb, have_q, implicit, dop, K, Q, t,
-                                   y, y_new, hh, vf, ts, out, res, cnt)
+                ks = _step_samples(r, ks, step, last and t_new == tb, have_q, meth, vf, rec, cnt)
                 t = t_new
-                _advance(ne, y, y_new, K, fsal, gbuf)
+                _advance(piece[0], y, y_new, K, fsal, gbuf)
                 old_rates = new_rates
                 h = h_next
                 continue
-            ks = _record(r, ks, te, False, t, hh, y, Q, dop, vf, ts, out, res)
-            _dense(dop, te, t, hh, y, Q, ytmp)
+            dense = (t, hh, y, Q, meth[1])  # the step's interpolant
+            ks = _record(r, ks, te, False, dense, vf, rec)
+            _dense(dense, te, ytmp)
             t = te
             finite = _copy_finite(ytmp, y)
             h = hh
@@ -401,20 +413,19 @@ def _run(r, ctx, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, ma
                 break
         if status != STATUS_OK:
             break
-    _keep_initial(r, ks, ts, tseg[0], y, y0[r], modes, mems, ctx, fp[r, 0], ip[0, IP_ADAPTING], wk,
-                  out, res)
+    _keep_initial(r, ks, tseg[0], y, y0[r], modes, mems, (ctx, fp[r, 0], ip[0, IP_ADAPTING], wk), rec)
     cnt[D_EVENTS] = nev
 
 
 @njit(inline="always", error_model="numpy")
 def _work_arrays(n, slot):
-    """A run's work arrays for :func:`_run` (``vec`` to ``wk``, then the loop functions'
-    rows), fresh for each run."""
+    """A run's work arrays for :func:`_run` (``work``: ``vec`` to ``wk``), and the loop
+    functions' rows, fresh for each run."""
     max_ev = slot[0, META_MAX_EV]
-    return (np.empty((3, n)), np.empty((16, n)), np.empty((DOP_POWER, n)), np.empty((2, n, n)),
-            np.empty(n, dtype=np.int64), np.zeros((max_ev, 6), dtype=np.int64), np.empty((4, max_ev)),
-            np.zeros(slot[0, META_NSLOT] + 1, dtype=np.int64), np.zeros(slot[0, META_NMEM] + 1),
-            np.zeros((6, n)), np.zeros((N_ROWS, slot[0, META_WIDTH])))
+    return ((np.empty((3, n)), np.empty((16, n)), np.empty((DOP_POWER, n)), np.empty((2, n, n)),
+             np.empty(n, dtype=np.int64), np.zeros((max_ev, 6), dtype=np.int64), np.empty((4, max_ev)),
+             np.zeros(slot[0, META_NSLOT] + 1, dtype=np.int64), np.zeros(slot[0, META_NMEM] + 1),
+             np.zeros((6, n))), np.zeros((N_ROWS, slot[0, META_WIDTH])))
 
 
 #: The entry points' signature: fixed, so every loop structure runs the same compiled code.
@@ -463,9 +474,8 @@ def run_serial(addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag
     # (a literal True and False would type two, and a first batch would compile it again)
     signals = (np.bool_(True), _check_signals_at(addresses[9, 0], 0), _clear_error_at(addresses[10, 0], 0))
     for r in range(fp.shape[0]):
-        vec, K, Q, mats, piv, evs, gbuf, modes, mems, wk, s = _work_arrays(y0.shape[1], slot)
-        _run(r, (fns, slot, s), ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, piv,
-             evs, gbuf, modes, mems, wk, signals)
+        work, s = _work_arrays(y0.shape[1], slot)
+        _run(r, (fns, slot, s), (ip, fp, tseg, ts, y0, opt), (out, res, evlog, diag), work, signals)
 
 
 # compiled on its first call (a batch on several threads), with the types of run_serial's
@@ -481,6 +491,5 @@ def run_released(addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, di
     fns = _functions(addresses)
     signals = (np.bool_(False), _check_signals_at(addresses[9, 0], 0), _clear_error_at(addresses[10, 0], 0))
     for r in range(fp.shape[0]):
-        vec, K, Q, mats, piv, evs, gbuf, modes, mems, wk, s = _work_arrays(y0.shape[1], slot)
-        _run(r, (fns, slot, s), ip, fp, tseg, ts, y0, opt, out, res, evlog, diag, vec, K, Q, mats, piv,
-             evs, gbuf, modes, mems, wk, signals)
+        work, s = _work_arrays(y0.shape[1], slot)
+        _run(r, (fns, slot, s), (ip, fp, tseg, ts, y0, opt), (out, res, evlog, diag), work, signals)

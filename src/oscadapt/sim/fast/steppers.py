@@ -351,13 +351,17 @@ def _rodas_step(t, y, h, K, J, G, piv, y_new, ytmp, rtol, atol, vf):
 
 
 @_inline
-def _accepted_step(implicit, dop, order, t, y, h, tb, max_step, rtol, atol, K, mats, piv, y_new,
-                   ytmp, vf, cnt):
-    """One step from (t, y) of at most ``h`` (and ``max_step``, and not past ``tb``) that
-    scipy's error control accepts, rejected tries retried smaller: the stages in ``K``, the end
-    in ``y_new``. Returns (its size, its end time, the next step's size), or a size of -1 when
-    the step fell below ten spacings of floats at t (the run fails there). Counts evaluations,
-    Jacobians, factorizations and rejected tries in ``cnt``."""
+def _accepted_step(meth, ctl, t, y, h, tb, work, vf, cnt):
+    """One step of the method ``meth`` = (implicit, dop, order, fsal) from (t, y) of at most
+    ``h`` (and ``max_step``, and not past ``tb``) that scipy's error control ``ctl`` = (rtol,
+    atol, max_step) accepts, rejected tries retried smaller; ``work`` = (K, mats, piv, y_new,
+    ytmp): the stages in ``K``, the end in ``y_new``. Returns (its size, its end time, the
+    next step's size), or a size of -1 when the step fell below ten spacings of floats at t
+    (the run fails there). Counts evaluations, Jacobians, factorizations and rejected tries in
+    ``cnt``."""
+    implicit, dop, order, _ = meth
+    rtol, atol, max_step = ctl
+    K, mats, piv, y_new, ytmp = work
     n = y.shape[0]
     J = mats[0]
     G = mats[1]

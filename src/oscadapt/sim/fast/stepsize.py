@@ -47,8 +47,10 @@ def _error_factor(errn, order):
 
 
 @_hot
-def _initial_step(t, y, f, t_bound, max_step, rtol, atol, order, vf):
-    """scipy's select_initial_step for a method whose error estimate has order ``order``."""
+def _initial_step(t, y, f, t_bound, ctl, order, vf):
+    """scipy's select_initial_step under the control ``ctl`` = (rtol, atol, max_step) for a
+    method whose error estimate has order ``order``."""
+    rtol, atol, max_step = ctl
     wk = vf[6]
     n = y.shape[0]
     interval = t_bound - t
