@@ -19,9 +19,7 @@ import pytest
 import oscadapt as oa
 from oscadapt.control import Constant, LinearStateFeedback
 from oscadapt.hybrid import SAME_INSTANT, ZENO_SWITCHES
-from oscadapt.nonlinear import Linear
-from oscadapt.nonlinear.base import HybridElement
-from oscadapt.parts import param
+from oscadapt.nonlinear import IdealRelay, Linear
 from oscadapt.plants import Oscillator
 from oscadapt.sim import ClosedLoop, Schedule, Segment, SolverOptions, simulate_reference
 from oscadapt.sim.fast.engine import simulate_fast
@@ -30,28 +28,11 @@ T_S = math.sqrt(6.0) - 2.0
 
 
 @dataclass(frozen=True)
-class ChatteringRelay(HybridElement):
-    """M sign(v) with modes -1 and +1 only: it cannot slide."""
+class ChatteringRelay(IdealRelay):
+    """The catalogue's ideal relay M sign(v) without its sliding mode: modes -1 and +1 only."""
 
-    M: float = param(1.0, "positive")
     modes = (-1, 1)
-    n_guards = 1
-
-    @staticmethod
-    def start(v, vd, mem):
-        return 1 if v >= 0 else -1
-
-    @staticmethod
-    def switch(mode, j):
-        return -mode, -mode, False
-
-    @staticmethod
-    def surface(mode, j, mem, z, v, vd):
-        return v
-
-    @staticmethod
-    def map(mode, mem, z, v, M):
-        return M * float(mode)
+    slides = False
 
 
 def _schedule() -> Schedule:
