@@ -91,6 +91,13 @@ def _dense_coefficients(meth, step, vf):
 
 
 @_inline
+def _interpolant(step, meth):
+    """The interpolant ``dense`` = (t0, h, y0, Q, dop) of the accepted ``step`` of the method
+    ``meth``, as :func:`_dense` takes it (its coefficients made by :func:`_dense_coefficients`)."""
+    return step[0], step[2], step[3], step[6], meth[1]
+
+
+@_inline
 def _dense(dense, tt, out):
     """The interpolant ``dense`` = (t0, h, y0, Q, dop) of the step [t0, t0 + h] at tt, into
     ``out``: DOP853's of degree 7 (``dop``, in scipy's form), else the polynomial
@@ -184,12 +191,12 @@ def _step_samples(r, ks, step, include_end, have_q, meth, vf, rec, cnt):
     """The samples of an accepted ``step`` without an event (:func:`_record`), its dense output
     made first where the event search did not make it (``have_q``); returns the index of the
     next sample."""
-    t, t_new, h, y, _, _, Q = step
+    t_new = step[1]
     ts = rec[0]
     if ks < ts.shape[0] and ts[ks] <= edge_above(t_new):
         if not have_q:
             cnt[D_NFEV] += _dense_coefficients(meth, step, vf)
-        ks = _record(r, ks, t_new, include_end, (t, h, y, Q, meth[1]), vf, rec)
+        ks = _record(r, ks, t_new, include_end, _interpolant(step, meth), vf, rec)
     return ks
 
 

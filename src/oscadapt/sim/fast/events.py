@@ -15,14 +15,14 @@ from ..transitions import EVENT_GUARD as EV_GUARD  # the kinds of events, as eve
 from .codes import D_NFEV
 from .kernel import _hot, _hot_sums, _inline, before_surface, crossed, EPS
 from .transitions import _rhs, event_value, guard_rates, rate_along_field
-from .dense import _dense, _dense_coefficients
+from .dense import _dense, _dense_coefficients, _interpolant
 
 
 @_inline
 def _event_on_dense(m, q, e, x):
     """Event ``e``'s value at time ``x`` on a step's dense output, ``q`` = (the interpolant,
     the events, the piece's vector field, the divergence bound and scale), in the loop ``m``
-    (the value goes to ``wk[4]``)."""
+    (the interpolated state is left in ``wk[4]``)."""
     dense, evs, vf, bound, scale = q
     yd = m[3][4]
     _dense(dense, x, yd)
@@ -136,7 +136,7 @@ def _earliest_event(step, meth, piece, vf, old_rates, n_inside, cnt):
     t, t_new, hh, y, y_new, K, Q = step
     ne, evs, gbuf, n_guards, bound, scale = piece
     modes, mems, ctx, sliding, p, ad, wk = vf
-    dq = ((t, hh, y, Q, meth[1]), evs, vf, bound, scale)  # the step's dense output
+    dq = (_interpolant(step, meth), evs, vf, bound, scale)  # the step's dense output
     fsal = meth[3]
     g_old = gbuf[0]
     g_new = gbuf[1]

@@ -93,7 +93,7 @@ from .transitions import (
 )
 from .stepsize import _initial_step
 from .steppers import _accepted_step, DOP_POWER
-from .dense import _dense, _keep_initial, _record, _reset_results, _step_samples
+from .dense import _dense, _interpolant, _keep_initial, _record, _reset_results, _step_samples
 from .events import _earliest_event
 from ..transitions import EVENT_DIVERGENCE as EV_DIVERGE, EVENT_GUARD as EV_GUARD
 
@@ -107,7 +107,7 @@ COMPILED_FROM = ("sim/fast/kernel.py", "sim/transitions.py", "sim/fast/transitio
                  "sim/fast/stepsize.py", "sim/fast/steppers.py", "sim/fast/dense.py",
                  "sim/fast/events.py", "sim/fast/codes.py", "sim/guard_model.py", "hybrid.py",
                  "jitable.py")
-COMPILED_FROM_DIGEST = "3fc8fe23921e6648"
+COMPILED_FROM_DIGEST = "b1130b1f9fb6c0fd"
 
 
 def compiled_from_digest() -> str:
@@ -387,7 +387,7 @@ def _run(r, ctx, given, kept, work, signals):
                 old_rates = new_rates
                 h = h_next
                 continue
-            dense = (t, hh, y, Q, meth[1])  # the step's interpolant
+            dense = _interpolant(step, meth)
             ks = _record(r, ks, te, False, dense, vf, rec)
             _dense(dense, te, ytmp)
             t = te
