@@ -57,7 +57,7 @@ SCRIPT = textwrap.dedent("""
     warnings.simplefilter("ignore")
     sc = oa.load_scenario("hardening-spring").with_overrides(
         {"plant.stiffness": {"kind": "ck-used", "k": 1.0}, "t_end": 3.0, "events": []})
-    print(codegen.generate(sc.schedule().segments[0].loop).key)
+    print(codegen.key(codegen.compiled(sc.schedule().segments[0].loop)))
     if "--run" in sys.argv:
         print(repr(float(oa.simulate(sc, engine="fast")["r"][-1])))
 """)

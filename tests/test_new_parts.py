@@ -213,7 +213,7 @@ def test_the_integrator_digest_covers_every_module_its_code_imports():
     assert reached == set(integrator.COMPILED_FROM)
 
 
-@pytest.mark.parametrize("edited", ["sim/fast/codes.py", "sim/guard_model.py", "hybrid.py",
+@pytest.mark.parametrize("edited", ["sim/codes.py", "sim/guard_model.py", "hybrid.py",
                                     "sim/fast/kernel.py", "sim/fast/events.py"])
 def test_an_edit_of_what_the_integrator_compiles_in_stops_its_import(tmp_path, edited):
     """numba's cache of the integrator is invalidated by edits of integrator.py only; its parts,

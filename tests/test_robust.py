@@ -187,34 +187,53 @@ def _loop(robust=None, **more):
     return hardening(**over).schedule().segments[0].loop
 
 
+def _update(loop, x, c, gate_modes=(), gate_memories=None):
+    """(c', the gates' outputs, their input rates) of ``loop``'s field at t = 0 where the error
+    is ``x`` and the gains ``c``, its gates in ``gate_modes`` (with ``gate_memories``)."""
+    r_des = loop.command.derivatives(0.0, 1)
+    npl, nc = loop.n_plant, len(loop.controller.state_names)
+    y = np.concatenate([np.asarray(x) + np.asarray(r_des[:2]), np.zeros(npl - 2), c,
+                        np.zeros(len(loop.state_names) - npl - nc)])
+    nps = len(loop.slots) - len(loop.gate_slots)
+    modes = [0] * nps + list(gate_modes)
+    mems = [s.element.memory_value(s.element.memory_array(0.0)) for s in loop.slots]
+    if gate_memories is not None:
+        mems[nps:] = gate_memories
+    dy, _, _, w, vd = loop.evaluate(0.0, y, modes, mems)
+    return dy[npl:npl + nc], w[nps:], vd[nps:]
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_closed_loop_adaptation_matches_hand_formulas(seed):
     rng = np.random.default_rng(RNG_SEED + 40 + seed)
     x, c = rng.normal(size=2), rng.normal(size=3)
     g = _eq22_24(x)
-    dc, vd = _loop().adaptation(x, c, None, [])
+    dc, _, vd = _update(_loop(), x, c)
     np.testing.assert_allclose(dc, g, rtol=1e-13, atol=1e-13)
     assert vd.size == 0
     # sigma, with the centres of LAWS
     c0 = np.array([0.5, -0.5, 0.2])
-    dc, _ = _loop(LAWS["sigma"]).adaptation(x, c, None, [])
+    dc, _, _ = _update(_loop(LAWS["sigma"]), x, c)
     np.testing.assert_allclose(dc, g - 0.1 * (c - c0), rtol=1e-13, atol=1e-13)
     # e-modification
     c0 = np.array([0.1, 0.2, 0.3])
-    dc, _ = _loop(LAWS["e"]).adaptation(x, c, None, [])
+    dc, _, _ = _update(_loop(LAWS["e"]), x, c)
     np.testing.assert_allclose(dc, g - 0.5 * np.hypot(*x) * (c - c0), rtol=1e-13, atol=1e-13)
-    # projection: gates' outputs 1 adapt, 0 hold; the gates' rates are the unprojected update
+    # projection: gates' outputs 1 adapt (mode 0, inside the bound), 0 hold; the gates' rates are
+    # the unprojected update
     loop = _loop(LAWS["projection"])
     assert [s.name for s in loop.robust_slots] == ["projection_K1", "projection_K2", "projection_phi"]
-    for w in ([1.0, 1.0, 1.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]):
-        dc, vd = loop.adaptation(x, c, None, w)
-        np.testing.assert_allclose(dc, g * np.array(w), rtol=1e-13, atol=1e-13)
+    for want in ([1.0, 1.0, 1.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]):
+        dc, w, vd = _update(loop, x, c, [0 if a else 1 for a in want])
+        np.testing.assert_array_equal(w, want)
+        np.testing.assert_allclose(dc, g * np.array(want), rtol=1e-13, atol=1e-13)
         np.testing.assert_allclose(vd, g, rtol=1e-13, atol=1e-13)
-    # dead-zone
+    # dead-zone: mode 1 adapts
     loop = _loop(LAWS["deadzone"])
-    for w in (0.0, 1.0):
-        dc, _ = loop.adaptation(x, c, None, [w])
-        np.testing.assert_allclose(dc, w * g, rtol=1e-13, atol=1e-13)
+    for mode in (0, 1):
+        dc, w, _ = _update(loop, x, c, [mode])
+        assert w.tolist() == [float(mode)]
+        np.testing.assert_allclose(dc, mode * g, rtol=1e-13, atol=1e-13)
 
 
 def test_closed_loop_hold_scales_the_update_after_the_robust_law():
@@ -226,9 +245,11 @@ def test_closed_loop_hold_scales_the_update_after_the_robust_law():
     assert [s.name for s in loop.gate_slots] == ["hold"]
     assert type(loop.plant.input_map).__name__ == "GatedSaturation"
     c0 = np.array([0.5, -0.5, 0.2])
-    for w in (0.0, 0.25, 1.0):          # 0.25: a slide's (1 + alpha) / 2
-        dc, _ = loop.adaptation(x, c, None, [w])
-        np.testing.assert_allclose(dc, w * (g - 0.1 * (c - c0)), rtol=1e-13, atol=1e-13)
+    # held (mode -1), adapting (+1), and sliding on the limit with alpha = -0.5: (1 + alpha) / 2
+    for mode, alpha, want in ((-1, 0.0, 0.0), (0, -0.5, 0.25), (1, 0.0, 1.0)):
+        dc, w, _ = _update(loop, x, c, [mode], [alpha])
+        assert w.tolist() == [want]
+        np.testing.assert_allclose(dc, want * (g - 0.1 * (c - c0)), rtol=1e-13, atol=1e-13)
     hold = HoldGate(2.0)
     assert hold.call("signal", -2.5) == pytest.approx(-0.5) and hold.call("signal", 1.0) == 1.0
     out = lambda mode, alpha: hold.call("map", mode, np.array([alpha]), np.zeros(0), 0.0)  # noqa: E731
@@ -239,7 +260,7 @@ def test_no_adaptation_means_no_update_whatever_the_law():
     sc = hardening(**{"controller.adapt_from": 5.0, "controller.robust": LAWS["sigma"]})
     loop = sc.schedule().segments[0].loop
     assert not loop.adapting
-    dc, _ = loop.adaptation(np.array([1.0, 2.0]), np.array([3.0, 4.0, 5.0]), None, [])
+    dc, _, _ = _update(loop, np.array([1.0, 2.0]), np.array([3.0, 4.0, 5.0]))
     np.testing.assert_array_equal(dc, 0.0)
 
 

@@ -12,7 +12,7 @@ Both engines derive from this one declaration:
 * the compiled engine packs every part's parameters into one flat float vector per segment
   (:meth:`Part.packed`, offsets from :meth:`Part.param_layout`) and generates a module that calls
   the same static methods, compiled by numba, with the arguments sliced out of that vector
-  (:mod:`oscadapt.sim.fast.codegen`).
+  (:mod:`oscadapt.sim.loopcode`).
 
 So a formula, a parameter list and the place of a parameter in the compiled vector each live in
 one place; nothing is numbered by hand.

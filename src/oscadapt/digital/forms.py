@@ -236,11 +236,8 @@ class Form:
         family, [y, z] or y for Theorem 1's); the engines call it at each sample instant."""
         from ..sim.closedloop import ClosedLoop
 
-        y = np.asarray(y, dtype=float)
-        if isinstance(loop, ClosedLoop):
-            return loop._wiring._error(t, y)[2]
-        yv, zv = loop._measured(t, y[:loop.n_plant])
-        return np.asarray(yv, dtype=float) if self.shared else np.concatenate([yv, zv])
+        measured = loop.measured(t, y)
+        return measured[0].copy() if isinstance(loop, ClosedLoop) or self.shared else np.concatenate(measured)
 
     # -- the step map --------------------------------------------------------------------------
     @functools.cached_property

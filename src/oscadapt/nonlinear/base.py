@@ -33,7 +33,7 @@ a sliding mode :data:`SLIDE` whose output takes the Filippov equivalent unit val
 
 The reference-engine methods below (:meth:`HybridElement.output`, :meth:`~HybridElement.guards`,
 :meth:`~HybridElement.initial_state`, :meth:`~HybridElement.respond`, ...) are derived from the
-declaration; the compiled engine calls the same static methods (:mod:`oscadapt.sim.fast.codegen`).
+declaration; the compiled engine calls the same static methods (:mod:`oscadapt.sim.loopcode`).
 """
 
 from __future__ import annotations

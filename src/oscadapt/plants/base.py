@@ -16,7 +16,7 @@ static methods in numba's subset of Python, its parameters by name last:
     Writes the named outputs :attr:`~SlotPlant.extra_names` (f_u, zeta, F_f, ...).
 
 The methods below give the reference engine its view of the plant from that declaration; the
-compiled engine calls the same static methods (:mod:`oscadapt.sim.fast.codegen`).
+compiled engine calls the same static methods (:mod:`oscadapt.sim.loopcode`).
 """
 
 from __future__ import annotations

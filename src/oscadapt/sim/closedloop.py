@@ -58,29 +58,24 @@ class HybridLoop:
         new.__dict__.pop("_wiring", None)
         return new
 
+    @functools.cached_property
+    def _wiring(self):
+        """The loop's generated functions run as plain Python (:class:`~oscadapt.sim.loopcode.PlainLoop`)."""
+        from .loopcode import PlainLoop
+
+        return PlainLoop(self)
+
+    def measured(self, t, y) -> list[np.ndarray]:
+        """What the controller measures at (t, y), noise included: the error [x1, x2] (the
+        oscillator family), or y and z (a state-space plant)."""
+        return self._wiring.measured(t, np.asarray(y, dtype=float))
+
     def _robust_gates(self) -> tuple:
         """The slots of the robust law's gates (none without a law)."""
         if self.robust is None:
             return ()
         return tuple(Slot(name, el, "controller")
                      for name, el in self.robust.gates(tuple(self.controller.state_names)))
-
-    def _robust_values(self, e, c, v: np.ndarray) -> None:
-        """The inputs of the robust law's gates at error ``e`` and gains ``c`` (float arrays),
-        into ``v``."""
-        if len(self.robust_slots):
-            self.robust.bind("values", 3)(e, c, v)
-
-    def _robust_update(self, e, c, dc: np.ndarray, w_gates, vd: np.ndarray) -> None:
-        """The robust law applied to the update ``dc`` (in place) at error ``e`` and gains
-        ``c`` (float arrays), given its gates' outputs ``w_gates``; writes the gates' input rates
-        (the update before the law) into ``vd``."""
-        if self.robust is None:
-            return
-        nr = len(self.robust_slots)
-        if nr and self.robust.declares("rates"):
-            self.robust.bind("rates", 4)(e, c, dc, vd[:nr])
-        self.robust.bind("modify", 4)(e, c, dc, w_gates[:nr])
 
     def __getstate__(self) -> dict:
         """The fields, without what is rebuilt on first use (the bound wiring, the discrete
@@ -261,199 +256,29 @@ class ClosedLoop(HybridLoop):
         y0 = np.array([float(initial.get(name, 0.0)) for name in self.state_names[:n]])
         return np.concatenate([y0, self.sample_initial(y0)])
 
-    # -- evaluation --------------------------------------------------------------------------
-    @functools.cached_property
-    def _wiring(self) -> "_Wiring":
-        return _Wiring(self)
-
+    # -- evaluation: the generated loop functions, run as plain Python -----------------------
     def _slot_values(self, t, y):
         """The elements' inputs at (t, y) (they do not depend on the modes)."""
-        return self._wiring.values(t, np.asarray(y, dtype=float))[0].tolist()
+        return self._wiring.values(t, np.asarray(y, dtype=float)).tolist()
 
     def evaluate(self, t, y, modes, mems, rates: bool = False):
         """(dy, u, v, w, vd) at (t, y) in the discrete state (modes, mems): the derivative, the
         control, the slots' inputs and outputs, and the slots' input rates (those of the gates
-        only, unless ``rates``)."""
-        return self._wiring.evaluate(t, np.asarray(y, dtype=float), modes, mems, rates)
+        and of elements with states only, unless ``rates``)."""
+        dy, u, v, w, vd = self._wiring.evaluate(t, np.asarray(y, dtype=float), modes, mems, rates)
+        return dy, float(u[0]), v, w, vd
 
     def derivative(self, t, y, modes, mems) -> np.ndarray:
         """dy/dt at (t, y) in the discrete state (modes, mems)."""
-        return self._wiring.evaluate(t, np.asarray(y, dtype=float), modes, mems, False)[0]
+        return self._wiring.field(t, np.asarray(y, dtype=float), modes, mems)
 
     def slot_inputs(self, t, y, modes, mems):
         """(v, vdot) of every slot: inputs and their rates along the flow."""
         _, _, v, _, vd = self._wiring.evaluate(t, np.asarray(y, dtype=float), modes, mems, True)
         return v.tolist(), vd.tolist()
 
-    def adaptation(self, x, c, modes, w_gates) -> tuple[np.ndarray, np.ndarray]:
-        """(c', the gates' input rates): the controller's update at error ``x`` and gains
-        ``c``, modified by the robust law and held while the input saturates
-        (``hold_when_saturated``, the last gate), given the gates' outputs ``w_gates``."""
-        c = np.asarray(c, dtype=float)
-        dc = np.zeros(c.size)
-        vd = np.zeros(len(self.gate_slots))
-        self._wiring.adapt_into(np.asarray(x, dtype=float), c, dc, np.asarray(w_gates, dtype=float), vd)
-        return dc, vd
-
     def outputs(self, t, y, modes, mems) -> dict[str, float]:
         """The named signals of one output sample."""
         return self._wiring.outputs(t, np.asarray(y, dtype=float), modes, mems)
 
 
-#: The internal states of an element without any.
-_NO_STATES = np.zeros(0)
-_NO_STATES.flags.writeable = False
-
-
-class _Wiring:
-    """A :class:`ClosedLoop`'s wiring with every declared method bound to its parameters
-    (:meth:`oscadapt.parts.Part.bound`), built once per loop: what the reference engine
-    evaluates at every right-hand side, guard and sample.
-
-    Every call allocates its own arrays (nothing is shared between calls, so loops may be
-    evaluated from several threads).
-    """
-
-    def __init__(self, loop: ClosedLoop):
-        plant, ctrl = loop.plant, loop.controller
-        self.loop = loop
-        self.npl, self.nc = len(plant.state_names), len(ctrl.state_names)
-        self.nps, self.ns = len(plant.slots), len(loop.slots)
-        self.nr = len(loop.robust_slots)
-        self.ny = len(loop.state_names)
-        self.level = loop.command.bind("level", 2)
-        self.noise = loop.noise.bind("level", 4) if loop.noise is not None else None
-        dist = loop.disturbance
-        self.disturbance = dist.bind("level", 4) if dist is not None else None
-        self.matched = dist is not None and loop.disturbance_enters == "input"
-        self.dist_state = (plant.state_names.index(loop.disturbance_enters)
-                           if dist is not None and not self.matched else -1)
-        self.feedback = ctrl.bind("feedback", 2)
-        self.feedback_rate = ctrl.bind("feedback_rate", 4)
-        self.adapt = ctrl.bind("adapt", 3) if self.nc else None
-        # a sampled controller: u held in y, the states constant between instants
-        self.iu = (len(loop.state_names) - len(loop.sample_state_names)) if loop.sampling is not None else -1
-        self.adapting = loop.adapting and self.nc > 0 and self.iu < 0
-        self.inputs = plant.bind("inputs", 3)
-        self.input_rates = plant.bind("input_rates", 5)
-        self.field = plant.bind("field", 5)
-        self.extras = plant.bind("extras", 5)
-        self.laws = tuple(sp.bind("law", 1) for sp in plant.subparts())
-        self.hold = loop.gate_slots[-1].element.bind("signal", 1) if loop.hold_when_saturated else None
-        self.elements = tuple(s.element for s in loop.slots)
-        self.maps = tuple(el.bind("map", 4) for el in self.elements)
-        self.z_ranges = loop._element_ranges
-        self.state_rates = tuple((i, el.bind("rates", 6)) for i, el in enumerate(self.elements[:self.nps])
-                                 if el.state_names())
-        self.n_extras = len(plant.extra_names)
-        self._memories = None
-
-    # -- pieces ------------------------------------------------------------------------------
-    def memories(self, mems) -> list[np.ndarray]:
-        """Each slot's memory as the declared methods take it (float arrays, read-only: made
-        again only when the memories change, which is at switches)."""
-        key = tuple(mems)
-        cached = self._memories
-        if cached is not None and cached[0] == key:
-            return cached[1]
-        arrays = [el.memory_array(m) for el, m in zip(self.elements, mems)]
-        for a in arrays:
-            a.flags.writeable = False
-        self._memories = (key, arrays)
-        return arrays
-
-    def _measured(self, t, k: int, e0: float, e1: float) -> np.ndarray:
-        """The error (k = 0) or its rate (k = 1) as the controller measures it: the true
-        ``[e0, e1]`` plus the noise's k-th derivative."""
-        if self.noise is None:
-            return np.array((e0, e1))
-        return np.array((e0 + self.noise(t, k, 0, 2), e1 + self.noise(t, k, 1, 2)))
-
-    def _error(self, t, y):
-        """(r_des, r_des', x as the controller measures it, its controller states c)."""
-        r0, r1 = float(self.level(t, 0)), float(self.level(t, 1))
-        y0, y1 = y[:2].tolist()  # Python floats: cheaper to subtract and to make an array of
-        return r0, r1, self._measured(t, 0, y0 - r0, y1 - r1), y[self.npl:self.npl + self.nc]
-
-    def _values(self, t, y, x, c):
-        """(u, the plant's input, the slots' inputs v)."""
-        u = float(self.feedback(x, c)) if self.iu < 0 else float(y[self.iu])
-        up = u + float(self.disturbance(t, 0, 0, 1)) if self.matched else u
-        v = np.zeros(self.ns)
-        self.inputs(y[:self.npl], up, v)
-        if self.nr:
-            self.loop._robust_values(x, c, v[self.nps:self.nps + self.nr])
-        if self.hold is not None:
-            v[self.ns - 1] = float(self.hold(u))
-        return u, up, v
-
-    def values(self, t, y):
-        """(the slots' inputs v, u) at (t, y) (they do not depend on the modes)."""
-        _, _, x, c = self._error(t, y)
-        u, _, v = self._values(t, y, x, c)
-        return v, u
-
-    def _outputs(self, modes, mem_arrays, y, v) -> np.ndarray:
-        w = np.empty(self.ns)
-        for i, fn in enumerate(self.maps):
-            lo, hi = self.z_ranges[i]
-            w[i] = fn(modes[i], mem_arrays[i], y[lo:hi] if hi > lo else _NO_STATES, v[i])
-        return w
-
-    def adapt_into(self, x, c, dc, w_gates, vd_gates) -> None:
-        """The update at (x, c) into ``dc``, modified by the robust law (the gates' outputs
-        ``w_gates``; their input rates into ``vd_gates``) and held while the input saturates
-        (the last gate)."""
-        if not self.adapting:
-            return
-        self.adapt(x, c, dc)
-        self.loop._robust_update(x, c, dc, w_gates, vd_gates)
-        if self.hold is not None:
-            dc *= w_gates[-1]
-
-    def evaluate(self, t, y, modes, mems, rates: bool):
-        """(dy, u, v, w, vd): see :meth:`ClosedLoop.evaluate`."""
-        r0, r1, x, c = self._error(t, y)
-        u, up, v = self._values(t, y, x, c)
-        npl, nc = self.npl, self.nc
-        yp = y[:npl]
-        w = self._outputs(modes, self.memories(mems), y, v)
-        aux = np.empty(len(self.laws))
-        for k, law in enumerate(self.laws):
-            aux[k] = float(law(yp))
-        dy = np.zeros(self.ny)
-        dyp = dy[:npl]
-        self.field(yp, up, w[:self.nps], aux, dyp)
-        if self.dist_state >= 0:
-            dyp[self.dist_state] += float(self.disturbance(t, 0, 0, 1))
-        vd = np.zeros(self.ns)
-        dc = dy[npl:npl + nc]
-        if self.adapting:
-            self.adapt_into(x, c, dc, w[self.nps:], vd[self.nps:])
-        if rates or self.state_rates:
-            xdot = self._measured(t, 1, dyp[0] - r1, dyp[1] - float(self.level(t, 2)))
-            udot = float(self.feedback_rate(x, xdot, c, dc)) if self.iu < 0 else 0.0
-            if self.matched:
-                udot = udot + float(self.disturbance(t, 1, 0, 1))
-            self.input_rates(yp, dyp, up, udot, vd[:self.nps])
-            mem_arrays = self.memories(mems) if self.state_rates else None
-            for i, fn in self.state_rates:
-                lo, hi = self.z_ranges[i]
-                fn(int(modes[i]), mem_arrays[i], y[lo:hi], v[i], vd[i], dy[lo:hi])
-        return dy, u, v, w, vd
-
-    def outputs(self, t, y, modes, mems) -> dict[str, float]:
-        """The named signals of one output sample."""
-        r0, r1, x, c = self._error(t, y)
-        u, up, v = self._values(t, y, x, c)
-        yp = y[:self.npl]
-        w = self._outputs(modes, self.memories(mems), y, v)
-        row = {"r_des": r0, "rdot_des": r1, "x1": float(yp[0] - r0), "x2": float(yp[1] - r1), "u": u}
-        row.update(self.loop.controller.fixed_gains())
-        aux = np.array([float(law(yp)) for law in self.laws])
-        out = np.zeros(self.n_extras)
-        self.extras(yp, up, w[:self.nps], aux, out)
-        row.update(zip(self.loop.plant.extra_names, out.tolist()))
-        if self.disturbance is not None:
-            row["d"] = float(self.disturbance(t, 0, 0, 1))
-        return row

@@ -28,7 +28,7 @@ from ..hybrid import (
     switches_at_instant, too_short, diverged_message, failed_message, max_events_message,
     max_steps_message, min_step_message, state_text, zeno_message,
 )
-from .closedloop import _NO_STATES, magnitude
+from .closedloop import magnitude
 from .sampling import SAMPLE
 from . import guard_model, transitions
 from .schedule import Schedule
@@ -198,6 +198,9 @@ class _Events:
         return _transitions.rate_along_field(self.slots, i, index, t, y, f, self.modes, self.mems)
 
 
+#: The internal states of an element without any.
+_NO_STATES = np.zeros(0)
+_NO_STATES.flags.writeable = False
 #: scipy's integrators by the names ``solver.method`` takes.
 _METHODS = {"DOP853": DOP853, "RK45": RK45, "RK23": RK23, "Radau": Radau, "BDF": BDF, "LSODA": LSODA}
 #: Those whose ``f`` after a step is the field at the step's end (first same as last).

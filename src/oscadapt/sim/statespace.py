@@ -98,78 +98,24 @@ class StateSpaceLoop(HybridLoop):
     def _element_offset(self) -> int:
         return len(self.state_names)
 
-    def _measured(self, t, x):
-        """(y, z) as the controller measures them: of the state plus the noise."""
-        if self.noise is not None:
-            x = np.asarray(x, dtype=float) + self.noise.value(t)
-        return self.plant.measured(t, x, self.command)
-
-    def _disturbance(self, t) -> float:
-        return float(self.disturbance.value(t)[0]) if self.disturbance is not None else 0.0
-
+    # -- evaluation: the generated loop functions, run as plain Python -----------------------
     def _slot_values(self, t, y):
         """The gates' inputs at (t, y)."""
-        n = self.n_plant
-        yy, zz = self._measured(t, y[:n])
-        v = np.zeros(len(self.slots))
-        self._robust_values(np.asarray(zz, dtype=float), self._gains(y), v)
-        return v.tolist()
-
-    def _gains(self, y) -> np.ndarray:
-        """The controller's states in y."""
-        n = self.n_plant
-        return np.asarray(y[n:n + len(self.controller.state_names)], dtype=float)
-
-    def _control(self, yy, c, y) -> np.ndarray:
-        """u: the law's, or the sampled controller's held one."""
-        if self.sampling is None:
-            return self.controller.control(yy, c)
-        iu = len(self.state_names) - len(self.sample_state_names)
-        return np.array(y[iu:iu + self._nu], dtype=float)
+        return self._wiring.values(t, np.asarray(y, dtype=float)).tolist()
 
     def evaluate(self, t, y, modes=(), mems=()):
         """(dy, the gates' inputs, their input rates) at (t, y) in the discrete state."""
-        n = self.n_plant
-        x, c = y[:n], self._gains(y)
-        yy, zz = self._measured(t, x)
-        u = self._control(yy, c, y)
-        matched = self.disturbance is not None and self.disturbance_enters == "input"
-        dx = np.array(self.plant.derivative(t, x, u + self._disturbance(t) if matched else u), dtype=float)
-        if self.disturbance is not None and not matched:
-            dx[self.plant.state_names.index(self.disturbance_enters)] += self._disturbance(t)
-        zz = np.asarray(zz, dtype=float)
-        v = np.zeros(len(self.slots))
-        self._robust_values(zz, c, v)
-        vd = np.zeros(len(self.slots))
-        if self.adapting and self.sampling is None:
-            dc = np.array(self.controller.derivative(yy, zz, c), dtype=float)
-            w = [s.element.output(modes[i], v[i], mems[i]) for i, s in enumerate(self.slots)]
-            self._robust_update(zz, c, dc, np.array(w), vd)
-        else:
-            dc = np.zeros(c.size)
-        return np.concatenate([dx, dc, np.zeros(len(self.sample_state_names))]), v, vd
+        dy, _, v, _, vd = self._wiring.evaluate(t, np.asarray(y, dtype=float), modes, mems, False)
+        return dy, v, vd
 
     def derivative(self, t, y, modes=(), mems=()) -> np.ndarray:
-        return self.evaluate(t, y, modes, mems)[0]
+        return self._wiring.field(t, np.asarray(y, dtype=float), modes, mems)
 
     def slot_inputs(self, t, y, modes, mems):
         """(v, vdot) of the gates."""
         dy, v, vd = self.evaluate(t, y, modes, mems)
-        return v, vd.tolist()
+        return v.tolist(), vd.tolist()
 
     def outputs(self, t, y, modes=(), mems=()) -> dict[str, float]:
-        n = self.n_plant
-        x, c = y[:n], self._gains(y)
-        yy, zz = self.plant.measured(t, x, self.command)  # the true outputs are recorded
-        u = self._control(self._measured(t, x)[0], c, y)  # the input the loop applied
-        row = {}
-        if self.plant.state_names[0] == "r":  # command following: the error and the command
-            rd = self.command.derivatives(t, 1)
-            row.update({"r_des": rd[0], "rdot_des": rd[1]})
-            row.update({f"x{i + 1}": v for i, v in enumerate(yy)})
-        else:
-            row.update({f"y{i + 1}": v for i, v in enumerate(yy)})
-        row.update({"u": u[0]} if u.size == 1 else {f"u{i + 1}": v for i, v in enumerate(u)})
-        if self.disturbance is not None:
-            row["d"] = self._disturbance(t)
-        return row
+        """The named signals of one output sample: the true outputs, the input the loop applied."""
+        return self._wiring.outputs(t, np.asarray(y, dtype=float), modes, mems)

@@ -3,7 +3,7 @@
 ``simulate_fast(schedule)`` runs one closed loop (:mod:`oscadapt.sim.fast.engine`);
 ``simulate_many(scenario, overrides)`` runs N variations of a scenario in parallel
 (:mod:`oscadapt.sim.fast.batch`). Each loop structure's functions are generated from the
-parts' declarations (:mod:`oscadapt.sim.fast.codegen`); the integrator that runs them is
+parts' declarations (:mod:`oscadapt.sim.loopcode`) and compiled by :mod:`.codegen`; the integrator that runs them is
 :mod:`oscadapt.sim.fast.integrator`. numba's cache of both is read by :mod:`.numba_cache`, which
 treats a corrupt entry as a miss.
 """

@@ -25,7 +25,7 @@ from ...errors import BudgetError, OscadaptError, ParameterError, ScenarioError
 from ...scenarios import Scenario
 from ..schedule import Schedule
 from ..trajectory import Trajectory
-from . import codes as C
+from .. import codes as C
 from .encode import Encoded, encode_schedule
 from .engine import TRAJECTORY_STATUS, build_trajectory, run_encoded
 

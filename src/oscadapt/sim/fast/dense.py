@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .codes import (
+from ..codes import (
     D_NFEV, META_GAIN_HI, META_GAIN_LO, META_NCOL, R_MS, R_ROW, RES_ERR_FINAL, RES_ERR_LAST,
     RES_FINAL_X1, RES_FINAL_X2, RES_LAST_ABOVE, RES_MAX_GAIN, RES_MAX_U, RES_N_SAMPLES,
     RES_STATUS, RES_T_STOP, RES_WORST, RES_WORST_VALUE, STATUS_OK,

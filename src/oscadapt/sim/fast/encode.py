@@ -1,8 +1,8 @@
 """From a :class:`~oscadapt.sim.schedule.Schedule` to the compiled engine's arrays.
 
-Each segment's closed loop gives its generated code (:func:`~oscadapt.sim.fast.codegen.generate`,
+Each segment's closed loop gives its generated code (:func:`~oscadapt.sim.fast.codegen.compiled`,
 the same for every segment: the state vector cannot change during a run) and its packed
-parameter vector; the solver options and flags go to the layouts of :mod:`.codes`.
+parameter vector; the solver options and flags go to the layouts of :mod:`oscadapt.sim.codes`.
 """
 
 from __future__ import annotations
@@ -13,11 +13,12 @@ import numpy as np
 
 from ...errors import SimulationError
 from ..schedule import Schedule
-from . import codes as C
+from .. import codes as C
 from ..sampling import APPLY, SAMPLE
-from .codegen import LoopCode, generate, packed_parameters
+from ..loopcode import LoopCode, generate, packed_parameters
+from .codegen import compiled
 
-#: The integrator's bit for each time event of a segment's start (:data:`.codes.IP_EVENTS`).
+#: The integrator's bit for each time event of a segment's start (:data:`oscadapt.sim.codes.IP_EVENTS`).
 _EVENT_BITS = {APPLY: C.EV_APPLY, SAMPLE: C.EV_SAMPLE}
 
 
@@ -40,7 +41,7 @@ class Encoded:
     y0 : ndarray
         Initial state.
     opt : ndarray, shape (N_OPT,)
-        The solver options in the layout ``OPT_*`` of :mod:`.codes`.
+        The solver options in the layout ``OPT_*`` of :mod:`oscadapt.sim.codes`.
     state_names, columns, slot_names
         Names of the states, of the output columns, and of the slots.
     """
@@ -77,7 +78,7 @@ def encode_schedule(schedule: Schedule) -> Encoded:
 
 def _encode(schedule: Schedule) -> Encoded:
     segs = schedule.segments
-    code = generate(segs[0].loop)
+    code = compiled(segs[0].loop)
     ip = np.zeros((len(segs), C.N_IP), dtype=np.int64)
     fp = np.zeros((len(segs), code.n_params))
     prev = None

@@ -13,7 +13,8 @@ from ... import hybrid
 from ...errors import DivergenceWarning
 from ..schedule import Schedule
 from ..trajectory import EventLog, Trajectory
-from . import codes as C
+from .. import codes as C
+from .codegen import addresses
 from .encode import Encoded, encode_schedule
 from .integrator import run_released, run_serial
 
@@ -62,7 +63,7 @@ def call_entry(enc: Encoded, fp, y0, opt, out, res, evlog, diag, parallel: bool)
     """
     n = fp.shape[0]
     threads = numba.get_num_threads() if parallel else 1
-    args = (enc.code.addresses, enc.code.slot, enc.ip)
+    args = (addresses(enc.code), enc.code.slot, enc.ip)
     if threads == 1 or n == 1:
         run_serial(*args, fp, enc.tseg, enc.ts, y0, opt, out, res, evlog, diag)
         if np.any(res[:, C.RES_STATUS] == C.STATUS_INTERRUPTED):

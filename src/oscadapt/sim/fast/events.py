@@ -12,7 +12,7 @@ import math
 
 from .. import guard_model
 from ..transitions import EVENT_GUARD as EV_GUARD  # the kinds of events, as events_of makes them
-from .codes import D_NFEV
+from ..codes import D_NFEV
 from .kernel import _hot, _hot_sums, _inline, before_surface, crossed, EPS
 from .transitions import _rhs, event_value, guard_rates, rate_along_field
 from .dense import _dense, _dense_coefficients, _interpolant

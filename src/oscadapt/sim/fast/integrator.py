@@ -12,13 +12,13 @@ the earliest event of a step). The driver :func:`_run` reads as the algorithm: p
 per piece of constant discrete state, an accepted step, its earliest event, then a sample and
 the next step, or a switch and a restart.
 
-The loop a run integrates arrives as data: a tuple ``fns`` of eight compiled functions made for
-its structure by :mod:`oscadapt.sim.fast.codegen` from the parts' declarations (first-class
+The loop a run integrates arrives as data: a tuple ``fns`` of nine compiled functions made for
+its structure by :mod:`oscadapt.sim.loopcode` from the parts' declarations (first-class
 function values of the signatures below, whose arrays travel as data pointers: each call a few
 nanoseconds), an integer array
 ``slot`` with its sizes and the flags of its slots (layout ``META_*`` / ``SL_*`` in
-:mod:`.codes`) and its parameter rows. So this module compiles once (cached on disk by numba),
-and a new loop structure only compiles its eight small functions.
+:mod:`oscadapt.sim.codes`) and its parameter rows. So this module compiles once (cached on disk by numba),
+and a new loop structure only compiles its nine small functions.
 
 It mirrors the reference engine's hybrid loop:
 
@@ -75,7 +75,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit, types
 
-from .codes import (
+from ..codes import (
     D_EVENTS, D_NFEV, D_RESTARTS, D_STEPS,
     INTERRUPT_EVERY, IP_ADAPTING, IP_EVENTS, IP_RECONCILE, META_MAX_EV, META_NMEM, META_NSLOT,
     META_WIDTH, METHOD_DOP853, METHOD_RODAS4, N_ROWS, OPT_ATOL, OPT_BOUND, OPT_GUARD_SAMPLES,
@@ -105,9 +105,9 @@ from ..transitions import EVENT_DIVERGENCE as EV_DIVERGE, EVENT_GUARD as EV_GUAR
 #: another digest is an error that says what to write here.
 COMPILED_FROM = ("sim/fast/kernel.py", "sim/transitions.py", "sim/fast/transitions.py",
                  "sim/fast/stepsize.py", "sim/fast/steppers.py", "sim/fast/dense.py",
-                 "sim/fast/events.py", "sim/fast/codes.py", "sim/guard_model.py", "hybrid.py",
+                 "sim/fast/events.py", "sim/codes.py", "sim/guard_model.py", "hybrid.py",
                  "jitable.py")
-COMPILED_FROM_DIGEST = "b1130b1f9fb6c0fd"
+COMPILED_FROM_DIGEST = "5ccbf045825af2e8"
 
 
 def compiled_from_digest() -> str:
@@ -443,9 +443,9 @@ def run_serial(addresses, slot, ip, fp, tseg, ts, y0, opt, out, res, evlog, diag
     Parameters
     ----------
     addresses : int64 (10, 2)
-        The addresses (C wrapper, native function) of the eight loop functions of the loop's
+        The addresses (C wrapper, native function) of the nine loop functions of the loop's
         structure, in the order of :data:`SIGNATURES`, then of ``PyErr_CheckSignals`` and
-        ``PyErr_Clear`` (:attr:`LoopCode.addresses <oscadapt.sim.fast.codegen.LoopCode.addresses>`).
+        ``PyErr_Clear`` (:func:`oscadapt.sim.fast.codegen.addresses`).
     slot : int64 (1 + NSLOT, N_SLOTCOL)
         The loop's sizes (row 0, ``META_*``) and per-slot flags (``SL_*``).
     ip : int64 (nseg, N_IP)

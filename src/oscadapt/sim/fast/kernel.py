@@ -1,7 +1,7 @@
 """What every part of the compiled integrator is built on: how it calls a loop's functions and
 how it is compiled.
 
-* The signatures ``SIG_*`` of the loop functions that :mod:`.codegen` generates per loop
+* The signatures ``SIG_*`` of the loop functions that :mod:`oscadapt.sim.loopcode` generates per loop
   structure, whose arrays travel as data pointers (:func:`view1`, :func:`view2` view them
   again with the loop's sizes), and :func:`_functions`, which makes first-class function
   values of them from their addresses.
@@ -34,7 +34,7 @@ warnings.filterwarnings("ignore", category=NumbaExperimentalFeatureWarning)
 _f8, _i8, _b1 = types.float64, types.int64, types.boolean
 _vec, _ivec, _mat = types.float64[::1], types.int64[::1], types.float64[:, ::1]
 _fp, _ip = types.CPointer(types.float64), types.CPointer(types.int64)
-#: The signatures of the eight loop functions (see :mod:`oscadapt.sim.fast.codegen`). Their
+#: The signatures of the nine loop functions (see :mod:`oscadapt.sim.loopcode`). Their
 #: arrays travel as data pointers: each generated function knows its loop's sizes and views
 #: the memory with :func:`view1` / :func:`view2`, so a call passes 8 words instead of about 50
 #: (numba passes an array as 7 to 9 words), which made the call cost more than the field.

@@ -13,7 +13,7 @@ from scipy.integrate._ivp import dop853_coefficients as _dop853
 
 from .kernel import _hot, _hot_sums, _inline, EPS
 from .transitions import _rhs
-from .codes import D_NFEV, D_NJEV, D_NLU, D_REJECTED
+from ..codes import D_NFEV, D_NJEV, D_NLU, D_REJECTED
 from .stepsize import _error_factor, _error_norm, MAX_FACTOR, MIN_FACTOR, SAFETY
 
 

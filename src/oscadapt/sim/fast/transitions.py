@@ -14,7 +14,7 @@ kind, direction, target, on rate).
 from __future__ import annotations
 
 from .. import transitions as _shared
-from .codes import (
+from ..codes import (
     D_GRAZINGS, D_SLIDING, META_NMEM, META_NSLOT, R_MO, R_MS, R_V, R_VD, SL_MEM_HI, SL_MEM_LO, SL_MEMORY,
     SL_NGUARDS, SL_PROVISIONAL, SL_RATE, SL_SLIDES,
 )

@@ -1,6 +1,6 @@
 """The array layouts of the compiled engine's inputs and outputs (not of the model parts).
 
-The model parts' parameters and states are laid out by :mod:`oscadapt.sim.fast.codegen` from
+The model parts' parameters and states are laid out by :mod:`oscadapt.sim.loopcode` from
 their declarations; what stays here is the engine's own bookkeeping: per-segment flags, per-run
 solver options, per-run results and diagnostics. The generated modules import these names, and
 their cache key includes this file's text, so a change here never runs stale compiled code.
