@@ -124,26 +124,8 @@ class HybridLoop:
         """The state just after the time ``events`` at t (``y`` is not changed): at a sample
         instant the controller takes the states it advanced to at the last one, measures,
         computes u (held, or sent on its way with a delay) and advances its states for the next
-        instant; at the arrival of a delayed u it is held."""
-        from .sampling import APPLY, SAMPLE
-
-        y = np.array(y, dtype=float)
-        npl, nc, nu = self.n_plant, len(self.controller.state_names), self._nu
-        iu = len(self.state_names) - len(self.sample_state_names)
-        c, held, nxt = y[npl:npl + nc], y[iu:iu + nu], y[iu + nu:iu + nu + nc]
-        pending = y[iu + nu + nc:iu + 2 * nu + nc]
-        for event in events:
-            if event == APPLY:
-                held[:] = pending
-            elif event == SAMPLE:
-                c[:] = nxt
-                ctrl = self.discrete
-                meas = ctrl.form.measure(self, t, y)
-                nxt[:] = c
-                u = np.zeros(nu)
-                ctrl.form.python(nxt, meas, t, ctrl.vector, np.zeros(max(ctrl.form.n_work, 1)), u)
-                (pending if self.sampling.delay > 0.0 else held)[:] = u
-        return y
+        instant; at the arrival of a delayed u it is held (the loop functions' ``loop_sample``)."""
+        return self._wiring.at_event(t, np.asarray(y, dtype=float), events)
 
     def element_states(self, y) -> list[np.ndarray]:
         """Each slot's internal states (empty arrays for elements without)."""

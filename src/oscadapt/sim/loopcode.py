@@ -38,6 +38,7 @@ from ..parts import Part, declared_arity
 from ..plants.statespace import CallablePlant
 from . import codes as C
 from .closedloop import ClosedLoop
+from .sampling import event_bits
 from .statespace import StateSpaceLoop
 
 #: The work rows the generated functions use (:mod:`oscadapt.sim.codes`).
@@ -119,6 +120,7 @@ class PlainLoop:
         module = code.python_module
         self._eval, self._inputs = module.loop_eval, module.loop_inputs
         self._values, self._record = module.loop_values, module.loop_record
+        self._sample = module.loop_sample
         self._measure = module.loop_measure if hasattr(module, "loop_measure") else module.loop_error
         self._p = packed_parameters(loop)
         self._shape = (C.N_ROWS, module.WIDTH)
@@ -179,6 +181,12 @@ class PlainLoop:
         s = np.zeros(self._shape)
         self._measure(t, y, self._p, s)
         return [s[row, :size] for row, size in self._measured]
+
+    def at_event(self, t, y, events: tuple[str, ...]) -> np.ndarray:
+        """The state just after a sampled controller's time ``events`` at t (a copy of ``y``)."""
+        y = np.array(y, dtype=float)
+        self._sample(t, event_bits(events), y, self._p, np.zeros(self._shape))
+        return y
 
     def outputs(self, t, y, modes, mems) -> dict[str, float]:
         """The named signals of one output sample (besides the states)."""

@@ -22,9 +22,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import BudgetError
+from . import codes
 
 #: The event at a segment's start: none, a sample instant, the arrival of a delayed u.
 NONE, SAMPLE, APPLY = "", "sample", "apply"
+#: The loop functions' bit for each of them (``loop_sample``'s ``ev``).
+_EVENT_BITS = {APPLY: codes.EV_APPLY, SAMPLE: codes.EV_SAMPLE}
 #: Instants closer than this (relative to max(1, |t|)) to a segment boundary are on it.
 ON_BOUNDARY = 1e-12
 #: Bytes a run keeps per sample event (its segment, and the compiled engine's row of it): an
@@ -139,3 +142,9 @@ def cut_at_samples(segments: tuple, max_steps: int, max_memory_mb: float = math.
         ends = [t for t, _ in pieces[1:]] + [seg.t_end]
         out += [Segment(a, b, seg.loop, ev) for (a, ev), b in zip(pieces, ends)]
     return tuple(out)
+
+
+def event_bits(events: tuple[str, ...]) -> int:
+    """The time events of one instant as the loop functions take them (``loop_sample``'s
+    ``ev``: :data:`APPLY` and :data:`SAMPLE` as bits, a delayed u applied first)."""
+    return sum(_EVENT_BITS[event] for event in set(events))

@@ -14,12 +14,10 @@ import numpy as np
 from ...errors import SimulationError
 from ..schedule import Schedule
 from .. import codes as C
-from ..sampling import APPLY, SAMPLE
+from ..sampling import event_bits
 from ..loopcode import LoopCode, generate, packed_parameters
 from .codegen import compiled
 
-#: The integrator's bit for each time event of a segment's start (:data:`oscadapt.sim.codes.IP_EVENTS`).
-_EVENT_BITS = {APPLY: C.EV_APPLY, SAMPLE: C.EV_SAMPLE}
 
 
 @dataclass(frozen=True)
@@ -90,7 +88,7 @@ def _encode(schedule: Schedule) -> Encoded:
         fp[k] = packed_parameters(seg.loop)
         ip[k, C.IP_ADAPTING] = int(bool(seg.loop.adapting))
         ip[k, C.IP_RECONCILE] = int(prev is not None and seg.loop is not prev)
-        ip[k, C.IP_EVENTS] = sum(_EVENT_BITS[event] for event in seg.events)
+        ip[k, C.IP_EVENTS] = event_bits(seg.events)
         prev = seg.loop
     tseg = np.array([segs[0].t_start] + [s.t_end for s in segs], dtype=float)
     opts = schedule.options
