@@ -824,13 +824,14 @@ def structure_of(loop) -> tuple:
 
 
 def generate(loop) -> LoopCode:
-    """The generated code of ``loop``'s structure (made once per structure and process).
+    """The generated code of ``loop``'s structure (made once per structure and process; what
+    only the fast engine cannot run is said in :attr:`LoopCode.refused`).
 
     Raises
     ------
     SimulationError
-        For a loop or part the compiled engine cannot build (naming it and pointing to
-        ``engine='reference'``).
+        For what no engine runs: another kind of loop, a state-space plant that declares no
+        field and measure.
     TypeError
         For a declaration whose methods do not match its parameters (naming the part).
     """
