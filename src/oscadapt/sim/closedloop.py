@@ -241,7 +241,7 @@ class ClosedLoop(HybridLoop):
     # -- evaluation: the generated loop functions, run as plain Python -----------------------
     def _slot_values(self, t, y):
         """The elements' inputs at (t, y) (they do not depend on the modes)."""
-        return self._wiring.values(t, np.asarray(y, dtype=float)).tolist()
+        return self._wiring.values(t, np.asarray(y, dtype=float))
 
     def evaluate(self, t, y, modes, mems, rates: bool = False):
         """(dy, u, v, w, vd) at (t, y) in the discrete state (modes, mems): the derivative, the
@@ -256,8 +256,7 @@ class ClosedLoop(HybridLoop):
 
     def slot_inputs(self, t, y, modes, mems):
         """(v, vdot) of every slot: inputs and their rates along the flow."""
-        _, _, v, _, vd = self._wiring.evaluate(t, np.asarray(y, dtype=float), modes, mems, True)
-        return v.tolist(), vd.tolist()
+        return self._wiring.slot_inputs(t, np.asarray(y, dtype=float), modes, mems)
 
     def outputs(self, t, y, modes, mems) -> dict[str, float]:
         """The named signals of one output sample."""

@@ -18,9 +18,9 @@ text of a Python module that
 
 The text comes in two flavours of the same body. :attr:`LoopCode.source` is compiled by the
 fast engine (:mod:`oscadapt.sim.fast.codegen`: its functions take their arrays as data
-pointers, viewed with the loop's sizes); :meth:`LoopCode.python_module` runs it as plain
-Python, and :class:`PlainLoop` is what the reference engine evaluates with it. So the loop's
-wiring is written once, here, for both engines. This module does not import numba.
+pointers, viewed with the loop's sizes); :class:`PlainLoop` runs it as plain Python (what
+the reference engine evaluates). So the loop's wiring is written once, here, for both
+engines. This module does not import numba.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ from __future__ import annotations
 import functools
 import re
 import sys
+import threading
 import types
 from dataclasses import dataclass, field
 
@@ -66,7 +67,7 @@ class LoopCode:
     source
         The loop functions as the fast engine compiles them.
     python_source
-        The same functions as plain Python (:meth:`python_module`), without imports: the
+        The same functions as plain Python (:attr:`python_code`), without imports: the
         classes and functions they call are :attr:`objects`.
     columns
         The names of the output columns ``out[..., k]``.
@@ -93,16 +94,73 @@ class LoopCode:
     refused: str | None = None
 
     @functools.cached_property
-    def python_module(self) -> types.ModuleType:
-        """The loop functions run as plain Python: the same body as :attr:`source`, with the
-        declared methods called as Python and the arrays passed as arrays, not as pointers
-        (made once per structure and process, never compiled). Its functions take ``(t, y,
-        modes, mems, p, ...)`` as numpy arrays, the work array ``s`` of shape (N_ROWS,
-        WIDTH)."""
-        module = types.ModuleType("oscadapt_loop_python")
-        module.__dict__.update(self.objects)
-        exec(compile(self.python_source, "<generated loop functions>", "exec"), module.__dict__)
-        return module
+    def python_code(self) -> tuple[types.CodeType, dict[str, tuple]]:
+        """The loop functions as plain Python (:class:`PlainLoop` runs them): the same body
+        as :attr:`source`, with the declared methods called as Python and the arrays passed as
+        arrays, not as pointers, compiled to byte code once per structure and process; and
+        the names it gives the constant slices of its arrays and the parameters' entries
+        (:func:`_framed`)."""
+        text, names = _framed(self.python_source)
+        return compile(text, "<generated loop functions>", "exec"), names
+
+
+#: The constant indexing in the plain-Python loop functions that :func:`_framed` names: a
+#: slice of an array the engine passes (``y[0:2]``), a parameter (``p[12]``), a work row, a
+#: slice of it or an entry of it (``s[R_X]``, ``s[R_X, 0:2]``, ``s[R_U, 0]`` as ``_s_R_U[0]``).
+_CONSTANT_INDEX = re.compile(r"(?<![\w.])(?:(p|y|dy|mems|row)\[(\d+):(\d+)\]|p\[(\d+)\]"
+                             r"|s\[(R_\w+)(?:, (\d+)(?::(\d+))?)?\])")
+#: The loop functions that take the arrays of a :class:`_Frame` (loop_sample, a sampled
+#: controller's step map and the slots' functions are left as they are).
+_FRAMED = ("loop_error", "loop_measure", "loop_values", "loop_eval", "loop_inputs", "loop_record")
+
+
+def _framed(text: str) -> tuple[str, dict[str, tuple]]:
+    """``text`` with the constant indexing of its :data:`_FRAMED` functions replaced by names
+    (``y[0:2]`` by ``_y_0_2``), and for each name the array and the index it stands for.
+
+    In plain Python numpy's indexing costs more than most declared methods' arithmetic; bound
+    once per frame (the views of its arrays, the parameters' values), the names cost a global
+    lookup."""
+    names: dict[str, tuple] = {}
+
+    def name(match: re.Match) -> str:
+        array, lo, hi, k, row, row_lo, row_hi = match.groups()
+        if array is not None:
+            key, index = f"_{array}_{lo}_{hi}", (array, slice(int(lo), int(hi)))
+        elif k is not None:
+            key, index = f"_p_{k}", ("p", int(k))
+        elif row_hi is not None:
+            key, index = f"_s_{row}_{row_lo}_{row_hi}", ("s", (getattr(C, row), slice(int(row_lo), int(row_hi))))
+        else:  # a work row, or an entry of it: of the row's view
+            key, index = f"_s_{row}", ("s", getattr(C, row))
+        names[key] = index
+        return key if row_lo is None or row_hi is not None else f"{key}[{row_lo}]"
+
+    framed = re.compile(rf"@_(?:hot|wrap)\ndef (?:{'|'.join(_FRAMED)})\(")
+    parts = re.split(r"(?m)^(?=@_(?:hot|wrap)\ndef )", text)
+    return "".join(_CONSTANT_INDEX.sub(name, part) if framed.match(part) else part
+                   for part in parts), names
+
+
+class _Frame:
+    """One thread's arrays for a :class:`PlainLoop` and the loop functions bound to them:
+    the engine's arrays are copied in and out, and every constant slice of them is a view
+    made once."""
+
+    def __init__(self, plain: "PlainLoop"):
+        code = plain.code
+        byte_code, names = code.python_code
+        ny, width = plain.ny, plain.width
+        self.y, self.dy, self.row = np.zeros(ny), np.zeros(ny), np.zeros(width)
+        self.s = np.zeros((C.N_ROWS, width))
+        self.modes = np.zeros(int(code.slot[0, C.META_NSLOT]) + 1, dtype=np.int64)
+        self.mems = np.zeros(int(code.slot[0, C.META_NMEM]) + 1)
+        self.key: tuple[list, list] = ([], [])
+        arrays = {"p": plain.p, "y": self.y, "dy": self.dy, "mems": self.mems, "row": self.row, "s": self.s}
+        namespace = dict(code.objects)
+        namespace.update((key, arrays[array][index]) for key, (array, index) in names.items())
+        exec(byte_code, namespace)
+        self.functions = types.SimpleNamespace(**namespace)
 
 
 class PlainLoop:
@@ -111,90 +169,96 @@ class PlainLoop:
     sample.
 
     The discrete state arrives as the reference engine keeps it (per slot a mode and a memory
-    value) and is laid out flat as the loop functions take it, once per change of it. Every
-    call has work arrays of its own, so a loop may be evaluated from several threads.
+    value) and is laid out flat as the loop functions take it, once per change of it. Each
+    thread has arrays of its own (a :class:`_Frame`), so a loop may be evaluated from several
+    threads; what a call returns is a copy.
     """
 
     def __init__(self, loop):
-        code = generate(loop)
-        module = code.python_module
-        self._eval, self._inputs = module.loop_eval, module.loop_inputs
-        self._values, self._record = module.loop_values, module.loop_record
-        self._sample = module.loop_sample
-        self._measure = module.loop_measure if hasattr(module, "loop_measure") else module.loop_error
-        self._p = packed_parameters(loop)
-        self._shape = (C.N_ROWS, module.WIDTH)
-        self._ny, self._ns = module.NY, len(loop.slots)
+        self.code = code = generate(loop)
+        self.p = packed_parameters(loop)
+        self.ny = len(loop.state_names)
+        self.width = int(code.slot[0, C.META_WIDTH])
+        self._ns = len(loop.slots)
         self._nu = int(getattr(loop.controller, "nu", 1))
         self._adapting = bool(loop.adapting)
-        self._measured = code.measured
-        self._names = code.columns[module.NY:]
+        self._names = code.columns[self.ny:]
         self._elements = tuple(s.element for s in loop.slots)
         self._memory_at = tuple((i, int(code.slot[1 + i, C.SL_MEM_LO]), int(code.slot[1 + i, C.SL_MEM_HI]))
                                 for i in range(self._ns) if code.slot[1 + i, C.SL_MEM_HI] > code.slot[1 + i, C.SL_MEM_LO])
-        self._n_modes, self._n_mems = module.NMODES, module.NMEMS
-        self._state = ([], [], np.zeros(self._n_modes, dtype=np.int64), np.zeros(self._n_mems))
+        self._local = threading.local()
 
-    def discrete(self, modes, mems) -> tuple[np.ndarray, np.ndarray]:
-        """The discrete state (per slot a mode and a memory value) as the loop functions take
-        it: the modes an int array, the memories side by side (made again only when it
-        changes)."""
-        key_modes, key_mems, flat_modes, flat_mems = self._state
-        if key_modes != modes or key_mems != mems:
-            key_modes, key_mems = list(modes), list(mems)
-            flat_modes = np.zeros(self._n_modes, dtype=np.int64)
-            flat_modes[:len(key_modes)] = key_modes
-            flat_mems = np.zeros(self._n_mems)
+    def _frame(self, y, modes=None, mems=None) -> _Frame:
+        """This thread's frame with ``y`` and, unless None, the discrete state (per slot a mode
+        and a memory value) copied in, the work rows cleared."""
+        try:
+            frame = self._local.frame
+        except AttributeError:
+            frame = self._local.frame = _Frame(self)
+        frame.y[:] = y
+        frame.s.fill(0.0)
+        if modes is not None and (frame.key[0] != modes or frame.key[1] != mems):
+            frame.key = (list(modes), list(mems))
+            frame.modes.fill(0)
+            frame.modes[:len(modes)] = modes
+            frame.mems.fill(0.0)
             for i, lo, hi in self._memory_at:
-                flat_mems[lo:hi] = self._elements[i].memory_array(key_mems[i])
-            self._state = (key_modes, key_mems, flat_modes, flat_mems)
-        return flat_modes, flat_mems
+                frame.mems[lo:hi] = self._elements[i].memory_array(mems[i])
+        return frame
 
     def field(self, t, y, modes, mems) -> np.ndarray:
         """dy/dt at (t, y) in the discrete state (modes, mems)."""
-        flat_modes, flat_mems = self.discrete(modes, mems)
-        dy = np.zeros(self._ny)
-        self._eval(t, y, flat_modes, flat_mems, self._p, self._adapting, dy, np.zeros(self._shape))
-        return dy
+        f = self._frame(y, modes, mems)
+        f.dy.fill(0.0)
+        f.functions.loop_eval(t, f.y, f.modes, f.mems, self.p, self._adapting, f.dy, f.s)
+        return f.dy.copy()
 
     def evaluate(self, t, y, modes, mems, rates: bool):
         """(dy, u, v, w, vd) at (t, y) in the discrete state (modes, mems): the derivative,
         the control (an array of the loop's inputs), the slots' inputs and outputs, and the
         slots' input rates (those of the gates and of elements with states only, unless
         ``rates``)."""
-        flat_modes, flat_mems = self.discrete(modes, mems)
-        dy, s = np.zeros(self._ny), np.zeros(self._shape)
-        (self._inputs if rates else self._eval)(t, y, flat_modes, flat_mems, self._p, self._adapting, dy, s)
-        ns = self._ns
-        return dy, s[C.R_U, :self._nu], s[C.R_V, :ns], s[C.R_W, :ns], s[C.R_VD, :ns]
+        f = self._frame(y, modes, mems)
+        f.dy.fill(0.0)
+        call = f.functions.loop_inputs if rates else f.functions.loop_eval
+        call(t, f.y, f.modes, f.mems, self.p, self._adapting, f.dy, f.s)
+        ns, s = self._ns, f.s
+        return (f.dy.copy(), s[C.R_U, :self._nu].copy(), s[C.R_V, :ns].copy(), s[C.R_W, :ns].copy(),
+                s[C.R_VD, :ns].copy())
 
-    def values(self, t, y) -> np.ndarray:
+    def slot_inputs(self, t, y, modes, mems) -> tuple[list[float], list[float]]:
+        """The slots' inputs and their rates along the flow at (t, y) in the discrete state."""
+        f = self._frame(y, modes, mems)
+        f.dy.fill(0.0)
+        f.functions.loop_inputs(t, f.y, f.modes, f.mems, self.p, self._adapting, f.dy, f.s)
+        return f.s[C.R_V, :self._ns].tolist(), f.s[C.R_VD, :self._ns].tolist()
+
+    def values(self, t, y) -> list[float]:
         """The slots' inputs at (t, y) (they do not depend on the discrete state)."""
-        s = np.zeros(self._shape)
-        flat_modes, flat_mems = self._state[2:]
-        self._values(t, y, flat_modes, flat_mems, self._p, s)
-        return s[C.R_V, :self._ns]
+        f = self._frame(y)
+        f.functions.loop_values(t, f.y, f.modes, f.mems, self.p, f.s)
+        return f.s[C.R_V, :self._ns].tolist()
 
     def measured(self, t, y) -> list[np.ndarray]:
         """What the controller measures at (t, y): the error with its noise (the oscillator
         family), or y and z (a state-space plant)."""
-        s = np.zeros(self._shape)
-        self._measure(t, y, self._p, s)
-        return [s[row, :size] for row, size in self._measured]
+        f = self._frame(y)
+        measure = getattr(f.functions, "loop_measure", None) or f.functions.loop_error
+        measure(t, f.y, self.p, f.s)
+        return [f.s[row, :size].copy() for row, size in self.code.measured]
 
     def at_event(self, t, y, events: tuple[str, ...]) -> np.ndarray:
         """The state just after a sampled controller's time ``events`` at t (a copy of ``y``)."""
-        y = np.array(y, dtype=float)
-        self._sample(t, event_bits(events), y, self._p, np.zeros(self._shape))
-        return y
+        f = self._frame(y)
+        f.functions.loop_sample(t, event_bits(events), f.y, self.p, f.s)
+        return f.y.copy()
 
     def outputs(self, t, y, modes, mems) -> dict[str, float]:
         """The named signals of one output sample (besides the states)."""
-        flat_modes, flat_mems = self.discrete(modes, mems)
-        row = np.zeros(self._shape[1])
-        self._record(t, y, flat_modes, flat_mems, self._p, self._adapting, np.zeros(self._ny),
-                     np.zeros(self._shape), row)
-        return dict(zip(self._names, row[self._ny:self._ny + len(self._names)].tolist()))
+        f = self._frame(y, modes, mems)
+        f.row.fill(0.0)
+        f.functions.loop_record(t, f.y, f.modes, f.mems, self.p, self._adapting, f.dy, f.s, f.row)
+        return dict(zip(self._names, f.row[self.ny:self.ny + len(self._names)].tolist()))
 
 
 # --------------------------------------------------------------------------------------------

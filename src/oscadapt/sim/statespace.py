@@ -101,7 +101,7 @@ class StateSpaceLoop(HybridLoop):
     # -- evaluation: the generated loop functions, run as plain Python -----------------------
     def _slot_values(self, t, y):
         """The gates' inputs at (t, y)."""
-        return self._wiring.values(t, np.asarray(y, dtype=float)).tolist()
+        return self._wiring.values(t, np.asarray(y, dtype=float))
 
     def evaluate(self, t, y, modes=(), mems=()):
         """(dy, the gates' inputs, their input rates) at (t, y) in the discrete state."""
@@ -113,8 +113,7 @@ class StateSpaceLoop(HybridLoop):
 
     def slot_inputs(self, t, y, modes, mems):
         """(v, vdot) of the gates."""
-        dy, v, vd = self.evaluate(t, y, modes, mems)
-        return v.tolist(), vd.tolist()
+        return self._wiring.slot_inputs(t, np.asarray(y, dtype=float), modes, mems)
 
     def outputs(self, t, y, modes=(), mems=()) -> dict[str, float]:
         """The named signals of one output sample: the true outputs, the input the loop applied."""
