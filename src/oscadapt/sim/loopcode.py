@@ -366,7 +366,7 @@ class _Writer:
                 "import numpy as np", *([] if python else ["from numba import njit"]), "",
                 "from oscadapt.sim.codes import N_ROWS, " + ", ".join(_WORK_ROWS)]
         if not python:  # plain Python is given the parts (LoopCode.objects)
-            head.append("from oscadapt.sim.fast.kernel import view1, view2, " + ", ".join(_SIGNATURE_NAMES))
+            head.append("from oscadapt.sim.fast.kernel import view1, view2, view_at, " + ", ".join(_SIGNATURE_NAMES))
             for alias, (module, qualname) in self.imports.items():
                 head.append(f"from {module} import {qualname} as {alias}")
         nrt = "" if self.nrt else ", _nrt=False"
@@ -389,11 +389,30 @@ class _Writer:
         for name, sig in DECORATORS.items():
             body = re.sub(rf"@_hot\ndef {name}\(([^)]*)\):\n(    \"\"\"(?:.|\n)*?\"\"\"\n)?",
                           functools.partial(_pointer_function, name, sig, nrt), body)
+        body = "".join(_POINTER_SLICE.sub(_slice_of_pointer, part) if part.startswith("@njit(") else part
+                       for part in re.split(r"(?m)^(?=@)", body))
         # a loop function calling another passes its pointers on
         body = re.sub(rf"(?<![\w.])({'|'.join(DECORATORS)})\(([^)]*)\)",
                       lambda m: f"{m.group(1)}({', '.join(_pointer_argument(a) for a in m.group(2).split(', '))})",
                       body)
         return "\n".join(head) + "\n" + body + "\n"
+
+
+#: A constant slice of an array a compiled loop function was passed (``y[0:2]``, ``s[R_X, 0:2]``,
+#: ``s[R_X]``): :func:`_slice_of_pointer` takes it from the pointer.
+_POINTER_SLICE = re.compile(r"(?<![\w.])(?:(y|p|dy|mems|row)\[(\d+):(\d+)\]|s\[(R_\w+)(?:, (\d+):(\d+))?\])")
+
+
+def _slice_of_pointer(match: re.Match) -> str:
+    """The slice of :data:`_POINTER_SLICE` as a view at the pointer (:func:`.kernel.view_at`):
+    numba lowers slicing an array's view into many more instructions, which made most of a
+    new loop structure's compile time."""
+    array, lo, hi, row, row_lo, row_hi = match.groups()
+    if array is not None:
+        return f"view_at({array}_, {lo}, {int(hi) - int(lo)})"
+    if row_lo is not None:
+        return f"view_at(s_, {row} * WIDTH + {row_lo}, {int(row_hi) - int(row_lo)})"
+    return f"view_at(s_, {row} * WIDTH, WIDTH)"
 
 
 def _pointer_argument(name: str) -> str:

@@ -107,7 +107,7 @@ COMPILED_FROM = ("sim/fast/kernel.py", "sim/transitions.py", "sim/fast/transitio
                  "sim/fast/stepsize.py", "sim/fast/steppers.py", "sim/fast/dense.py",
                  "sim/fast/events.py", "sim/codes.py", "sim/guard_model.py", "hybrid.py",
                  "jitable.py")
-COMPILED_FROM_DIGEST = "5ccbf045825af2e8"
+COMPILED_FROM_DIGEST = "2c549f0add07f0bb"
 
 
 def compiled_from_digest() -> str:

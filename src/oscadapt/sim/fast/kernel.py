@@ -93,6 +93,22 @@ def view1(typingctx, ptr, n):
 
 
 @intrinsic
+def view_at(typingctx, ptr, offset, n):
+    """The ``n`` values from ``ptr[offset]`` on as a 1-d array: a loop function's constant
+    slice of an array it was passed (cheaper to compile than slicing the array's view)."""
+    if not isinstance(ptr, types.CPointer):
+        return None
+    arrty = types.Array(ptr.dtype, 1, "C")
+
+    def codegen(context, builder, signature, args):
+        data = builder.gep(args[0], [context.cast(builder, args[1], signature.args[1], types.intp)])
+        dims = [context.cast(builder, args[2], signature.args[2], types.intp)]
+        return _populate(context, builder, arrty, data, dims)
+
+    return arrty(ptr, offset, n), codegen
+
+
+@intrinsic
 def view2(typingctx, ptr, n, m):
     """The memory at ``ptr`` as an (n, m) C-ordered array (the integrator owns it)."""
     if not isinstance(ptr, types.CPointer):
