@@ -124,3 +124,30 @@ def test_what_a_call_returns_is_its_own():
     loop.derivative(1.0, 2 * y, modes, mems)
     np.testing.assert_array_equal(first, kept)
     assert packed_parameters(loop).size == generate(loop).n_params
+
+
+def _pendulum(t, x, u, params):
+    return np.array([x[1], -params["g_l"] * np.sin(x[0]) - params["c"] * x[1] + params["b"] * u[0]])
+
+
+def _pendulum_z(t, x, params):
+    return np.array([x[0] + 0.5 * x[1]])
+
+
+def test_two_python_plants_of_one_structure_each_take_their_own_parameters():
+    """A plain-Python CallablePlant's f takes its dict: loops of the same structure (the same
+    f) with other values give the field of their own values."""
+    from oscadapt.control import theorem1
+    from oscadapt.plants import CallablePlant
+    from oscadapt.sim import StateSpaceLoop
+
+    ctrl = theorem1(M=[[1.0]], Gamma=[[4.0]], Lambda=np.diag([3.0, 3.0]), lam=2.0)
+    loops = [StateSpaceLoop(CallablePlant(_pendulum, n_states=2, params={"g_l": g, "c": 0.3, "b": 2.0},
+                                          performance=_pendulum_z), ctrl)
+             for g in (4.0, 9.0)]
+    assert generate(loops[0]) is generate(loops[1]) and generate(loops[0]).refused
+    y = np.zeros(len(loops[0].state_names))
+    y[:2] = (0.5, 0.0)
+    for loop, g in zip(loops, (4.0, 9.0)):
+        dy = loop.derivative(0.0, y)
+        assert dy[1] == pytest.approx(-g * np.sin(0.5) + 2.0 * loop.outputs(0.0, y)["u"])

@@ -157,7 +157,7 @@ class _Frame:
         self.mems = np.zeros(int(code.slot[0, C.META_NMEM]) + 1)
         self.key: tuple[list, list] = ([], [])
         arrays = {"p": plain.p, "y": self.y, "dy": self.dy, "mems": self.mems, "row": self.row, "s": self.s}
-        namespace = dict(code.objects)
+        namespace = dict(code.objects, _F_params=plain.plant_params)
         namespace.update((key, arrays[array][index]) for key, (array, index) in names.items())
         exec(byte_code, namespace)
         self.functions = types.SimpleNamespace(**namespace)
@@ -177,6 +177,7 @@ class PlainLoop:
     def __init__(self, loop):
         self.code = code = generate(loop)
         self.p = packed_parameters(loop)
+        self.plant_params = getattr(loop.plant, "params", None)  # a CallablePlant's, as its f takes them
         self.ny = len(loop.state_names)
         self.width = int(code.slot[0, C.META_WIDTH])
         self._ns = len(loop.slots)
@@ -809,8 +810,7 @@ def _callable_plant(w: "_Writer", plant: CallablePlant, x: str, uv: str, npl: in
         w.refuse("the fast engine runs a CallablePlant only when f (and output, performance) "
                  "are numba.njit functions; use engine='reference'")
         w.order.append(plant)
-        params = "_F_params"
-        w.objects[params] = plant.params
+        params = "_F_params"  # each loop's own dict (:class:`_Frame`), not the structure's
     w.nrt = True  # the user's functions return new arrays
     field = (f"dx = {w.function(plant.f, 'F0')}(t, {x}, {uv}, {params})\n"
              f"    for k in range({npl}):\n        dy[k] = dx[k]")
