@@ -541,6 +541,9 @@ def test_callable_plant_errors():
             CallablePlant(lambda t, x, u, p: x, **kwargs)
     with pytest.raises(ParameterError, match=r"(?s)^names = .*2 state names"):
         CallablePlant(lambda t, x, u, p: x, 2, names=("a",))
+    for names in (("a", "b\nimport os"), ("a", ""), ("a", 3)):  # a line break would end a comment of the generated code
+        with pytest.raises(ParameterError, match=r"(?s)^names = .*printable characters"):
+            CallablePlant(lambda t, x, u, p: x, 2, names=names)
 
 
 # --------------------------------------------------------------------------------------------

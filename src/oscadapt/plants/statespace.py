@@ -189,6 +189,10 @@ class CallablePlant:
         names = self.names or tuple(f"x{i + 1}" for i in range(self.n_states))
         if len(names) != self.n_states:
             raise ParameterError("names", self.names, f"{self.n_states} state names")
+        for name in names:  # they name columns, and the generated loop code's comments
+            if not isinstance(name, str) or not name.strip() or not name.isprintable():
+                raise ParameterError("names", self.names, "state names of printable characters "
+                                     "(no line breaks or other control characters)")
         object.__setattr__(self, "state_names", tuple(names))
         if self.compiled:
             values = [check_real(f"params.{k}", v) for k, v in dict(self.params).items()]
