@@ -331,9 +331,12 @@ def test_sigint_mid_sweep_exits_130_leaves_whole_chunks_and_resumes(tmp_path):
     import time
 
     out = tmp_path / "i"
+    # 500 chunks of one run each (about 20 ms a chunk here: 10 s in all), so the sweep cannot
+    # finish between the second chunk and the signal (with 200 runs in chunks of 5 it once did,
+    # on a loaded machine)
     argv = [sys.executable, "-c", "import signal, sys; signal.signal(signal.SIGINT, "
             "signal.default_int_handler); from oscadapt.cli import main; sys.exit(main(sys.argv[1:]))",
-            "sweep", HS, "--grid", "controller.p=0.5:4:200", "--chunk", "5", "--out", str(out)]
+            "sweep", HS, "--grid", "controller.p=0.5:4:500", "--chunk", "1", "--out", str(out)]
     proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
     while not (out / "chunks").is_dir() or len(list((out / "chunks").iterdir())) < 2:
@@ -342,8 +345,10 @@ def test_sigint_mid_sweep_exits_130_leaves_whole_chunks_and_resumes(tmp_path):
     proc.send_signal(signal.SIGINT)
     assert proc.wait(60) == 130 and proc.stderr.read().strip() == "oscadapt: interrupted"
     assert not [p for p in out.rglob("*") if p.name.endswith(".tmp")]
-    ds = oa.sweep(HS, grid={"controller.p": "0.5:4:200"}, chunk=5, out=out)
-    assert ds.identical(oa.sweep(HS, grid={"controller.p": "0.5:4:200"}))
+    done = len(list((out / "chunks").iterdir()))
+    assert 2 <= done < 500
+    ds = oa.sweep(HS, grid={"controller.p": "0.5:4:500"}, chunk=1, out=out)
+    assert ds.identical(oa.sweep(HS, grid={"controller.p": "0.5:4:500"}))
 
 
 @pytest.mark.parametrize("text", ["[1, 2]", "null", "{}", '{"scenario": 1}', "7", '"sweep"',
