@@ -65,6 +65,24 @@ class HybridLoop:
 
         return PlainLoop(self)
 
+    # -- evaluation: the generated loop functions, run as plain Python -----------------------
+    def _slot_values(self, t, y):
+        """The slots' inputs at (t, y) (they do not depend on the modes)."""
+        return self._wiring.values(t, np.asarray(y, dtype=float))
+
+    def derivative(self, t, y, modes=(), mems=()) -> np.ndarray:
+        """dy/dt at (t, y) in the discrete state (modes, mems)."""
+        return self._wiring.field(t, np.asarray(y, dtype=float), modes, mems)
+
+    def slot_inputs(self, t, y, modes, mems):
+        """(v, vdot) of every slot: inputs and their rates along the flow."""
+        return self._wiring.slot_inputs(t, np.asarray(y, dtype=float), modes, mems)
+
+    def outputs(self, t, y, modes=(), mems=()) -> dict[str, float]:
+        """The named signals of one output sample (the true outputs; the input the loop
+        applied)."""
+        return self._wiring.outputs(t, np.asarray(y, dtype=float), modes, mems)
+
     def measured(self, t, y) -> list[np.ndarray]:
         """What the controller measures at (t, y), noise included: the error [x1, x2] (the
         oscillator family), or y and z (a state-space plant)."""
@@ -238,28 +256,10 @@ class ClosedLoop(HybridLoop):
         y0 = np.array([float(initial.get(name, 0.0)) for name in self.state_names[:n]])
         return np.concatenate([y0, self.sample_initial(y0)])
 
-    # -- evaluation: the generated loop functions, run as plain Python -----------------------
-    def _slot_values(self, t, y):
-        """The elements' inputs at (t, y) (they do not depend on the modes)."""
-        return self._wiring.values(t, np.asarray(y, dtype=float))
-
+    # -- evaluation (the rest is HybridLoop's) ---------------------------------------------
     def evaluate(self, t, y, modes, mems, rates: bool = False):
         """(dy, u, v, w, vd) at (t, y) in the discrete state (modes, mems): the derivative, the
         control, the slots' inputs and outputs, and the slots' input rates (those of the gates
         and of elements with states only, unless ``rates``)."""
         dy, u, v, w, vd = self._wiring.evaluate(t, np.asarray(y, dtype=float), modes, mems, rates)
         return dy, float(u[0]), v, w, vd
-
-    def derivative(self, t, y, modes, mems) -> np.ndarray:
-        """dy/dt at (t, y) in the discrete state (modes, mems)."""
-        return self._wiring.field(t, np.asarray(y, dtype=float), modes, mems)
-
-    def slot_inputs(self, t, y, modes, mems):
-        """(v, vdot) of every slot: inputs and their rates along the flow."""
-        return self._wiring.slot_inputs(t, np.asarray(y, dtype=float), modes, mems)
-
-    def outputs(self, t, y, modes, mems) -> dict[str, float]:
-        """The named signals of one output sample."""
-        return self._wiring.outputs(t, np.asarray(y, dtype=float), modes, mems)
-
-

@@ -98,23 +98,8 @@ class StateSpaceLoop(HybridLoop):
     def _element_offset(self) -> int:
         return len(self.state_names)
 
-    # -- evaluation: the generated loop functions, run as plain Python -----------------------
-    def _slot_values(self, t, y):
-        """The gates' inputs at (t, y)."""
-        return self._wiring.values(t, np.asarray(y, dtype=float))
-
+    # -- evaluation (the rest is HybridLoop's) ---------------------------------------------
     def evaluate(self, t, y, modes=(), mems=()):
         """(dy, the gates' inputs, their input rates) at (t, y) in the discrete state."""
         dy, _, v, _, vd = self._wiring.evaluate(t, np.asarray(y, dtype=float), modes, mems, False)
         return dy, v, vd
-
-    def derivative(self, t, y, modes=(), mems=()) -> np.ndarray:
-        return self._wiring.field(t, np.asarray(y, dtype=float), modes, mems)
-
-    def slot_inputs(self, t, y, modes, mems):
-        """(v, vdot) of the gates."""
-        return self._wiring.slot_inputs(t, np.asarray(y, dtype=float), modes, mems)
-
-    def outputs(self, t, y, modes=(), mems=()) -> dict[str, float]:
-        """The named signals of one output sample: the true outputs, the input the loop applied."""
-        return self._wiring.outputs(t, np.asarray(y, dtype=float), modes, mems)
