@@ -116,30 +116,62 @@ class _Here:
         return self._Done(fn(*args))
 
 
+def _compile_ahead(tasks: list[tuple[str, str]], first: tuple[str, str]) -> None:
+    """Compile the loop structures of ``tasks``, each once, but not that of ``first``: the work
+    of a process forked while this one's first run compiles the integrator, so that the
+    workers later load the structures from the cache. A task whose loop cannot be compiled is
+    left to its run, which says why. It stops when the process that forked it is gone."""
+    _ignore_interrupts()
+    warnings.simplefilter("ignore")
+    parent = os.getppid()
+    from .sim.fast import codegen
+
+    def structure(task: tuple[str, str]):
+        return codegen.compiled(load_scenario(task[0]).variant(task[1]).schedule().segments[0].loop)
+
+    done = set()
+    for k, task in enumerate([first, *tasks]):
+        if os.getppid() != parent:
+            return
+        try:
+            code = structure(task)
+            if codegen.key(code) not in done:
+                done.add(codegen.key(code))
+                if k > 0:
+                    codegen.module(code)
+        except Exception:  # noqa: BLE001 -- its run raises it again, with its message
+            continue
+
+
 def _experiments(ids: list[str], engine: str, figures: bool, jobs: int) -> Iterator[_Experiment]:
     """The experiments in the order of ``ids``, each run of each a task of its own: with
     ``jobs`` > 1 they are spread over that many worker processes (one long experiment's
     variants run side by side), and each figure is drawn by a worker as soon as its runs are
     in. With the fast engine the first run is made in this process before the workers start (it
     compiles or loads the integrator, which the forked workers then share); a Ctrl-C here stops
-    the workers."""
+    the workers. Meanwhile a process of its own compiles the other runs' loop structures on
+    another core (:func:`_compile_ahead`)."""
     scenarios = [load_scenario(sid) for sid in ids]
     tasks = [(sc.id, v) for sc in scenarios for v in ["main", *sc.variant_names]]
-    pending = {tasks[0]: _Here._Done(_run(*tasks[0], engine))} if engine == "fast" else {}
+    methods = multiprocessing.get_all_start_methods()
+    context = multiprocessing.get_context("fork" if "fork" in methods else None)
+    ahead = None
+    if engine == "fast" and jobs > 1 and len(tasks) > 2 and "fork" in methods:
+        ahead = context.Process(target=_compile_ahead, args=(tasks[1:], tasks[0]), daemon=True)
+        ahead.start()
     pool = None
-    if jobs > 1 and len(tasks) - len(pending) > 1:
-        methods = multiprocessing.get_all_start_methods()
-        context = multiprocessing.get_context("fork" if "fork" in methods else None)
-        # the workers' garbage collector leaves alone what they inherit (the imported
-        # libraries: a full collection walks them all, about 0.1 s each time); this process's
-        # collector takes its objects back at once
-        gc.freeze()
-        try:
-            pool = context.Pool(min(jobs, len(tasks) - len(pending)), initializer=_ignore_interrupts)
-        finally:
-            gc.unfreeze()
-    runner = pool if pool is not None else _Here()
     try:
+        pending = {tasks[0]: _Here._Done(_run(*tasks[0], engine))} if engine == "fast" else {}
+        if jobs > 1 and len(tasks) - len(pending) > 1:
+            # the workers' garbage collector leaves alone what they inherit (the imported
+            # libraries: a full collection walks them all, about 0.1 s each time); this
+            # process's collector takes its objects back at once
+            gc.freeze()
+            try:
+                pool = context.Pool(min(jobs, len(tasks) - len(pending)), initializer=_ignore_interrupts)
+            finally:
+                gc.unfreeze()
+        runner = pool if pool is not None else _Here()
         pending.update({task: runner.apply_async(_run, (*task, engine))
                         for task in tasks if task not in pending})
         ready = None  # the previous experiment, waiting for its figure
@@ -157,6 +189,9 @@ def _experiments(ids: list[str], engine: str, figures: bool, jobs: int) -> Itera
         if pool is not None:
             pool.terminate()
             pool.join()
+        if ahead is not None:
+            ahead.terminate()
+            ahead.join()
 
 
 def reproduce(out: str | Path, engine: str = "reference", ids: list[str] | None = None,

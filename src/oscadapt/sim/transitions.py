@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import types
 
+import numpy as np
+
 from ..hybrid import (
     SLIDE, carried_past, crosses_at_once, equivalent_value, fd_step, guard_offset, on_surface,
     slide_kept,
@@ -435,7 +437,9 @@ def fire_pending(jumps, m, t, y, modes, mems, log, nev):
             i, j, target = coincident(m, t, y, modes, mems)
         if i < 0:
             break
-        nev = fire(m, i, j, target, True, t, y, modes, mems, log, nev)
+        # a bool, not the literal True: compiled, a literal would type fire (and switch) a
+        # second time, beside the integrator's call with a computed flag
+        nev = fire(m, i, j, target, np.bool_(True), t, y, modes, mems, log, nev)
     return nev
 
 

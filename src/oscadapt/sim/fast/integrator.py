@@ -107,7 +107,7 @@ COMPILED_FROM = ("sim/fast/kernel.py", "sim/transitions.py", "sim/fast/transitio
                  "sim/fast/stepsize.py", "sim/fast/steppers.py", "sim/fast/dense.py",
                  "sim/fast/events.py", "sim/codes.py", "sim/guard_model.py", "hybrid.py",
                  "jitable.py")
-COMPILED_FROM_DIGEST = "2c549f0add07f0bb"
+COMPILED_FROM_DIGEST = "5350353e8c6b99f3"
 
 
 def compiled_from_digest() -> str:
@@ -241,7 +241,7 @@ def _switch_at(ie, evs, t, y, modes, mems, m, log, nev, same_time, last_event_t,
     nev = fire(m, evs[ie, 0], evs[ie, 1], evs[ie, 4], evs[ie, 2] == EV_GUARD, t, y, modes, mems,
                log, nev)
     # guards crossed at the same instant
-    nev = fire_pending(False, m, t, y, modes, mems, log, nev)
+    nev = fire_pending(np.bool_(False), m, t, y, modes, mems, log, nev)
     same_time = switches_at_instant(t, last_event_t, same_time)
     if is_zeno(same_time):
         status = STATUS_ZENO
@@ -267,7 +267,7 @@ def _enter_segment(seg, t, y, ip, modes, mems, m, log, nev, bound):
             return True, nev
         reconcile(m, t, y, modes, mems)
     if ip[seg, IP_RECONCILE] or ip[seg, IP_EVENTS]:
-        nev = fire_pending(True, m, t, y, modes, mems, log, nev)
+        nev = fire_pending(np.bool_(True), m, t, y, modes, mems, log, nev)
     return False, nev
 
 
@@ -339,7 +339,9 @@ def _run(r, ctx, given, kept, work, signals):
     short = 0
     # the counters and the flag passed to helpers start as variables of their types, not as
     # literals (a literal 0 or False types the first calls with Literal[int](0) or
-    # Literal[bool](False) and compiles each of those helpers twice)
+    # Literal[bool](False) and compiles each of those helpers twice); so are the flags that
+    # _switch_at, _enter_segment and a step's event pass on (np.bool_: fire_pending and _record
+    # were compiled twice, about 5 s of a cold start)
     ks = np.int64(0)
     nev = np.int64(0)
     last_event_t = -np.inf
@@ -388,7 +390,7 @@ def _run(r, ctx, given, kept, work, signals):
                 h = h_next
                 continue
             dense = _interpolant(step, meth)
-            ks = _record(r, ks, te, False, dense, vf, rec)
+            ks = _record(r, ks, te, np.bool_(False), dense, vf, rec)
             _dense(dense, te, ytmp)
             t = te
             finite = _copy_finite(ytmp, y)

@@ -1,0 +1,51 @@
+"""A cold ``reproduce --engine fast`` compiles the other runs' loop structures in a process of
+their own while its first run compiles the integrator: that process compiles each structure
+once, not the first run's, skips what cannot be compiled, and never compiles the integrator."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+
+def _python(code: str, env: dict) -> str:
+    out = subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True,
+                         text=True, timeout=900, env={**os.environ, **env})
+    assert out.returncode == 0, out.stderr
+    return out.stdout.strip().splitlines()[-1]
+
+
+def test_the_loop_compiler_imports_without_the_integrator():
+    out = _python("""
+        import sys
+        import oscadapt.sim.fast.codegen
+        print("oscadapt.sim.fast.integrator" in sys.modules)
+    """, {})
+    assert out == "False"
+
+
+def test_compiling_ahead_compiles_each_other_structure_once_and_skips_what_fails(tmp_path):
+    out = _python("""
+        import json, sys
+        from oscadapt.reproduce import _compile_ahead
+        from oscadapt.scenarios import load_scenario
+        from oscadapt.sim.fast import codegen
+
+        first = ("hardening-spring", "main")
+        _compile_ahead([("deadzone-stiffness", "main"), ("no-such-scenario", "main"), first,
+                        ("deadzone-stiffness", "main")], first)
+        def name(sid):
+            loop = load_scenario(sid).schedule().segments[0].loop
+            return "loop_" + codegen.key(codegen.compiled(loop)) + ".py"
+        folder = codegen.cache_dir()
+        print(json.dumps({"files": sorted(p.name for p in folder.glob("loop_*.py")),
+                          "deadzone": name("deadzone-stiffness"), "first": name("hardening-spring"),
+                          "integrator": "oscadapt.sim.fast.integrator" in sys.modules}))
+    """, {"OSCADAPT_CACHE_DIR": str(tmp_path / "cache"), "NUMBA_CACHE_DIR": str(tmp_path / "numba")})
+    got = json.loads(out)
+    assert got["files"] == [got["deadzone"]]
+    assert got["first"] != got["deadzone"]
+    assert got["integrator"] is False
