@@ -49,3 +49,15 @@ def test_compiling_ahead_compiles_each_other_structure_once_and_skips_what_fails
     assert got["files"] == [got["deadzone"]]
     assert got["first"] != got["deadzone"]
     assert got["integrator"] is False
+
+
+def test_compiling_ahead_leaves_alone_what_the_cache_holds(tmp_path):
+    env = {"OSCADAPT_CACHE_DIR": str(tmp_path / "cache"), "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+    code = """
+        import sys
+        from oscadapt.reproduce import _compile_ahead
+        _compile_ahead([("deadzone-stiffness", "main")], ("hardening-spring", "main"))
+        print(sorted(m for m in sys.modules if m.startswith("oscadapt_loop_")))
+    """
+    first, again = _python(code, env), _python(code, env)
+    assert first.startswith("['oscadapt_loop_") and again == "[]"

@@ -117,10 +117,11 @@ class _Here:
 
 
 def _compile_ahead(tasks: list[tuple[str, str]], first: tuple[str, str]) -> None:
-    """Compile the loop structures of ``tasks``, each once, but not that of ``first``: the work
-    of a process forked while this one's first run compiles the integrator, so that the
-    workers later load the structures from the cache. A task whose loop cannot be compiled is
-    left to its run, which says why. It stops when the process that forked it is gone."""
+    """Compile the loop structures of ``tasks``, each once, but not that of ``first`` nor those
+    in the cache already: the work of a process forked while this one's first run compiles the
+    integrator, so that the workers later load the structures from the cache. A task whose
+    loop cannot be compiled is left to its run, which says why. It stops when the process that
+    forked it is gone."""
     _ignore_interrupts()
     warnings.simplefilter("ignore")
     parent = os.getppid()
@@ -137,7 +138,7 @@ def _compile_ahead(tasks: list[tuple[str, str]], first: tuple[str, str]) -> None
             code = structure(task)
             if codegen.key(code) not in done:
                 done.add(codegen.key(code))
-                if k > 0:
+                if k > 0 and not codegen.in_cache(code):
                     codegen.module(code)
         except Exception:  # noqa: BLE001 -- its run raises it again, with its message
             continue

@@ -230,6 +230,17 @@ def _reached_sources(source: str) -> list[str]:
     return texts
 
 
+def _module_path(folder: Path, key: str) -> Path:
+    return folder / f"loop_{key}.py"
+
+
+def in_cache(code: LoopCode) -> bool:
+    """Whether the cache folder holds ``code``'s module already: written by an earlier
+    process, which compiled it (numba's cache of it lies beside it, or under
+    ``NUMBA_CACHE_DIR``)."""
+    return _module_path(cache_dir(), key(code)).is_file()
+
+
 def _write_module(folder: Path, key: str, text: str) -> Path:
     """``folder/loop_<key>.py`` holding ``text``: written (atomically, by way of a file of this
     process's own) unless it holds it already.
@@ -241,7 +252,7 @@ def _write_module(folder: Path, key: str, text: str) -> Path:
         than a file (a folder, say: it is left as it is).
     """
     folder.mkdir(parents=True, exist_ok=True)
-    path = folder / f"loop_{key}.py"
+    path = _module_path(folder, key)
     if path.is_file() and not path.is_symlink():
         try:
             if path.read_text(encoding="utf-8") == text:
