@@ -1,14 +1,19 @@
 """A cold ``reproduce --engine fast`` compiles the other runs' loop structures in a process of
 their own while its first run compiles the integrator: that process compiles each structure
-once, not the first run's, skips what cannot be compiled, and never compiles the integrator."""
+once, not the first run's nor those the cache holds, skips what cannot be compiled, never
+compiles the integrator, and is stopped with the command by Ctrl-C."""
 
 from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import textwrap
+import time
+
+import pytest
 
 
 def _python(code: str, env: dict) -> str:
@@ -61,3 +66,41 @@ def test_compiling_ahead_leaves_alone_what_the_cache_holds(tmp_path):
     """
     first, again = _python(code, env), _python(code, env)
     assert first.startswith("['oscadapt_loop_") and again == "[]"
+
+
+def _running(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_ctrl_c_while_the_integrator_compiles_stops_the_process_compiling_ahead(tmp_path):
+    env = {**os.environ, "OSCADAPT_CACHE_DIR": str(tmp_path / "cache"),
+           "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+    proc = subprocess.Popen([sys.executable, "-m", "oscadapt", "reproduce", "--engine", "fast",
+                             "--out", str(tmp_path / "out")], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    children: list[int] = []
+    for _ in range(300):
+        children = [int(p) for p in os.listdir("/proc") if p.isdigit() and _parent(int(p)) == proc.pid]
+        if children or proc.poll() is not None:
+            break
+        time.sleep(0.1)
+    assert children, "no process compiles ahead"
+    time.sleep(2.0)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines()[-1] == "oscadapt: interrupted" and "Traceback" not in err
+    assert not any(_running(c) for c in children)
+
+
+def _parent(pid: int) -> int:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return int(f.read().rsplit(")", 1)[1].split()[1])
+    except (FileNotFoundError, ProcessLookupError, ValueError, IndexError):
+        return -1
