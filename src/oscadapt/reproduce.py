@@ -136,8 +136,9 @@ def _compile_ahead(tasks: list[tuple[str, str]], first: tuple[str, str]) -> None
             return
         try:
             code = structure(task)
-            if codegen.key(code) not in done:
-                done.add(codegen.key(code))
+            name = codegen.key(code)
+            if name not in done:
+                done.add(name)
                 if k > 0 and not codegen.in_cache(code):
                     codegen.module(code)
         except Exception:  # noqa: BLE001 -- its run raises it again, with its message

@@ -22,7 +22,7 @@ register_helpers()  # the declared methods' helpers, compiled into the code that
 __all__ = ["BatchSummary", "simulate_fast", "simulate_many"]
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> object:
     """The engine's entry points, imported (and the integrator compiled) on first use."""
     if name in ("BatchSummary", "simulate_many"):
         from . import batch

@@ -340,8 +340,8 @@ def _run(r, ctx, given, kept, work, signals):
     # the counters and the flag passed to helpers start as variables of their types, not as
     # literals (a literal 0 or False types the first calls with Literal[int](0) or
     # Literal[bool](False) and compiles each of those helpers twice); so are the flags that
-    # _switch_at, _enter_segment and a step's event pass on (np.bool_: fire_pending and _record
-    # were compiled twice, about 5 s of a cold start)
+    # _switch_at, _enter_segment and a step's event pass on (np.bool_: with literals, numba's
+    # compile log showed fire_pending, fire, switch and _record compiled twice)
     ks = np.int64(0)
     nev = np.int64(0)
     last_event_t = -np.inf
