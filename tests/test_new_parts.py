@@ -229,8 +229,10 @@ def test_an_edit_of_what_the_integrator_compiles_in_stops_its_import(tmp_path, e
     path = copy / "oscadapt" / edited
     path.write_text(path.read_text() + "\n# an edit\n")
     env = {**os.environ, "PYTHONPATH": str(copy), "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
-    out = subprocess.run([sys.executable, "-c", "import oscadapt.sim.fast"], env=env,
-                         capture_output=True, text=True, timeout=300)
+    # the fast engine's entry point imports the integrator (importing the package alone does
+    # not: a loop structure compiles without it)
+    out = subprocess.run([sys.executable, "-c", "from oscadapt.sim.fast import simulate_fast"],
+                         env=env, capture_output=True, text=True, timeout=300)
     assert out.returncode != 0
     assert "set COMPILED_FROM_DIGEST = '" in out.stderr and edited in out.stderr
 

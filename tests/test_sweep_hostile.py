@@ -339,14 +339,18 @@ def test_sigint_mid_sweep_exits_130_leaves_whole_chunks_and_resumes(tmp_path):
             "sweep", HS, "--grid", "controller.p=0.5:4:500", "--chunk", "1", "--out", str(out)]
     proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
-    while not (out / "chunks").is_dir() or len(list((out / "chunks").iterdir())) < 2:
+
+    def written() -> int:  # whole chunks (a chunk being written is a .tmp file, removed by Ctrl-C)
+        return len(list((out / "chunks").glob("*.npz"))) if (out / "chunks").is_dir() else 0
+
+    while written() < 2:
         assert time.monotonic() < deadline and proc.poll() is None
         time.sleep(0.05)
     proc.send_signal(signal.SIGINT)
     assert proc.wait(60) == 130 and proc.stderr.read().strip() == "oscadapt: interrupted"
     assert not [p for p in out.rglob("*") if p.name.endswith(".tmp")]
-    done = len(list((out / "chunks").iterdir()))
-    assert 2 <= done < 500
+    done = written()
+    assert 2 <= done < 500 and done == len(list((out / "chunks").iterdir()))
     ds = oa.sweep(HS, grid={"controller.p": "0.5:4:500"}, chunk=1, out=out)
     assert ds.identical(oa.sweep(HS, grid={"controller.p": "0.5:4:500"}))
 
