@@ -68,12 +68,14 @@ def test_compiling_ahead_leaves_alone_what_the_cache_holds(tmp_path):
     assert first.startswith("['oscadapt_loop_") and again == "[]"
 
 
-def _running(pid: int) -> bool:
+def _stat(pid: int) -> list[str]:
+    """The fields of /proc/PID/stat after the command's name (state, parent, ...); [] when the
+    process is gone."""
     try:
         with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except FileNotFoundError:
-        return False
+            return f.read().rsplit(")", 1)[1].split()
+    except (FileNotFoundError, ProcessLookupError, IndexError):
+        return []
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
@@ -85,7 +87,7 @@ def test_ctrl_c_while_the_integrator_compiles_stops_the_process_compiling_ahead(
                             stderr=subprocess.PIPE, text=True)
     children: list[int] = []
     for _ in range(300):
-        children = [int(p) for p in os.listdir("/proc") if p.isdigit() and _parent(int(p)) == proc.pid]
+        children = [int(p) for p in os.listdir("/proc") if p.isdigit() and _stat(int(p))[1:2] == [str(proc.pid)]]
         if children or proc.poll() is not None:
             break
         time.sleep(0.1)
@@ -95,12 +97,5 @@ def test_ctrl_c_while_the_integrator_compiles_stops_the_process_compiling_ahead(
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     assert err.strip().splitlines()[-1] == "oscadapt: interrupted" and "Traceback" not in err
-    assert not any(_running(c) for c in children)
+    assert not any(_stat(c)[:1] not in ([], ["Z"]) for c in children)  # gone, or a zombie
 
-
-def _parent(pid: int) -> int:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return int(f.read().rsplit(")", 1)[1].split()[1])
-    except (FileNotFoundError, ProcessLookupError, ValueError, IndexError):
-        return -1
