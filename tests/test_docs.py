@@ -312,11 +312,7 @@ ASSUMPTIONS: list[tuple[str, str, str, Callable[[dict], float]]] = [
      lambda r: _variant_run("input-relay", "relay-M1", {"solver.divergence_bound": 1e8}).t_stop),
     ("with 1e12 at t = 6.99", "6.99", "input-relay",
      lambda r: _variant_run("input-relay", "relay-M1", {"solver.divergence_bound": 1e12}).t_stop),
-    ("phi ends at -0.72 at rtol 1e-6", "-0.72", "input-deadzone",
-     lambda r: _variant_run("input-deadzone", "main", UNBOUNDED_STEP)["phi"][-1]),
-    ("after 59 switches", "59", "input-deadzone",
-     lambda r: _variant_run("input-deadzone", "main", UNBOUNDED_STEP).diagnostics["events"]),
-    ("instead of -0.50", "-0.50", "input-deadzone", lambda r: r["main"]["phi"][-1]),
+    ("far from -0.50", "-0.50", "input-deadzone", lambda r: r["main"]["phi"][-1]),
     ("with atol 1e-14, or max_step 0.05, the 37 switches", "37", "input-deadzone",
      lambda r: _variant_run("input-deadzone", "main", {**UNBOUNDED_STEP, "solver.atol": 1e-14}).diagnostics["events"]),
     ("with atol 1e-14, or max_step 0.05, the 37 switches", "37", "input-deadzone",
@@ -354,10 +350,10 @@ def _assert_written(number: str, value: float, words: str) -> None:
 UNBOUNDED_STEP = {"solver.rtol": 1e-6, "solver.max_step": 1e9}
 
 
-def _variant_run(sid: str, variant: str, overrides: dict):
+def _variant_run(sid: str, variant: str, overrides: dict, engine: str = "reference"):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", oa.DivergenceWarning)
-        return oa.simulate(oa.load_scenario(sid).variant(variant).with_overrides(overrides))
+        return oa.simulate(oa.load_scenario(sid).variant(variant).with_overrides(overrides), engine=engine)
 
 
 def _claim(r: dict, sid: str, claim_id: str) -> float:
@@ -371,6 +367,19 @@ def test_assumptions_numbers_are_measured(words, number, sid, how):
     text = " ".join((ROOT / "docs" / "assumptions.md").read_text(encoding="utf-8").split())
     assert words in text, f"docs/assumptions.md no longer says {words!r}: update ASSUMPTIONS"
     _assert_written(number, float(how(runs(sid))), words)
+
+
+@pytest.mark.parametrize("engine", ["reference", "fast"])
+def test_input_deadzone_with_long_steps_ends_far_from_the_truth(engine):
+    """docs/assumptions.md: at rtol 1e-6 without its max_step, input-deadzone's long steps carry
+    u across the deadzone's edge again and again, in both engines: phi ends far from the
+    truth's -0.50 after more than its 37 switches (where, and after how many, depends on the
+    machine's rounding: only that is checked)."""
+    text = " ".join((ROOT / "docs" / "assumptions.md").read_text(encoding="utf-8").split())
+    assert "at rtol 1e-6 phi ends far from -0.50, after more switches than the 37 of the truth, in both engines" in text
+    run = _variant_run("input-deadzone", "main", UNBOUNDED_STEP, engine)
+    assert abs(run["phi"][-1] + 0.5) > 0.1 and run.diagnostics["events"] > 37, \
+        (run["phi"][-1], run.diagnostics["events"])
 
 
 def test_readme_marked_numbers_are_the_timings_files():
