@@ -35,11 +35,11 @@ class ChatteringRelay(IdealRelay):
     slides = False
 
 
-def _schedule() -> Schedule:
+def _schedule(r0: float = 1.0, rtol: float = 1e-10, atol: float = 1e-12) -> Schedule:
     plant = Oscillator(stiffness=Linear(0.0), input_map=ChatteringRelay(1.0))
     loop = ClosedLoop(plant, LinearStateFeedback((-2.0, -4.0)), Constant(0.0))
-    return Schedule(segments=(Segment(0.0, 10.0, loop),), initial={"r": 1.0, "rdot": 0.0},
-                    output_dt=0.01, options=SolverOptions(rtol=1e-10, atol=1e-12))
+    return Schedule(segments=(Segment(0.0, 10.0, loop),), initial={"r": r0, "rdot": 0.0},
+                    output_dt=0.01, options=SolverOptions(rtol=rtol, atol=atol))
 
 
 @pytest.fixture(scope="module")
@@ -82,3 +82,21 @@ def test_both_engines_stop_alike(runs):
     assert [e[1:] for e in ref.events] == [e[1:] for e in fast.events]
     assert ref.t_stop == pytest.approx(fast.t_stop, abs=1e-12)
     np.testing.assert_array_equal(ref.t, fast.t)
+
+
+@pytest.mark.parametrize("engine", ["reference", "fast"])
+@pytest.mark.parametrize("r0, rtol, atol", [(0.9, 1e-8, 1e-12), (1.1, 1e-8, 1e-13), (1.1, 1e-10, 1e-12),
+                                            (0.9, 1e-10, 1e-13)])
+def test_zeno_switching_is_found_on_whichever_side_of_the_firing_point_the_root_lies(engine, r0, rtol, atol):
+    """Brent's root of the guard may lie a rounding error past its firing point; the grazing
+    puts the relay's mode back, and at the restart the guard must fire there again
+    (:func:`oscadapt.hybrid.restart_value`), not be stepped over with the relay left at -1
+    while its input is positive: before that, these runs went on to t = 10 with status "ok"
+    in one engine or both (47 of 72 variants of r0, rtol and atol on one machine)."""
+    t_s = math.sqrt(4.0 + 2.0 * r0) - 2.0  # u = -2 r - 4 r' = 0 with r = r0 - t^2 / 2
+    simulate = simulate_reference if engine == "reference" else simulate_fast
+    with pytest.warns(oa.DivergenceWarning, match="Zeno switching"):
+        traj = simulate(_schedule(r0, rtol, atol))
+    assert traj.status == "failed"
+    assert traj.t_stop == pytest.approx(t_s, abs=1e-7)
+    assert traj.diagnostics["grazings"] > ZENO_SWITCHES

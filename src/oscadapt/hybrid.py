@@ -132,6 +132,15 @@ def crossed(g_old: float, g_new: float, direction: float) -> bool:
     return direction < 0 and g_old >= 0.0 and g_new <= 0.0
 
 
+def restart_value(value: float, direction: float) -> float:
+    """A guard's value at a restart after an event: one already beyond 0 in its direction counts
+    as 0, a root at the restart point. A root that Brent's method locates may lie a rounding
+    error past the firing point; where the discrete state keeps that guard (a grazing puts the
+    mode back), it fires there again instead of being stepped over with its element in a mode
+    its input has left."""
+    return 0.0 if value * direction > 0.0 else value
+
+
 def before_surface(g_old: float, g_new: float, direction: float) -> bool:
     """A guard on the near side of its surface at both ends of a step: it may still have crossed
     and come back inside the step (the excursion check)."""

@@ -24,7 +24,7 @@ from scipy.optimize import brentq
 
 from ..errors import DivergenceWarning
 from ..hybrid import (
-    before_surface, crossed, edge_above, edge_below, is_zeno, retry_step, root_at_start,
+    before_surface, crossed, edge_above, edge_below, is_zeno, restart_value, retry_step, root_at_start,
     switches_at_instant, too_short, diverged_message, failed_message, max_events_message,
     max_steps_message, min_step_message, state_text, zeno_message,
 )
@@ -191,6 +191,12 @@ class _Events:
     def values(self, t, y) -> np.ndarray:
         """Every event's value at (t, y)."""
         return np.array([self.value(j, t, y) for j in range(len(self.rows))])
+
+    def restart_values(self, t, y) -> np.ndarray:
+        """Every event's value at a restart after an event at (t, y): a guard already past its
+        firing point is at it (:func:`oscadapt.hybrid.restart_value`)."""
+        return np.array([restart_value(g, d) if guard else g
+                         for g, d, guard in zip(self.values(t, y).tolist(), self.directions, self.guards)])
 
     def rate(self, j: int, t, y, f) -> float:
         """d/dt of guard event ``j``'s value along the field ``f`` at (t, y)."""
@@ -437,20 +443,22 @@ def _factors_exactly(cls) -> bool:
 
 def _integrate_piece(integrator: _Integrator, fun, t, y, t_bound, opts, events: _Events,
                      budget: _Budget, first_step: float | None, t_samples: np.ndarray,
-                     run_ends_at_bound: bool) -> tuple[_Piece, object]:
+                     run_ends_at_bound: bool, after_event: bool) -> tuple[_Piece, object]:
     """Integrate ``fun`` from (t, y) towards ``t_bound`` with scipy's integrator, step by step,
     up to the first event: a sign change of an event's value over a step (located by Brent's
     method on the step's dense output, as ``solve_ivp`` does), or a guard's excursion across
     its surface and back inside a step (:func:`_inside_crossing`), whichever comes first.
 
     Each output sample in [t, end of the piece) (and at ``t_bound`` itself when the run ends
-    there, ``run_ends_at_bound``) is taken from the dense output of the step it falls in.
-    Returns the piece and the solver (for its counters)."""
+    there, ``run_ends_at_bound``) is taken from the dense output of the step it falls in. At a
+    restart after an event (``after_event``) the events' values at t are
+    :meth:`_Events.restart_values`. Returns the piece and the solver (for its counters)."""
     y = np.asarray(y, dtype=float)
     solver = integrator.start(fun, t, y, t_bound, first_step)
     fsal = isinstance(solver, _FSAL)
     ts = [t]  # the step ends
-    start = _StepEnd(t, y, events.values(t, y), solver.f if fsal else None)
+    start = _StepEnd(t, y, events.restart_values(t, y) if after_event else events.values(t, y),
+                     solver.f if fsal else None)
     cursor = int(np.searchsorted(t_samples, edge_below(t), side="left"))
     got_t, got_y = [], []
 
@@ -560,6 +568,7 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
             if changed or (seg.events and k > 0):
                 _transitions.fire_pending(True, slots, t, y, modes, mems, log, 0)
             last_segment = k == len(schedule.segments) - 1
+            after_event = False  # the segment's first piece
             while t < seg.t_end:
                 events = _Events(slots, modes, mems, opts.divergence_bound, max(1.0, magnitude(y)))
                 cur_modes, cur_mems = list(modes), list(mems)
@@ -576,7 +585,8 @@ def simulate_reference(schedule: Schedule, name: str = "") -> Trajectory:
                     step = min(retry_step(t), seg.t_end - t)
                 with np.errstate(over="ignore", invalid="ignore"):
                     piece, solver = _integrate_piece(integrator, fun, t, y, seg.t_end, opts, events,
-                                                     budget, step, t_samples, last_segment)
+                                                     budget, step, t_samples, last_segment, after_event)
+                after_event = piece.fired is not None
                 for key in ("nfev", "njev", "nlu"):
                     diag[key] += getattr(solver, key)
                 diag["steps"] += piece.steps

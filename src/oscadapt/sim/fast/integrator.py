@@ -86,7 +86,7 @@ from ..codes import (
 )
 from .kernel import (
     _check_signals_at, _clear_error_at, _functions, _hot, _inline, _mat, _sample, _vec,
-    is_zeno, retry_step, root_at_start, switches_at_instant, too_short,
+    is_zeno, restart_value, retry_step, root_at_start, switches_at_instant, too_short,
 )
 from .transitions import (
     _rhs, event_value, events_of, fire, fire_pending, initial_discrete, is_sliding, reconcile,
@@ -107,7 +107,7 @@ COMPILED_FROM = ("sim/fast/kernel.py", "sim/transitions.py", "sim/fast/transitio
                  "sim/fast/stepsize.py", "sim/fast/steppers.py", "sim/fast/dense.py",
                  "sim/fast/events.py", "sim/codes.py", "sim/guard_model.py", "hybrid.py",
                  "jitable.py")
-COMPILED_FROM_DIGEST = "5350353e8c6b99f3"
+COMPILED_FROM_DIGEST = "c1218d60dc06afa5"
 
 
 def compiled_from_digest() -> str:
@@ -272,10 +272,13 @@ def _enter_segment(seg, t, y, ip, modes, mems, m, log, nev, bound):
 
 
 @_inline
-def _start_piece(t, y, tb, h, retry_small, ctl, order, evs, gbuf, modes, mems, m, K, bound, cnt):
+def _start_piece(t, y, tb, h, retry_small, after_event, ctl, order, evs, gbuf, modes, mems, m, K,
+                 bound, cnt):
     """Start a piece of integration in the discrete state (modes, mems) at (t, y) of the loop
     ``m``: its vector field ``vf`` (the discrete state, whether a slot slides, the loop), the
-    field there (``K[0]``), the events of the state (``evs``) and their values (``gbuf[0]``).
+    field there (``K[0]``), the events of the state (``evs``) and their values (``gbuf[0]``;
+    ``after_event``: a restart after an event, where a guard already past its firing point
+    is at it, :func:`oscadapt.hybrid.restart_value`).
     Returns (``vf``; the ``piece`` that :func:`.events._earliest_event` takes: the number of
     events, ``evs``, ``gbuf``, the number of guards, the divergence bound and the scale of the
     divergence event; the first step: ``h``, or the initial step's under ``ctl`` where ``h`` <
@@ -292,6 +295,8 @@ def _start_piece(t, y, tb, h, retry_small, ctl, order, evs, gbuf, modes, mems, m
     n_guards = 0
     for e in range(ne):
         g_old[e] = event_value(m, evs, e, t, y, modes, mems, bound, big)
+        if after_event and evs[e, 2] == EV_GUARD:
+            g_old[e] = restart_value(g_old[e], evs[e, 3])
         n_guards += evs[e, 2] == EV_GUARD
     if h < 0.0:
         h = _initial_step(t, y, K[0], tb, ctl, order, vf)
@@ -361,11 +366,12 @@ def _run(r, ctx, given, kept, work, signals):
         tb = tseg[seg + 1]
         last = seg == nseg - 1
         restart = True
+        after_event = np.bool_(False)  # the segment's first piece
         retry_small = False
         while t < tb:
             if restart:
-                vf, piece, h = _start_piece(t, y, tb, h, retry_small, ctl, order, evs, gbuf, modes, mems,
-                                            m, K, bound, cnt)
+                vf, piece, h = _start_piece(t, y, tb, h, retry_small, after_event, ctl, order, evs,
+                                            gbuf, modes, mems, m, K, bound, cnt)
                 old_rates = piece[3] == 0  # r_old is computed when a bump check needs it
                 t_piece = t
                 restart = False
@@ -396,6 +402,7 @@ def _run(r, ctx, given, kept, work, signals):
             finite = _copy_finite(ytmp, y)
             h = hh
             restart = True
+            after_event = np.bool_(True)
             if root_at_start(te, t_piece) and not retry_small:
                 # a root at the restart point itself: a guard sits on its surface there and a
                 # large first step crossed it again later; retry with a tiny first step

@@ -239,6 +239,7 @@ too_short = _decision(hybrid.too_short)
 edge_below = _decision(hybrid.edge_below)
 edge_above = _decision(hybrid.edge_above)
 crossed = _decision(hybrid.crossed)
+restart_value = _decision(hybrid.restart_value)
 before_surface = _decision(hybrid.before_surface)
 
 EPS = np.finfo(np.float64).eps
