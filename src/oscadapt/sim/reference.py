@@ -24,7 +24,7 @@ from scipy.optimize import brentq
 
 from ..errors import DivergenceWarning
 from ..hybrid import (
-    before_surface, crossed, edge_above, edge_below, is_zeno, restart_value, retry_step, root_at_start,
+    before_surface, crossed, edge_above, edge_below, is_zeno, retry_step, root_at_start,
     switches_at_instant, too_short, diverged_message, failed_message, max_events_message,
     max_steps_message, min_step_message, state_text, zeno_message,
 )
@@ -192,11 +192,12 @@ class _Events:
         """Every event's value at (t, y)."""
         return np.array([self.value(j, t, y) for j in range(len(self.rows))])
 
-    def restart_values(self, t, y) -> np.ndarray:
-        """Every event's value at a restart after an event at (t, y): a guard already past its
-        firing point is at it (:func:`oscadapt.hybrid.restart_value`)."""
-        return np.array([restart_value(g, d) if guard else g
-                         for g, d, guard in zip(self.values(t, y).tolist(), self.directions, self.guards)])
+    def start_values(self, t, y, after_event: bool) -> np.ndarray:
+        """Every event's value where a piece starts at (t, y), after an event or not
+        (:func:`oscadapt.sim.transitions.start_value`)."""
+        return np.array([_transitions.start_value(self.slots, self.rows, j, t, y, self.modes, self.mems,
+                                                  self.bound, self.scale, after_event)
+                         for j in range(len(self.rows))])
 
     def rate(self, j: int, t, y, f) -> float:
         """d/dt of guard event ``j``'s value along the field ``f`` at (t, y)."""
@@ -452,13 +453,12 @@ def _integrate_piece(integrator: _Integrator, fun, t, y, t_bound, opts, events: 
     Each output sample in [t, end of the piece) (and at ``t_bound`` itself when the run ends
     there, ``run_ends_at_bound``) is taken from the dense output of the step it falls in. At a
     restart after an event (``after_event``) the events' values at t are
-    :meth:`_Events.restart_values`. Returns the piece and the solver (for its counters)."""
+    :meth:`_Events.start_values`. Returns the piece and the solver (for its counters)."""
     y = np.asarray(y, dtype=float)
     solver = integrator.start(fun, t, y, t_bound, first_step)
     fsal = isinstance(solver, _FSAL)
     ts = [t]  # the step ends
-    start = _StepEnd(t, y, events.restart_values(t, y) if after_event else events.values(t, y),
-                     solver.f if fsal else None)
+    start = _StepEnd(t, y, events.start_values(t, y, after_event), solver.f if fsal else None)
     cursor = int(np.searchsorted(t_samples, edge_below(t), side="left"))
     got_t, got_y = [], []
 

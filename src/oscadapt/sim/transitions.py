@@ -27,7 +27,7 @@ import numpy as np
 
 from ..hybrid import (
     SLIDE, carried_past, crosses_at_once, equivalent_value, fd_step, guard_offset, on_surface,
-    slide_kept,
+    restart_value, slide_kept,
 )
 from ..jitable import bind_copies
 
@@ -307,6 +307,17 @@ def event_value(m, events, e, t, y, modes, mems, bound, big):
             - guard_offset(direction, slides(m, i), big))
 
 
+def start_value(m, events, e, t, y, modes, mems, bound, big, after_event):
+    """Event ``e``'s value where a piece starts at (t, y) (:func:`event_value`); at a restart
+    after an event (``after_event``) a guard already past its firing point is at it
+    (:func:`oscadapt.hybrid.restart_value`)."""
+    value = event_value(m, events, e, t, y, modes, mems, bound, big)
+    i, j, kind, direction, target, on_rate = event_of(m, events, e)
+    if after_event and kind == EVENT_GUARD:
+        return restart_value(value, direction)
+    return value
+
+
 def initial_discrete(m, t, y, modes, mems):
     """Modes and memories at the start, from the elements' inputs and rates (two passes: the
     rates depend on the modes)."""
@@ -445,14 +456,14 @@ def fire_pending(jumps, m, t, y, modes, mems, log, nev):
 
 TRANSITIONS = ("guard_value", "flow_value", "rate_along_field", "guard_rates", "rate_along_flow",
                "is_sliding", "equivalent_unit", "with_sliding", "slide_end_rate", "events_of",
-               "event_value", "initial_discrete", "reconcile", "fires_at_once", "switch", "fire",
-               "jumped", "coincident", "fire_pending")
+               "event_value", "start_value", "initial_discrete", "reconcile", "fires_at_once", "switch",
+               "fire", "jumped", "coincident", "fire_pending")
 
 
 #: The decisions of :mod:`oscadapt.hybrid` the transitions take (a compiled engine binds its
 #: compiled copies of them).
 DECISIONS = ("carried_past", "crosses_at_once", "equivalent_value", "fd_step", "guard_offset",
-             "on_surface", "slide_kept")
+             "on_surface", "restart_value", "slide_kept")
 
 
 def bind(primitives: dict, jit=None, decisions: dict | None = None,

@@ -86,10 +86,10 @@ from ..codes import (
 )
 from .kernel import (
     _check_signals_at, _clear_error_at, _functions, _hot, _inline, _mat, _sample, _vec,
-    is_zeno, restart_value, retry_step, root_at_start, switches_at_instant, too_short,
+    is_zeno, retry_step, root_at_start, switches_at_instant, too_short,
 )
 from .transitions import (
-    _rhs, event_value, events_of, fire, fire_pending, initial_discrete, is_sliding, reconcile,
+    _rhs, events_of, fire, fire_pending, initial_discrete, is_sliding, reconcile, start_value,
 )
 from .stepsize import _initial_step
 from .steppers import _accepted_step, DOP_POWER
@@ -107,7 +107,7 @@ COMPILED_FROM = ("sim/fast/kernel.py", "sim/transitions.py", "sim/fast/transitio
                  "sim/fast/stepsize.py", "sim/fast/steppers.py", "sim/fast/dense.py",
                  "sim/fast/events.py", "sim/codes.py", "sim/guard_model.py", "hybrid.py",
                  "jitable.py")
-COMPILED_FROM_DIGEST = "c1218d60dc06afa5"
+COMPILED_FROM_DIGEST = "43b285f35206e6ff"
 
 
 def compiled_from_digest() -> str:
@@ -277,8 +277,7 @@ def _start_piece(t, y, tb, h, retry_small, after_event, ctl, order, evs, gbuf, m
     """Start a piece of integration in the discrete state (modes, mems) at (t, y) of the loop
     ``m``: its vector field ``vf`` (the discrete state, whether a slot slides, the loop), the
     field there (``K[0]``), the events of the state (``evs``) and their values (``gbuf[0]``;
-    ``after_event``: a restart after an event, where a guard already past its firing point
-    is at it, :func:`oscadapt.hybrid.restart_value`).
+    ``after_event``: a restart after an event, :func:`oscadapt.sim.transitions.start_value`).
     Returns (``vf``; the ``piece`` that :func:`.events._earliest_event` takes: the number of
     events, ``evs``, ``gbuf``, the number of guards, the divergence bound and the scale of the
     divergence event; the first step: ``h``, or the initial step's under ``ctl`` where ``h`` <
@@ -294,9 +293,7 @@ def _start_piece(t, y, tb, h, retry_small, after_event, ctl, order, evs, gbuf, m
     g_old = gbuf[0]
     n_guards = 0
     for e in range(ne):
-        g_old[e] = event_value(m, evs, e, t, y, modes, mems, bound, big)
-        if after_event and evs[e, 2] == EV_GUARD:
-            g_old[e] = restart_value(g_old[e], evs[e, 3])
+        g_old[e] = start_value(m, evs, e, t, y, modes, mems, bound, big, after_event)
         n_guards += evs[e, 2] == EV_GUARD
     if h < 0.0:
         h = _initial_step(t, y, K[0], tb, ctl, order, vf)

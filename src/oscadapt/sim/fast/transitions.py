@@ -20,7 +20,7 @@ from ..codes import (
 )
 from .kernel import (
     _eval, _hot, _inline, _inputs, _latch, _start, _surface, _switch_of, _values, carried_past,
-    crosses_at_once, equivalent_value, fd_step, guard_offset, on_surface, slide_kept,
+    crosses_at_once, equivalent_value, fd_step, guard_offset, on_surface, restart_value, slide_kept,
 )
 
 
@@ -194,10 +194,11 @@ _bound = _shared.bind({
     "save_memory": _save_memory, "restore_memory": _restore_memory,
     "set_slide_value": _set_slide_value, "scale": _scale, "add_event": _add_event,
     "log_switch": _log_switch,
-}, jit=_hot, jits={"event_value": _inline, "guard_value": _inline},  # inlined where events are located
+    # inlined where events are located
+}, jit=_hot, jits={"event_value": _inline, "guard_value": _inline, "start_value": _inline},
     decisions={"carried_past": carried_past, "crosses_at_once": crosses_at_once,
                "equivalent_value": equivalent_value, "fd_step": fd_step, "guard_offset": guard_offset,
-               "on_surface": on_surface, "slide_kept": slide_kept})
+               "on_surface": on_surface, "restart_value": restart_value, "slide_kept": slide_kept})
 rate_along_field = _bound.rate_along_field
 guard_rates = _bound.guard_rates
 is_sliding = _bound.is_sliding
@@ -205,6 +206,7 @@ with_sliding = _bound.with_sliding
 slide_end_rate = _bound.slide_end_rate
 events_of = _bound.events_of
 event_value = _bound.event_value
+start_value = _bound.start_value
 initial_discrete = _bound.initial_discrete
 reconcile = _bound.reconcile
 fire = _bound.fire
